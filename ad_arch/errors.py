@@ -19,3 +19,68 @@ from __future__ import annotations
 
 class ADError(Exception):
     """Base of every ad_arch error."""
+
+
+class ConfigError(ADError):
+    """Bad zenoh options, flags or environment variables."""
+
+
+class SchemaError(ADError):
+    """A payload that does not decode or does not validate against its schema."""
+
+
+class KeyLayoutError(ADError, ValueError):
+    """A name that cannot be part of a key expression."""
+
+
+class SkillNotFound(ADError):
+    """No live skill answers under that name."""
+
+    def __init__(self, skill: str, robot: str, live: list[str]) -> None:
+        import difflib
+
+        self.skill = skill
+        self.live = live
+        close = difflib.get_close_matches(skill, live, n=3, cutoff=0.5)
+        hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+        running = ", ".join(sorted(live)) if live else "none"
+        super().__init__(
+            f"no skill {skill!r} is running on robot {robot!r}.{hint} Running skills: {running}. "
+            f"Start it with `ad run {skill}` (or check AD_ROBOT and the zenoh endpoints; if access "
+            "control is on, access may also have been denied)."
+        )
+
+
+class ActivationRefused(ADError):
+    """The skill answered the activation with a refusal and its reason."""
+
+    def __init__(self, skill: str, reason: str) -> None:
+        self.skill = skill
+        self.reason = reason
+        super().__init__(f"skill {skill!r} refused activation: {reason}")
+
+
+class SkillContractError(ADError):
+    """A skill's declarations, or a value its hooks returned, break the skill contract."""
+
+
+class SkillAlreadyRunning(ADError):
+    """A second process tried to serve a skill name that is already live."""
+
+
+class RequestTimeout(ADError, TimeoutError):
+    """No answer arrived within the timeout."""
+
+
+class RemoteError(ADError):
+    """The remote side replied with an error."""
+
+    def __init__(self, key: str, code: str, message: str) -> None:
+        self.key = key
+        self.code = code
+        self.remote_message = message
+        super().__init__(f"{key}: {message}")
+
+
+class RegistryError(ADError):
+    """A skill name that is not registered, or registered twice."""

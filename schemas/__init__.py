@@ -1,0 +1,22 @@
+"""Message schemas of ad_arch: pydantic models, msgpack on the wire.
+
+Importing this package registers every built-in schema, so ``schema_class(name)`` finds it.
+"""
+
+from . import control, demo, robot
+from .base import Message, register_schema, registered_schemas, schema_class
+from .codec import DecodeError, decode_as, decode_map, decode_named, encode
+
+__all__ = [
+    "DecodeError",
+    "Message",
+    "control",
+    "decode_as",
+    "decode_map",
+    "decode_named",
+    "encode",
+    "register_schema",
+    "registered_schemas",
+    "robot",
+    "schema_class",
+]

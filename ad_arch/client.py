@@ -1,0 +1,297 @@
+"""The client side of the skill protocol, for skills, scripts, tests and the ``ad`` CLI.
+
+    with Client.connect(ZenohOptions.from_env()) as client:
+        handle = client.activate("tally", {"target": 5})
+        final = handle.wait(timeout=10)     # the final SkillReport
+        print(final.state, final.error)
+
+A handle follows the skill's liveliness: if the skill process dies, the handle receives a
+synthesised ``failed`` final report at once, so an activator never waits on a dead skill.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import queue
+import socket
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any, TypeVar
+
+import zenoh
+
+from schemas import Message
+from schemas.codec import DecodeError
+from schemas.control import (
+    Ack,
+    ActivationReply,
+    ActivationRequest,
+    DeactivationRequest,
+    Event,
+    EventRegistration,
+    Requester,
+    SkillReport,
+    SkillState,
+    SkillStatus,
+)
+
+from .errors import ActivationRefused, RemoteError, RequestTimeout, SchemaError, SkillNotFound
+from .keys import KeyLayout
+from .wire import decode_any, decode_as, decode_sample_as, encode, encoding_of, error_of, payload_bytes
+from .zenoh_config import ZenohOptions, open_session
+
+M = TypeVar("M", bound=Message)
+_counter = itertools.count(1)
+
+
+def default_user_name() -> str:
+    host = "".join(c if c.isalnum() or c in "-_." else "-" for c in socket.gethostname()) or "host"
+    return f"user-{host}-{os.getpid()}-{next(_counter)}"
+
+
+class Client:
+    def __init__(self, session: zenoh.Session, robot: str, *, requester: Requester | None = None,
+                 owns_session: bool = False) -> None:
+        self.session = session
+        self.keys = KeyLayout(robot)
+        self.robot = robot
+        self.requester = requester or Requester(name=default_user_name())
+        self._owns_session = owns_session
+        self._token: zenoh.LivelinessToken | None = None
+        if self.requester.is_user:
+            self._token = session.liveliness().declare_token(self.keys.alive_client(self.requester.name))
+
+    @classmethod
+    def connect(cls, options: ZenohOptions, *, requester: Requester | None = None) -> "Client":
+        return cls(open_session(options), options.robot, requester=requester, owns_session=True)
+
+    def close(self) -> None:
+        if self._token is not None:
+            self._token.undeclare()
+            self._token = None
+        if self._owns_session:
+            self.session.close()
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ queries
+    def query(self, key: str, request: Message | None, reply_cls: type[M], *, timeout: float) -> list[M]:
+        """Every replier's answer to ``key`` as ``reply_cls``; an error reply raises RemoteError."""
+        kwargs: dict[str, Any] = {"timeout": timeout, "target": zenoh.QueryTarget.ALL,
+                                  "consolidation": zenoh.ConsolidationMode.NONE}
+        if request is not None:
+            kwargs.update(payload=encode(request), encoding=encoding_of(type(request)))
+        answers: list[M] = []
+        for answer in self.session.get(key, **kwargs):
+            if answer.ok is not None:
+                try:
+                    answers.append(decode_sample_as(answer.ok, reply_cls))
+                except DecodeError as exc:
+                    raise SchemaError(f"reply on {key} did not decode: {exc}") from exc
+            else:
+                err = error_of(answer.err)
+                raise RemoteError(key, err.code, err.message)
+        return answers
+
+    def _one(self, skill: str, key: str, request: Message | None, reply_cls: type[M], timeout: float) -> M:
+        answers = self.query(key, request, reply_cls, timeout=timeout)
+        if not answers:
+            raise SkillNotFound(skill, self.robot, self.live_skills(timeout=min(timeout, 1.0)))
+        return answers[0]
+
+    def live_skills(self, *, timeout: float = 1.0) -> list[str]:
+        names = []
+        for answer in self.session.liveliness().get(self.keys.alive_skills(), timeout=timeout):
+            if answer.ok is not None:
+                names.append(str(answer.ok.key_expr).rsplit("/", 1)[-1])
+        return sorted(names)
+
+    def list_skills(self, *, timeout: float = 2.0) -> list[SkillStatus]:
+        statuses = self.query(self.keys.all_status(), None, SkillStatus, timeout=timeout)
+        return sorted(statuses, key=lambda s: s.skill)
+
+    def status(self, skill: str, *, timeout: float = 2.0) -> SkillStatus:
+        return self._one(skill, self.keys.ctl(skill, "status"), None, SkillStatus, timeout)
+
+    def get(self, ref: str, *, timeout: float = 2.0) -> Message | object:
+        """The latest value of a data object (``skill/object``), a sensor, or any key."""
+        key = self.keys.resolve(ref)
+        for answer in self.session.get(key, timeout=timeout):
+            if answer.ok is not None:
+                return decode_any(answer.ok.payload, answer.ok.encoding)
+            err = error_of(answer.err)
+            raise RemoteError(key, err.code, err.message)
+        skill = self.keys.skill_of(key)
+        if skill is not None:
+            live = self.live_skills(timeout=min(timeout, 1.0))
+            if skill not in live:
+                raise SkillNotFound(skill, self.robot, live)
+        raise RequestTimeout(f"nothing answered {key} within {timeout}s; check the name (`ad list`) "
+                             "and that its server is running")
+
+    def get_as(self, ref: str, cls: type[M], *, timeout: float = 2.0) -> M:
+        value = self.get(ref, timeout=timeout)
+        if not isinstance(value, cls):
+            raise SchemaError(f"{ref} holds {type(value).__name__}, not {cls.__name__}")
+        return value
+
+    def subscribe(self, ref: str, callback: Callable[[str, Message | object], None]) -> zenoh.Subscriber:
+        key = self.keys.resolve(ref)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                value = decode_any(sample.payload, sample.encoding)
+            except DecodeError as exc:
+                value = exc
+            callback(str(sample.key_expr), value)
+        return self.session.declare_subscriber(key, on_sample)
+
+    # ------------------------------------------------------------------ events
+    def events(self, skill: str, callback: Callable[[Event], None], *, event: str = "*",
+               timeout: float = 2.0) -> "EventSubscription":
+        """Register with the skill's event manager and receive its events."""
+        key = self.keys.events(skill) if event == "*" else self.keys.event(skill, event)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                callback(decode_sample_as(sample, Event))
+            except DecodeError:
+                pass  # only an Event is ever published under events/; anything else is not ours
+        sub = self.session.declare_subscriber(key, on_sample)
+        self._one(skill, self.keys.ctl(skill, "listeners"),
+                  EventRegistration(listener=self.requester.name, subscribe=True), Ack, timeout)
+        return EventSubscription(self, skill, sub)
+
+    # ------------------------------------------------------------------ activation
+    def activate(self, skill: str, params: Message | Mapping[str, Any] | None = None, *,
+                 timeout: float = 2.0, on_final: Callable[[SkillReport], None] | None = None) -> "ActivationHandle":
+        if isinstance(params, Message):
+            values = params.model_dump(mode="json")
+        else:
+            values = dict(params or {})
+        request = ActivationRequest(requester=self.requester, activation_id=uuid.uuid4().hex, params=values)
+        handle = ActivationHandle(self, skill, request.activation_id, on_final)
+        try:
+            answer = self._one(skill, self.keys.ctl(skill, "activate"), request, ActivationReply, timeout)
+        except BaseException:
+            handle.close()
+            raise
+        if not answer.accepted:
+            handle.close()
+            raise ActivationRefused(skill, answer.reason)
+        handle._accepted(answer)
+        return handle
+
+    def deactivate(self, skill: str, *, timeout: float = 2.0, reason: str = "") -> SkillReport:
+        return self._one(skill, self.keys.ctl(skill, "deactivate"),
+                         DeactivationRequest(requester=self.requester, reason=reason), SkillReport, timeout)
+
+
+class EventSubscription:
+    def __init__(self, client: Client, skill: str, sub: zenoh.Subscriber) -> None:
+        self._client, self._skill, self._sub = client, skill, sub
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        try:
+            self._client.query(self._client.keys.ctl(self._skill, "listeners"),
+                               EventRegistration(listener=self._client.requester.name, subscribe=False),
+                               Ack, timeout=1.0)
+        except RemoteError:
+            pass  # the skill is gone; there is no registration left to remove
+
+
+class ActivationHandle:
+    """One activation: its report stream, its final report, and deactivation."""
+
+    def __init__(self, client: Client, skill: str, activation_id: str,
+                 on_final: Callable[[SkillReport], None] | None) -> None:
+        self.client = client
+        self.skill = skill
+        self.activation_id = activation_id
+        self.reparameterised = False
+        self.final: SkillReport | None = None
+        self._on_final = on_final
+        self._reports: queue.Queue[SkillReport] = queue.Queue()
+        self._done = threading.Event()
+        self._lock = threading.Lock()
+        keys = client.keys
+        self._sub: zenoh.Subscriber | None = client.session.declare_subscriber(keys.report(skill), self._on_report)
+        self._alive: zenoh.Subscriber | None = client.session.liveliness().declare_subscriber(
+            keys.alive_skill(skill), self._on_alive)
+
+    def _accepted(self, answer: ActivationReply) -> None:
+        self.reparameterised = answer.reparameterised
+        self.activation_id = answer.activation_id
+
+    def _on_report(self, sample: zenoh.Sample) -> None:
+        try:
+            report = decode_as(payload_bytes(sample.payload), SkillReport)
+        except DecodeError:
+            return  # only SkillReport is published on report/; a bad one is the sender's bug, logged there
+        if report.activation_id != self.activation_id:
+            return
+        self._deliver(report)
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE and self.final is None:
+            self._deliver(SkillReport(
+                skill=self.skill, activation_id=self.activation_id, seq=0, stamp=time.time(),
+                state=SkillState.FAILED, final=True,
+                detail=f"skill process {self.skill!r} was lost (its liveliness token disappeared)"))
+
+    def _deliver(self, report: SkillReport) -> None:
+        with self._lock:
+            if self.final is not None:
+                return
+            if report.final:
+                self.final = report
+        self._reports.put(report)
+        if report.final:
+            self._done.set()
+            if self._on_final is not None:
+                self._on_final(report)
+
+    def next_report(self, timeout: float) -> SkillReport:
+        try:
+            return self._reports.get(timeout=timeout)
+        except queue.Empty:
+            raise RequestTimeout(f"no report from {self.skill!r} within {timeout}s") from None
+
+    def reports(self, timeout: float) -> Iterator[SkillReport]:
+        """Reports until the final one; each must arrive within ``timeout``."""
+        while True:
+            report = self.next_report(timeout)
+            yield report
+            if report.final:
+                return
+
+    def wait(self, timeout: float) -> SkillReport:
+        """The final report, once the activation ends."""
+        if not self._done.wait(timeout):
+            raise RequestTimeout(f"{self.skill!r} did not finish within {timeout}s")
+        assert self.final is not None
+        return self.final
+
+    def deactivate(self, *, timeout: float = 2.0, reason: str = "") -> SkillReport:
+        if self.final is not None:
+            return self.final
+        report = self.client.deactivate(self.skill, timeout=timeout, reason=reason)
+        if report.activation_id == self.activation_id:
+            self._deliver(report)
+        return report
+
+    def close(self) -> None:
+        for entity in (self._sub, self._alive):
+            if entity is not None:
+                entity.undeclare()
+        self._sub = self._alive = None
+
+

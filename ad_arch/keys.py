@@ -1,0 +1,155 @@
+"""The key layout: every zenoh key expression ad_arch uses is built here, and only here.
+
+    ad/<robot>/skills/<skill>/data/<object>     data object: publication + latest-value queryable
+    ad/<robot>/skills/<skill>/events/<event>    events of the skill's event manager
+    ad/<robot>/skills/<skill>/report            state reports while active, and the final one
+    ad/<robot>/skills/<skill>/ctl/activate      queryable: ActivationRequest -> ActivationReply
+    ad/<robot>/skills/<skill>/ctl/deactivate    queryable: DeactivationRequest -> SkillReport
+    ad/<robot>/skills/<skill>/ctl/status        queryable: -> SkillStatus
+    ad/<robot>/skills/<skill>/ctl/listeners     queryable: EventRegistration -> Ack
+    ad/<robot>/alive/skills/<skill>             liveliness token of a running skill
+    ad/<robot>/alive/clients/<client>           liveliness token of a user or script
+    ad/<robot>/alive/sim                        liveliness token of the sensor/actuator server
+    ad/<robot>/sensors/<sensor>                 sensor publication + latest-value queryable
+    ad/<robot>/actuators/<actuator>/cmd         movement commands (from the owner only)
+    ad/<robot>/actuators/<actuator>/claim       queryable: claim / release ownership
+    ad/<robot>/actuators/<actuator>/state       owner, last command, saturation
+    ad/<robot>/sim/clock                        simulation time
+    ad/<robot>/sim/truth                        ground truth, for evaluation only
+    ad/<robot>/sim/events/<event>               simulator and actuator events (watchdog, errors)
+    ad/<robot>/sim/ctl/<service>                pause, step, reset, move_object, ...
+    ad/<robot>/memory/<...>                     long-term memory
+
+The robot namespace lets several robots share one zenoh network.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from .errors import KeyLayoutError
+
+ROOT = "ad"
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+CONTROL_OPS = ("activate", "deactivate", "status", "listeners")
+
+
+def check_name(name: str, what: str) -> str:
+    """A name usable as one key chunk: letters, digits, '_', '-', '.' (no '/', '*', '$', '?')."""
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise KeyLayoutError(
+            f"{what} {name!r} cannot be part of a key expression; use letters, digits, "
+            "'_', '-' or '.', starting with a letter or digit"
+        )
+    return name
+
+
+@dataclass(frozen=True)
+class KeyLayout:
+    robot: str
+
+    def __post_init__(self) -> None:
+        check_name(self.robot, "robot name")
+
+    @property
+    def prefix(self) -> str:
+        return f"{ROOT}/{self.robot}"
+
+    # skills
+    def skill(self, skill: str) -> str:
+        return f"{self.prefix}/skills/{check_name(skill, 'skill name')}"
+
+    def data(self, skill: str, obj: str) -> str:
+        return f"{self.skill(skill)}/data/{check_name(obj, 'data object name')}"
+
+    def event(self, skill: str, event: str) -> str:
+        return f"{self.skill(skill)}/events/{check_name(event, 'event name')}"
+
+    def events(self, skill: str) -> str:
+        return f"{self.skill(skill)}/events/*"
+
+    def report(self, skill: str) -> str:
+        return f"{self.skill(skill)}/report"
+
+    def ctl(self, skill: str, op: str) -> str:
+        if op not in CONTROL_OPS:
+            raise KeyLayoutError(f"unknown control operation {op!r}; use one of {CONTROL_OPS}")
+        return f"{self.skill(skill)}/ctl/{op}"
+
+    def all_status(self) -> str:
+        return f"{self.prefix}/skills/*/ctl/status"
+
+    # liveliness
+    def alive_skill(self, skill: str) -> str:
+        return f"{self.prefix}/alive/skills/{check_name(skill, 'skill name')}"
+
+    def alive_skills(self) -> str:
+        return f"{self.prefix}/alive/skills/*"
+
+    def alive_client(self, client: str) -> str:
+        return f"{self.prefix}/alive/clients/{check_name(client, 'client name')}"
+
+    def alive_sim(self) -> str:
+        return f"{self.prefix}/alive/sim"
+
+    def alive_any(self) -> str:
+        return f"{self.prefix}/alive/**"
+
+    # sensor and actuator servers
+    def sensor(self, sensor: str) -> str:
+        return f"{self.prefix}/sensors/{check_name(sensor, 'sensor name')}"
+
+    def actuator(self, actuator: str, part: str) -> str:
+        if part not in ("cmd", "claim", "state"):
+            raise KeyLayoutError(f"unknown actuator key {part!r}; use cmd, claim or state")
+        return f"{self.prefix}/actuators/{check_name(actuator, 'actuator name')}/{part}"
+
+    # simulator
+    def sim_clock(self) -> str:
+        return f"{self.prefix}/sim/clock"
+
+    def sim_truth(self) -> str:
+        return f"{self.prefix}/sim/truth"
+
+    def sim_event(self, event: str) -> str:
+        return f"{self.prefix}/sim/events/{check_name(event, 'event name')}"
+
+    def sim_events(self) -> str:
+        return f"{self.prefix}/sim/events/*"
+
+    def sim_ctl(self, service: str) -> str:
+        return f"{self.prefix}/sim/ctl/{check_name(service, 'service name')}"
+
+    # long-term memory
+    def memory(self, *path: str) -> str:
+        return "/".join([f"{self.prefix}/memory", *(check_name(p, "memory key") for p in path)])
+
+    def resolve(self, ref: str) -> str:
+        """A user's short reference to a full key.
+
+        ``skill/object`` is a data object, ``sensors/<name>`` a sensor, anything starting with
+        ``ad/`` is already a key expression.
+        """
+        if ref.startswith(f"{ROOT}/"):
+            return ref
+        head, sep, tail = ref.partition("/")
+        if not sep or not tail:
+            raise KeyLayoutError(
+                f"cannot resolve {ref!r}: use SKILL/OBJECT (a data object), sensors/NAME, "
+                f"or a full key starting with '{ROOT}/'"
+            )
+        if head == "sensors":
+            return self.sensor(tail)
+        if head == "sim":
+            return f"{self.prefix}/sim/{tail}"
+        if head == "actuators":
+            return f"{self.prefix}/actuators/{tail}"
+        return self.data(head, tail)
+
+    def skill_of(self, key: str) -> str | None:
+        """The skill name inside a key under ``ad/<robot>/skills/`` or ``alive/skills/``."""
+        for marker in (f"{self.prefix}/skills/", f"{self.prefix}/alive/skills/"):
+            if key.startswith(marker):
+                return key[len(marker):].split("/", 1)[0]
+        return None

@@ -1,0 +1,520 @@
+"""Skill application and refinement with stochastic real-valued exploration (section 3.1).
+
+Exploration (Gullapalli's SRV units, Fig. 9): the action is drawn around the control function's
+output, u ~ N(C_s(x), sigma), with sigma shrinking as the predicted reward r_hat approaches the
+maximum reward:
+
+    sigma_k = gamma_r,k * max(0, r_max - r_hat) / (r_max - r_min).
+
+Fig. 9 prints sigma = gamma_r (r_max - r_hat). Gullapalli's rewards lie in [0, 1], where that is
+the same thing; with the paper's final reinforcement in [-1, 1] the division keeps gamma_r what
+its name says, the largest exploration width (reached when the critic predicts r_min). A
+prediction above r_max (an approximation artefact) means no exploration, not a negative sigma.
+The exploration width comes from the demonstration, per action component:
+
+    gamma_r,k = max_{i != j} |u_k(i) - u_k(j)|.
+
+:class:`SRVUnit` is Gullapalli's unit on a feature vector phi (mean mu = theta^T phi, reward
+predictor r_hat = w^T phi), with the updates
+
+    theta += alpha (r - r_hat) ((a - mu) / sigma) phi,      w += rho (r - r_hat) phi.
+
+:func:`apply_and_refine` is the 13-step application-and-refinement procedure with the RBF
+networks as mean (C_s) and reward predictor (r_s), the region lists as t_s and e_s, and the
+feedback rules of section 3.1 asked of a :class:`Teacher`:
+
+1. If the teacher aborted (or the action budget ran out), the teacher says whether the final
+   state is a goal or an error state and that criterion is taught the state (``include``).
+2. Otherwise the teacher says whether the criterion that fired did so correctly. If it did,
+   C_s is updated; if not, the state is excluded from that criterion, and the teacher's
+   classification of the state is the "additional feedback" that updates C_s (a goal teaches
+   t_s the state and counts as reached; an error teaches e_s; neither counts as not reached).
+   A teacher that cannot classify the state (None) gives no additional feedback, and C_s and
+   r_s are left alone.
+3. Whenever C_s is updated, r_s is updated too.
+
+Temporal credit (steps 9-13) uses a discounted adaptation rate: with r_final = r_max if the
+goal was reached and r_min otherwise, and T the index of the last action,
+
+    r_n(t) = gamma^(T - t) r_final,
+
+where gamma solves gamma^T r_final = r_start if the teacher gives an overall evaluation
+r_start, and is fixed otherwise. C_s is moved towards the executed action u(t) wherever
+r_n(t) > r_hat(t) (step 12; eta = eta_0 sgn(r_n - r_hat) of the text, restricted to the
+positive case as step 12 says), with rate eta_0 gamma^(T - t), so later actions, closer to the
+outcome, are adapted more. r_s is moved towards r_n(t) at every step (step 13).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from ad_arch.refinement._validation import FloatArray, as_matrix, as_vector
+from ad_arch.refinement.region_list import ExclusionStrategy, RegionEdit
+from ad_arch.refinement.skill_model import RefinableSkill
+
+
+@dataclass(frozen=True)
+class RewardRange:
+    """[r_min, r_max], the range of the evaluation function r_s."""
+
+    minimum: float = -1.0
+    maximum: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.minimum) and np.isfinite(self.maximum)) or self.minimum >= self.maximum:
+            raise ValueError(
+                f"RewardRange: needs finite minimum < maximum, got [{self.minimum}, {self.maximum}]"
+            )
+
+    @property
+    def span(self) -> float:
+        return self.maximum - self.minimum
+
+    def check(self, reward: float, field: str) -> float:
+        if not (self.minimum <= reward <= self.maximum):
+            raise ValueError(f"{field}: {reward} lies outside the reward range [{self.minimum}, {self.maximum}]")
+        return float(reward)
+
+
+def exploration_width_from_demonstration(actions: npt.ArrayLike) -> FloatArray:
+    """gamma_r per action component: the largest difference between two demonstrated actions."""
+    demonstrated = as_matrix(actions, "actions")
+    if demonstrated.shape[0] < 2:
+        raise ValueError("actions: the exploration width needs at least two demonstrated actions")
+    return np.asarray(demonstrated.max(axis=0) - demonstrated.min(axis=0), dtype=np.float64)
+
+
+def srv_sigma(predicted_reward: float, rewards: RewardRange, exploration_width: FloatArray) -> FloatArray:
+    """Standard deviation of the exploration per action component (Fig. 9, normalised)."""
+    if not np.isfinite(predicted_reward):
+        raise ValueError(f"predicted_reward: must be finite, got {predicted_reward}")
+    confidence_gap = max(0.0, rewards.maximum - predicted_reward) / rewards.span
+    return np.asarray(exploration_width * confidence_gap, dtype=np.float64)
+
+
+# ---- Gullapalli's SRV unit ------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class SRVAction:
+    """One stochastic action: what was done, around which mean, with which sigma and prediction."""
+
+    action: FloatArray
+    mean: FloatArray
+    sigma: FloatArray
+    predicted_reward: float
+
+
+class SRVUnit:
+    """A stochastic real-valued unit over a feature vector (Gullapalli 1990).
+
+    Args:
+        feature_dimension: length of phi.
+        exploration_width: gamma_r, one entry per action component.
+        rewards: the range the rewards lie in.
+        mean_rate: alpha, the step of the mean weights theta.
+        reward_rate: rho, the step of the reward-predictor weights w.
+        initial_mean_weights: theta, shape (feature_dimension, action_dimension); zeros if omitted.
+    """
+
+    def __init__(
+        self,
+        feature_dimension: int,
+        exploration_width: npt.ArrayLike,
+        rewards: RewardRange,
+        mean_rate: float,
+        reward_rate: float,
+        initial_mean_weights: npt.ArrayLike | None = None,
+    ) -> None:
+        if feature_dimension < 1:
+            raise ValueError(f"feature_dimension: must be >= 1, got {feature_dimension}")
+        self.exploration_width = as_vector(exploration_width, "exploration_width")
+        if np.any(self.exploration_width < 0.0):
+            raise ValueError(f"exploration_width: must be >= 0, got {self.exploration_width.tolist()}")
+        for name, rate in (("mean_rate", mean_rate), ("reward_rate", reward_rate)):
+            if not (np.isfinite(rate) and rate > 0.0):
+                raise ValueError(f"{name}: must be a positive finite number, got {rate}")
+        self.rewards = rewards
+        self.mean_rate = float(mean_rate)
+        self.reward_rate = float(reward_rate)
+        action_dimension = self.exploration_width.shape[0]
+        if initial_mean_weights is None:
+            self.mean_weights = np.zeros((feature_dimension, action_dimension))
+        else:
+            self.mean_weights = np.array(initial_mean_weights, dtype=np.float64)
+            if self.mean_weights.shape != (feature_dimension, action_dimension):
+                raise ValueError(
+                    f"initial_mean_weights: expected shape {(feature_dimension, action_dimension)}, "
+                    f"got {self.mean_weights.shape}"
+                )
+        self.reward_weights = np.zeros(feature_dimension)
+
+    def _features(self, features: npt.ArrayLike) -> FloatArray:
+        return as_vector(features, "features", self.reward_weights.shape[0])
+
+    def mean(self, features: npt.ArrayLike) -> FloatArray:
+        return np.asarray(self._features(features) @ self.mean_weights, dtype=np.float64)
+
+    def predicted_reward(self, features: npt.ArrayLike) -> float:
+        return float(self._features(features) @ self.reward_weights)
+
+    def act(self, features: npt.ArrayLike, rng: np.random.Generator) -> SRVAction:
+        phi = self._features(features)
+        mean = self.mean(phi)
+        predicted = self.predicted_reward(phi)
+        sigma = srv_sigma(predicted, self.rewards, self.exploration_width)
+        action = mean + sigma * rng.standard_normal(mean.shape[0])
+        return SRVAction(action=action, mean=mean, sigma=sigma, predicted_reward=predicted)
+
+    def update(self, features: npt.ArrayLike, taken: SRVAction, reward: float) -> None:
+        """Reinforce the deviation from the mean by how much better than predicted it did."""
+        phi = self._features(features)
+        surprise = self.rewards.check(reward, "reward") - taken.predicted_reward
+        explored = taken.sigma > 0.0
+        normalised_deviation = np.zeros_like(taken.action)
+        normalised_deviation[explored] = (taken.action[explored] - taken.mean[explored]) / taken.sigma[explored]
+        self.mean_weights += self.mean_rate * surprise * np.outer(phi, normalised_deviation)
+        self.reward_weights += self.reward_rate * surprise * phi
+
+
+# ---- the teacher and the environment --------------------------------------------------------
+
+
+class FiredCriterion(Enum):
+    TERMINATION = "termination"
+    ERROR = "error"
+
+
+class FinalStateLabel(Enum):
+    """What the teacher says the final state of an application is."""
+
+    GOAL = "goal"
+    ERROR = "error"
+    NEITHER = "neither"
+
+
+class TerminationCause(Enum):
+    TERMINATION_CRITERION = "termination_criterion"
+    ERROR_CRITERION = "error_criterion"
+    TEACHER_ABORT = "teacher_abort"
+    ACTION_LIMIT = "action_limit"
+    UNKNOWN_SITUATION = "unknown_situation"
+
+
+@dataclass(frozen=True, eq=False)
+class ApplicationTrace:
+    """The situations x(0..T+1) visited, the actions u(0..T) taken and r_hat(0..T) predicted."""
+
+    states: FloatArray
+    actions: FloatArray
+    predicted_rewards: FloatArray
+
+
+class Teacher(Protocol):
+    """The source of the feedback rules of section 3.1; an interactive teacher asks a human."""
+
+    def aborts(self, state: FloatArray, actions_taken: int) -> bool:
+        """Does the teacher stop the robot in this state?"""
+        ...
+
+    def criterion_fired_correctly(self, criterion: FiredCriterion, state: FloatArray) -> bool: ...
+
+    def classify_final_state(self, state: FloatArray) -> FinalStateLabel | None:
+        """Goal, error or neither; None if the teacher cannot tell."""
+        ...
+
+    def suggest_action(self, state: FloatArray) -> FloatArray | None:
+        """An action for a new situation (step 2), or None to copy the nearest cluster's."""
+        ...
+
+    def overall_evaluation(self, trace: ApplicationTrace, reached_goal: bool) -> float | None:
+        """r_start, the general evaluation of the application (step 10), or None."""
+        ...
+
+
+StatePredicate = Callable[[FloatArray], bool]
+
+
+@dataclass(frozen=True)
+class ScriptedTeacher:
+    """A teacher whose answers come from ground-truth predicates on the state."""
+
+    is_goal: StatePredicate
+    is_error: StatePredicate
+    should_abort: StatePredicate | None = None
+    action_advice: Callable[[FloatArray], FloatArray | None] | None = None
+    evaluation: Callable[[ApplicationTrace, bool], float | None] | None = None
+
+    def aborts(self, state: FloatArray, actions_taken: int) -> bool:
+        return self.should_abort is not None and self.should_abort(state)
+
+    def criterion_fired_correctly(self, criterion: FiredCriterion, state: FloatArray) -> bool:
+        if criterion is FiredCriterion.TERMINATION:
+            return self.is_goal(state)
+        return self.is_error(state)
+
+    def classify_final_state(self, state: FloatArray) -> FinalStateLabel | None:
+        if self.is_goal(state):
+            return FinalStateLabel.GOAL
+        if self.is_error(state):
+            return FinalStateLabel.ERROR
+        return FinalStateLabel.NEITHER
+
+    def suggest_action(self, state: FloatArray) -> FloatArray | None:
+        return None if self.action_advice is None else self.action_advice(state)
+
+    def overall_evaluation(self, trace: ApplicationTrace, reached_goal: bool) -> float | None:
+        return None if self.evaluation is None else self.evaluation(trace, reached_goal)
+
+
+class Environment(Protocol):
+    """Where the skill acts: the situation x(0) after a reset, and x(t+1) after an action."""
+
+    def reset(self) -> FloatArray: ...
+
+    def step(self, action: FloatArray) -> FloatArray: ...
+
+
+@dataclass(frozen=True)
+class CallableEnvironment:
+    """An :class:`Environment` made of two callables."""
+
+    reset_fn: Callable[[], FloatArray]
+    step_fn: Callable[[FloatArray], FloatArray]
+
+    def reset(self) -> FloatArray:
+        return self.reset_fn()
+
+    def step(self, action: FloatArray) -> FloatArray:
+        return self.step_fn(action)
+
+
+# ---- the procedure --------------------------------------------------------------------------
+
+
+class RefinementConfig(BaseModel):
+    """Parameters of :func:`apply_and_refine`."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    max_actions: int = Field(gt=0, description="the action budget of one application (step 8)")
+    reward_minimum: float = Field(default=-1.0, description="r_min; r_final when the goal is not reached")
+    reward_maximum: float = Field(default=1.0, description="r_max; r_final when the goal is reached")
+    control_rate: float = Field(gt=0.0, le=1.0, description="eta_0, the adaptation rate of C_s at the last action")
+    critic_rate: float = Field(gt=0.0, le=1.0, description="the adaptation rate of r_s")
+    discount: float = Field(ge=0.0, le=1.0, description="gamma when the teacher gives no overall evaluation")
+    adaptation_enabled: bool = Field(default=True, description="insert clusters for new situations (step 2)")
+    exploration_enabled: bool = Field(default=True, description="perturb actions following Fig. 9 (step 6)")
+    exclusion_strategy: ExclusionStrategy = ExclusionStrategy.INSERT_UNLABELLED
+    goal_label: str = "goal"
+    taught_error_label: str = "taught_error"
+
+    @model_validator(mode="after")
+    def _range_ordered(self) -> RefinementConfig:
+        RewardRange(self.reward_minimum, self.reward_maximum)
+        return self
+
+    @property
+    def rewards(self) -> RewardRange:
+        return RewardRange(self.reward_minimum, self.reward_maximum)
+
+
+@dataclass(frozen=True, eq=False)
+class ApplicationReport:
+    """What one application did and what it changed (the columns of Table 1 and more)."""
+
+    cause: TerminationCause
+    final_label: FinalStateLabel | None
+    trace: ApplicationTrace
+    control_clusters_inserted: int
+    evaluation_clusters_inserted: int
+    termination_edits: tuple[RegionEdit, ...]
+    error_edits: tuple[RegionEdit, ...]
+    control_updates: int
+    final_reinforcement: float | None
+    discount: float | None
+
+    @property
+    def reached_goal(self) -> bool:
+        return self.final_label is FinalStateLabel.GOAL
+
+    @property
+    def actions_taken(self) -> int:
+        return int(self.trace.actions.shape[0])
+
+
+def discount_from_overall_evaluation(overall: float, final: float, last_action: int) -> float:
+    """gamma with gamma^T r_final = r_start (step 10)."""
+    if last_action == 0:
+        return 1.0
+    ratio = overall / final
+    if not 0.0 <= ratio <= 1.0:
+        raise ValueError(
+            f"overall_evaluation: r_start={overall} must have the sign of r_final={final} and not exceed it in "
+            "size, so that gamma^T r_final = r_start has a gamma in [0, 1]"
+        )
+    return float(ratio ** (1.0 / last_action))
+
+
+@dataclass
+class _Episode:
+    states: list[FloatArray]
+    actions: list[FloatArray]
+    predicted: list[float]
+    cause: TerminationCause
+    control_inserted: int
+    evaluation_inserted: int
+
+    def trace(self, state_dim: int, action_dim: int) -> ApplicationTrace:
+        return ApplicationTrace(
+            states=np.stack(self.states),
+            actions=np.stack(self.actions) if self.actions else np.zeros((0, action_dim)),
+            predicted_rewards=np.asarray(self.predicted, dtype=np.float64),
+        )
+
+
+def _run(
+    skill: RefinableSkill,
+    environment: Environment,
+    teacher: Teacher | None,
+    config: RefinementConfig,
+    rng: np.random.Generator,
+    learning: bool,
+) -> _Episode:
+    """Steps 1-8: act until a criterion fires, the teacher aborts or the budget is spent."""
+    state_dim = skill.control.input_dimension
+    episode = _Episode([as_vector(environment.reset(), "environment.reset()", state_dim)], [], [], TerminationCause.ACTION_LIMIT, 0, 0)
+    for t in range(config.max_actions):
+        state = episode.states[t]
+        if skill.control.is_new_situation(state):
+            if not (learning and config.adaptation_enabled):
+                episode.cause = TerminationCause.UNKNOWN_SITUATION
+                break
+            advice = teacher.suggest_action(state) if teacher is not None else None
+            skill.control.insert_cluster(state, advice)
+            episode.control_inserted += 1
+        history = np.stack(episode.states)
+        mean = skill.control.output(skill.control.window(history, t))
+        if learning and skill.evaluation.is_new_situation(state):
+            skill.evaluation.insert_cluster(state, np.zeros(1))
+            episode.evaluation_inserted += 1
+        predicted = float(skill.evaluation.output(skill.evaluation.window(history, t))[0])
+        action = mean
+        if learning and config.exploration_enabled:
+            sigma = srv_sigma(predicted, config.rewards, skill.exploration_width)
+            action = mean + sigma * rng.standard_normal(mean.shape[0])
+        episode.actions.append(action)
+        episode.predicted.append(predicted)
+        following = as_vector(environment.step(action), "environment.step()", state_dim)
+        episode.states.append(following)
+        if skill.error_regions(following) is not None:
+            episode.cause = TerminationCause.ERROR_CRITERION
+            break
+        if skill.termination_regions(following) is not None:
+            episode.cause = TerminationCause.TERMINATION_CRITERION
+            break
+        if teacher is not None and teacher.aborts(following, t + 1):
+            episode.cause = TerminationCause.TEACHER_ABORT
+            break
+    return episode
+
+
+def apply_skill(
+    skill: RefinableSkill, environment: Environment, max_actions: int
+) -> tuple[ApplicationTrace, TerminationCause]:
+    """Apply the skill as it is: no exploration, no learning; stop at a new situation (step 3)."""
+    config = RefinementConfig(max_actions=max_actions, control_rate=1.0, critic_rate=1.0, discount=1.0)
+    episode = _run(skill, environment, None, config, np.random.default_rng(0), learning=False)
+    return episode.trace(skill.control.input_dimension, skill.control.output_dimension), episode.cause
+
+
+def apply_and_refine(
+    skill: RefinableSkill,
+    environment: Environment,
+    teacher: Teacher,
+    config: RefinementConfig,
+    rng: np.random.Generator,
+) -> ApplicationReport:
+    """One application of the skill with exploration, feedback and refinement (steps 1-13)."""
+    episode = _run(skill, environment, teacher, config, rng, learning=True)
+    trace = episode.trace(skill.control.input_dimension, skill.control.output_dimension)
+    final_state = trace.states[-1]
+    termination_edits: list[RegionEdit] = []
+    error_edits: list[RegionEdit] = []
+
+    def teach(label: FinalStateLabel | None) -> None:
+        if label is FinalStateLabel.GOAL:
+            termination_edits.append(skill.termination_regions.include(final_state, config.goal_label))
+        elif label is FinalStateLabel.ERROR:
+            error_edits.append(skill.error_regions.include(final_state, config.taught_error_label))
+
+    label: FinalStateLabel | None
+    update_control: bool
+    if episode.cause in (TerminationCause.TEACHER_ABORT, TerminationCause.ACTION_LIMIT):
+        label = teacher.classify_final_state(final_state)
+        teach(label)
+        update_control = label is not None
+    elif episode.cause in (TerminationCause.TERMINATION_CRITERION, TerminationCause.ERROR_CRITERION):
+        fired = (
+            FiredCriterion.TERMINATION
+            if episode.cause is TerminationCause.TERMINATION_CRITERION
+            else FiredCriterion.ERROR
+        )
+        if teacher.criterion_fired_correctly(fired, final_state):
+            label = FinalStateLabel.GOAL if fired is FiredCriterion.TERMINATION else FinalStateLabel.ERROR
+            update_control = True
+        else:
+            if fired is FiredCriterion.TERMINATION:
+                termination_edits.append(skill.termination_regions.exclude(final_state, config.exclusion_strategy))
+            else:
+                error_edits.append(skill.error_regions.exclude(final_state, config.exclusion_strategy))
+            label = teacher.classify_final_state(final_state)
+            teach(label)
+            update_control = label is not None
+    else:
+        label = None
+        update_control = False
+
+    control_updates = 0
+    final_reinforcement: float | None = None
+    discount: float | None = None
+    if update_control and trace.actions.shape[0] > 0:
+        reached = label is FinalStateLabel.GOAL
+        final_reinforcement = config.reward_maximum if reached else config.reward_minimum
+        last = trace.actions.shape[0] - 1
+        overall = teacher.overall_evaluation(trace, reached)
+        discount = (
+            config.discount
+            if overall is None
+            else discount_from_overall_evaluation(config.rewards.check(overall, "overall_evaluation"), final_reinforcement, last)
+        )
+        credit = discount ** (last - np.arange(last + 1, dtype=np.float64))
+        reinforcement = credit * final_reinforcement
+        acted_states = trace.states[: last + 1]
+        for t in range(last + 1):
+            if reinforcement[t] > trace.predicted_rewards[t]:
+                skill.control.adapt_towards(skill.control.window(acted_states, t), trace.actions[t], config.control_rate * credit[t])
+                control_updates += 1
+        for t in range(last + 1):
+            skill.evaluation.adapt_towards(skill.evaluation.window(acted_states, t), reinforcement[t : t + 1], config.critic_rate)
+
+    return ApplicationReport(
+        cause=episode.cause,
+        final_label=label,
+        trace=trace,
+        control_clusters_inserted=episode.control_inserted,
+        evaluation_clusters_inserted=episode.evaluation_inserted,
+        termination_edits=tuple(termination_edits),
+        error_edits=tuple(error_edits),
+        control_updates=control_updates,
+        final_reinforcement=final_reinforcement,
+        discount=discount,
+    )

@@ -1,0 +1,587 @@
+"""The skill server: one OS process serving one skill over zenoh.
+
+It owns everything of Fig. 4 of the AD paper that is not the skill's own logic:
+
+- the **active object**: a thread that calls ``step`` at the skill's rate or on each new
+  sample of its trigger input, while the skill is active;
+- the **data objects**: a publication per output, each also answering ``get`` with its
+  latest value;
+- the **event manager**: typed events, and the list of skills registered for them;
+- the **activation protocol**: ``ctl/activate``, ``ctl/deactivate``, ``ctl/status`` and
+  ``ctl/listeners`` queryables, the level rule, parameter validation, reports;
+- the **liveliness token** used for discovery and crash detection.
+
+Activation and deactivation run on one control thread (they may block on other skills);
+status, data and listener queries are answered at once from zenoh's callbacks.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import socket
+import threading
+import traceback
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import zenoh
+from pydantic import ValidationError
+
+from schemas import Message
+from schemas.codec import DecodeError, describe_validation_error
+from schemas.control import (
+    ActivationReply,
+    ActivationRequest,
+    Ack,
+    ChildLost,
+    DeactivationRequest,
+    Event,
+    EventRegistration,
+    InputRejected,
+    IOInfo,
+    Requester,
+    SkillReport,
+    SkillState,
+    SkillStatus,
+)
+
+from .checker import check_skill
+from .client import ActivationHandle, Client
+from .clock import Clock, clock_from_env
+from .errors import ADError, SkillAlreadyRunning, SkillContractError
+from .keys import KeyLayout
+from .skill import Outcome, Skill
+from .wire import decode_query_as, decode_sample_as, encode, encoding_of, reply, reply_error
+from .zenoh_config import ZenohOptions, open_session
+
+log = logging.getLogger("ad.server")
+
+BUILTIN_EVENTS: dict[str, type[Message]] = {"input_rejected": InputRejected, "child_lost": ChildLost}
+
+
+class _Latest:
+    """The latest value of an input, and a condition the active object waits on."""
+
+    def __init__(self) -> None:
+        self.value: Message | None = None
+        self.count = 0
+
+
+class SkillServer:
+    def __init__(self, skill_cls: type[Skill], options: ZenohOptions, *,
+                 duplicate_probe_timeout: float = 1.0) -> None:
+        check_skill(skill_cls)
+        self.skill_cls = skill_cls
+        self.skill = skill_cls()
+        self.options = options
+        self.keys = KeyLayout(options.robot)
+        self.name = skill_cls.name
+        self.requester = Requester(name=self.name, level=skill_cls.level)
+        self._activate_key = self.keys.ctl(self.name, "activate")
+        self._deactivate_key = self.keys.ctl(self.name, "deactivate")
+        self._probe_timeout = duplicate_probe_timeout
+
+        self._lock = threading.RLock()
+        self._wake = threading.Condition(self._lock)
+        self._stop = threading.Event()
+        self._control: queue.Queue[tuple[str, zenoh.Query] | None] = queue.Queue()
+
+        self.state = SkillState.IDLE
+        self.holder: str | None = None
+        self.activation_id: str | None = None
+        self.current_params: Message | None = None
+        self._generation = 0
+        self._pending_finish: Outcome | None = None
+        self._latest: dict[str, _Latest] = {name: _Latest() for name in skill_cls.inputs}
+        self._input_subs: list[zenoh.Subscriber] = []
+        self._children: dict[str, ActivationHandle] = {}
+        self._listeners: set[str] = set()
+        self._outputs_latest: dict[str, Message] = {}
+        self._report_seq = 0
+        self._event_seq = 0
+        self._last_report: SkillReport | None = None
+        self.steps = 0
+
+        self.session: zenoh.Session | None = None
+        self.clock: Clock
+        self._client: Client | None = None
+        self._declared: list[Any] = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._event_publishers: dict[str, zenoh.Publisher] = {}
+        self._report_pub: zenoh.Publisher | None = None
+        self._threads: list[threading.Thread] = []
+
+    # ------------------------------------------------------------------ start / stop
+    def start(self) -> None:
+        self.session = session = open_session(self.options)
+        try:
+            self._refuse_duplicate(session)
+            self.clock = clock_from_env(session, self.keys)
+            self._client = Client(session, self.options.robot, requester=self.requester)
+            self._declare(session)
+        except BaseException:
+            session.close()
+            raise
+        self.skill._server = self
+        for target, name in ((self._control_loop, "control"), (self._active_object, "active")):
+            thread = threading.Thread(target=target, name=f"{self.name}-{name}", daemon=True)
+            thread.start()
+            self._threads.append(thread)
+        if self.skill_cls.always_active:
+            self._activate(Requester(name=self.name, level=self.skill_cls.level),
+                           f"{self.name}-always", self.skill_cls.params())
+        log.info("skill %s serving on %s", self.name, self.keys.skill(self.name))
+
+    def _refuse_duplicate(self, session: zenoh.Session) -> None:
+        replies = list(session.liveliness().get(self.keys.alive_skill(self.name),
+                                                timeout=self._probe_timeout))
+        if any(r.ok is not None for r in replies):
+            raise SkillAlreadyRunning(
+                f"skill {self.name!r} is already running on robot {self.options.robot!r}; "
+                f"stop the other process (see `ad list`) or run this one with another --robot"
+            )
+
+    def _declare(self, session: zenoh.Session) -> None:
+        keys, name = self.keys, self.name
+        block = dict(congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
+        for out, schema in self.skill_cls.outputs.items():
+            key = keys.data(name, out)
+            self._publishers[out] = session.declare_publisher(key, encoding=encoding_of(schema))
+            self._declared.append(session.declare_queryable(key, self._latest_replier(out, key), complete=True))
+        for event in {**BUILTIN_EVENTS, **self.skill_cls.events}:
+            self._event_publishers[event] = session.declare_publisher(
+                keys.event(name, event), encoding=encoding_of(Event), **block)
+        self._report_pub = session.declare_publisher(keys.report(name), encoding=encoding_of(SkillReport), **block)
+        for op in ("activate", "deactivate"):
+            self._declared.append(session.declare_queryable(
+                keys.ctl(name, op), lambda q, op=op: self._control.put((op, q)), complete=True))
+        self._declared.append(session.declare_queryable(keys.ctl(name, "status"), self._on_status, complete=True))
+        self._declared.append(session.declare_queryable(keys.ctl(name, "listeners"), self._on_listeners, complete=True))
+        self._declared.append(session.liveliness().declare_subscriber(keys.alive_any(), self._on_liveliness))
+        self._declared.append(session.liveliness().declare_token(keys.alive_skill(name)))
+
+    def stop(self) -> None:
+        """Deactivate (with a final report), undeclare everything and close the session."""
+        if self._stop.is_set():
+            return
+        with self._lock:
+            if self.state is SkillState.ACTIVE:
+                self._finish(Outcome(SkillState.IDLE, detail="skill process stopping"))
+        self._stop.set()
+        self._control.put(None)
+        with self._wake:
+            self._wake.notify_all()
+        for thread in self._threads:
+            if thread is not threading.current_thread():
+                thread.join(timeout=2.0)
+        if self.session is not None:
+            self.clock.close()
+            for entity in reversed(self._declared):
+                try:
+                    entity.undeclare()
+                except Exception:  # already gone with the session; nothing left to release
+                    pass
+            self.session.close()
+        self.skill._server = None
+
+    def serve_forever(self) -> None:
+        self._stop.wait()
+
+    # ------------------------------------------------------------------ queries
+    def _latest_replier(self, out: str, key: str) -> Callable[[zenoh.Query], None]:
+        def on_query(query: zenoh.Query) -> None:
+            value = self._outputs_latest.get(out)
+            if value is None:
+                reply_error(query, "no_value",
+                            f"skill {self.name!r} has not published {out!r} yet; activate it "
+                            f"(`ad activate {self.name}`) or subscribe to wait for the first value")
+            else:
+                reply(query, key, value)
+        return on_query
+
+    def _on_status(self, query: zenoh.Query) -> None:
+        reply(query, self.keys.ctl(self.name, "status"), self.status())
+
+    def _on_listeners(self, query: zenoh.Query) -> None:
+        try:
+            reg = decode_query_as(query, EventRegistration)
+        except DecodeError as exc:
+            reply_error(query, "bad_request", str(exc))
+            return
+        with self._lock:
+            if reg.subscribe:
+                self._listeners.add(reg.listener)
+            else:
+                self._listeners.discard(reg.listener)
+        reply(query, self.keys.ctl(self.name, "listeners"), Ack(detail=f"{reg.listener} {'registered' if reg.subscribe else 'unregistered'}"))
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.DELETE:
+            return
+        gone = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._lock:
+            self._listeners.discard(gone)
+
+    def _control_loop(self) -> None:
+        while True:
+            item = self._control.get()
+            if item is None:
+                return
+            op, query = item
+            try:
+                if op == "activate":
+                    self._on_activate_query(query)
+                else:
+                    self._on_deactivate_query(query)
+            except Exception as exc:  # a bug here must not stop the control thread
+                log.exception("control query %s failed", op)
+                reply_error(query, "internal", f"{type(exc).__name__}: {exc}")
+            finally:
+                query.drop()
+
+    def _on_activate_query(self, query: zenoh.Query) -> None:
+        try:
+            request = decode_query_as(query, ActivationRequest)
+        except DecodeError as exc:
+            reply_error(query, "bad_request", f"activation request rejected: {exc}")
+            return
+        refusal = self._level_refusal(request.requester, "activate")
+        if refusal:
+            reply(query, self._activate_key, self._answer(request, accepted=False, reason=refusal))
+            return
+        try:
+            params = self.skill_cls.params.model_validate(request.params)
+        except ValidationError as exc:
+            reply(query, self._activate_key, self._answer(request, accepted=False, reason=(
+                f"invalid parameters for {self.name}: {describe_validation_error(exc)}; "
+                f"see `ad status {self.name}` for the parameter schema {self.skill_cls.params.schema_name}")))
+            return
+        with self._lock:
+            if self.state is SkillState.ACTIVE:
+                same = request.requester.name == self.holder or self.skill_cls.always_active
+                if not same:
+                    reply(query, self._activate_key, self._answer(request, accepted=False, reason=(
+                        f"already active, activated by {self.holder!r}; it must deactivate "
+                        f"{self.name} first (or re-activate from {self.holder!r} to re-parameterise)")))
+                    return
+                error = self._call_hook(lambda: self.skill.on_activate(params), "on_activate")
+                if error:
+                    reply(query, self._activate_key, self._answer(request, accepted=False, reason=error))
+                    return
+                self.current_params = params
+                reply(query, self._activate_key, ActivationReply(skill=self.name, activation_id=self.activation_id or "",
+                                             accepted=True, reparameterised=True))
+                return
+            error = self._activate(request.requester, request.activation_id, params)
+        reply(query, self._activate_key, self._answer(request, accepted=error is None, reason=error or ""))
+
+    def _answer(self, request: ActivationRequest, *, accepted: bool, reason: str = "") -> ActivationReply:
+        return ActivationReply(skill=self.name, activation_id=request.activation_id,
+                               accepted=accepted, reason=reason)
+
+    def _level_refusal(self, requester: Requester, verb: str) -> str | None:
+        if requester.level is None or requester.level.rank >= self.skill_cls.level.rank:
+            return None
+        return (f"{requester.level.value} skill {requester.name!r} may not {verb} "
+                f"{self.skill_cls.level.value} skill {self.name!r}: skills are activated only by "
+                "skills of the same or a higher level, or by a user")
+
+    def _on_deactivate_query(self, query: zenoh.Query) -> None:
+        try:
+            request = decode_query_as(query, DeactivationRequest)
+        except DecodeError as exc:
+            reply_error(query, "bad_request", f"deactivation request rejected: {exc}")
+            return
+        refusal = self._level_refusal(request.requester, "deactivate")
+        if refusal:
+            reply_error(query, "refused", refusal)
+            return
+        with self._lock:
+            if self.skill_cls.always_active:
+                reply_error(query, "refused", f"skill {self.name!r} is always active; it cannot be deactivated")
+                return
+            if self.state is not SkillState.ACTIVE:
+                reply(query, self._deactivate_key, self._last_report or self._make_report(SkillState.IDLE, final=True,
+                                                                      detail="was not active"))
+                return
+            outcome: Outcome | None = None
+            hook_error: str | None = None
+
+            def call() -> None:
+                nonlocal outcome
+                outcome = self.skill.on_deactivate()
+
+            hook_error = self._call_hook(call, "on_deactivate")
+            if hook_error:
+                outcome = Outcome(SkillState.FAILED, detail=hook_error)
+            elif outcome is None:
+                why = f": {request.reason}" if request.reason else ""
+                outcome = Outcome(SkillState.IDLE, detail=f"deactivated by {request.requester.name}{why}")
+            elif not isinstance(outcome, Outcome):
+                outcome = Outcome(SkillState.FAILED, detail=(
+                    f"on_deactivate returned {type(outcome).__name__}; it must return an Outcome or None"))
+            final = self._finish(outcome, call_hook=False)
+        reply(query, self._deactivate_key, final)
+
+    # ------------------------------------------------------------------ lifecycle
+    def _activate(self, requester: Requester, activation_id: str, params: Message) -> str | None:
+        """Connect inputs, run on_activate; returns the refusal reason, or None when active."""
+        self.state = SkillState.ACTIVE
+        self.holder = requester.name
+        self.activation_id = activation_id
+        self.current_params = params
+        self._generation += 1
+        self._pending_finish = None
+        for latest in self._latest.values():
+            latest.value, latest.count = None, 0
+        self._connect_inputs()
+        error = self._call_hook(lambda: self.skill.on_activate(params), "on_activate")
+        if error:
+            self._finish(Outcome(SkillState.FAILED, detail=error), call_hook=False)
+            return error
+        self.publish_report(detail=f"activated by {requester.name}")
+        self._wake.notify_all()
+        return None
+
+    def _connect_inputs(self) -> None:
+        assert self.session is not None
+        for name, spec in self.skill_cls.inputs.items():
+            key = self.keys.sensor(spec.sensor) if spec.sensor else self.keys.data(spec.skill or "", spec.obj or "")
+            self._input_subs.append(self.session.declare_subscriber(key, self._input_receiver(name, key, spec.schema)))
+            # A late joiner starts from the data object's latest value rather than waiting.
+            for answer in self.session.get(key, timeout=0.5):
+                if answer.ok is not None:
+                    self._input_receiver(name, key, spec.schema)(answer.ok)
+                    break
+
+    def _input_receiver(self, name: str, key: str, schema: type[Message]) -> Callable[[zenoh.Sample], None]:
+        trigger = self.skill_cls.trigger == name
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                value = decode_sample_as(sample, schema)
+            except DecodeError as exc:
+                log.warning("input %s on %s rejected: %s", name, key, exc)
+                self.emit("input_rejected", InputRejected(input=name, key=str(sample.key_expr), reason=str(exc)))
+                return
+            latest = self._latest[name]
+            if trigger:
+                with self._wake:
+                    latest.value, latest.count = value, latest.count + 1
+                    self._wake.notify_all()
+            else:
+                latest.value, latest.count = value, latest.count + 1
+        return on_sample
+
+    def _release_inputs(self) -> None:
+        subs, self._input_subs = self._input_subs, []
+        for sub in subs:
+            sub.undeclare()
+
+    def _call_hook(self, fn: Callable[[], object], hook: str) -> str | None:
+        try:
+            fn()
+        except Exception as exc:
+            log.error("%s.%s raised:\n%s", self.name, hook, traceback.format_exc())
+            return f"{hook} raised {type(exc).__name__}: {exc}"
+        return None
+
+    def request_finish(self, outcome: Outcome) -> None:
+        with self._lock:
+            if self.state is SkillState.ACTIVE:
+                self._pending_finish = outcome
+
+    def _finish(self, outcome: Outcome, *, call_hook: bool = True) -> SkillReport:
+        """End the current activation (lock held): hook, inputs, children, final report."""
+        if call_hook:
+            error = self._call_hook(self.skill.on_deactivate, "on_deactivate")
+            if error and outcome.state is not SkillState.FAILED:
+                outcome = Outcome(SkillState.FAILED, outcome.error, f"{outcome.detail}; {error}".strip("; "))
+        self._release_inputs()
+        children, self._children = self._children, {}
+        for child, handle in children.items():
+            try:
+                handle.deactivate(reason=f"parent {self.name} stopped")
+            except ADError as exc:
+                log.warning("could not deactivate child %s: %s", child, exc)
+            handle.close()
+        self.state = outcome.state
+        self._generation += 1
+        self._pending_finish = None
+        report = self.publish_report(error=outcome.error, detail=outcome.detail, final=True)
+        self.holder = None
+        self._wake.notify_all()
+        return report
+
+    # ------------------------------------------------------------------ active object
+    def _active_object(self) -> None:
+        rate = self.skill_cls.rate_hz
+        while not self._stop.is_set():
+            with self._wake:
+                while self.state is not SkillState.ACTIVE and not self._stop.is_set():
+                    self._wake.wait()
+                generation = self._generation
+            if self._stop.is_set():
+                return
+            if rate:
+                self._run_at_rate(generation, 1.0 / rate)
+            else:
+                self._run_on_trigger(generation)
+
+    def _run_at_rate(self, generation: int, period: float) -> None:
+        deadline = self.clock.now()
+        while self._generation == generation and not self._stop.is_set():
+            self._step_once(generation)
+            deadline += period
+            now = self.clock.now()
+            if deadline < now:  # overran: keep the rate, skip the missed ticks
+                deadline = now
+            if not self.clock.wait_until(deadline, self._stop):
+                return
+
+    def _run_on_trigger(self, generation: int) -> None:
+        trigger = self._latest[self.skill_cls.trigger or ""]
+        seen = 0
+        while True:
+            with self._wake:
+                while trigger.count == seen and self._generation == generation and not self._stop.is_set():
+                    self._wake.wait()
+                if self._generation != generation or self._stop.is_set():
+                    return
+                seen = trigger.count
+            self._step_once(generation)
+
+    def _step_once(self, generation: int) -> None:
+        with self._lock:
+            if self._generation != generation or self.state is not SkillState.ACTIVE:
+                return
+            values = {name: latest.value for name, latest in self._latest.items()}
+            try:
+                result = self.skill.step(**values)
+                outputs = self._validate_outputs(result)
+            except Exception as exc:
+                log.error("%s.step raised:\n%s", self.name, traceback.format_exc())
+                self._finish(Outcome(SkillState.FAILED, detail=f"step raised {type(exc).__name__}: {exc}"))
+                return
+            self.steps += 1
+            for out, message in outputs.items():
+                self._outputs_latest[out] = message
+                self._publishers[out].put(encode(message))
+            if self._pending_finish is not None:
+                self._finish(self._pending_finish)
+
+    def _validate_outputs(self, result: object) -> dict[str, Message]:
+        declared = self.skill_cls.outputs
+        if result is None:
+            return {}
+        if isinstance(result, Message):
+            if len(declared) != 1:
+                raise SkillContractError(
+                    f"{self.name}.step returned one {type(result).__name__} but the skill declares "
+                    f"{len(declared)} outputs {sorted(declared)}; return a mapping {{output: message}}")
+            result = {next(iter(declared)): result}
+        if not isinstance(result, Mapping):
+            raise SkillContractError(
+                f"{self.name}.step returned {type(result).__name__}; return a message, a mapping "
+                "{output: message}, or None")
+        for out, message in result.items():
+            schema = declared.get(out)
+            if schema is None:
+                raise SkillContractError(f"{self.name}.step returned unknown output {out!r}; declared: {sorted(declared)}")
+            if not isinstance(message, schema):
+                raise SkillContractError(
+                    f"{self.name}.step returned {type(message).__name__} for output {out!r}; expected {schema.__name__}")
+        return dict(result)
+
+    # ------------------------------------------------------------------ services for hooks
+    def _make_report(self, state: SkillState, *, final: bool = False, progress: float | None = None,
+                     error: float | None = None, detail: str = "") -> SkillReport:
+        self._report_seq += 1
+        return SkillReport(skill=self.name, activation_id=self.activation_id, seq=self._report_seq,
+                           stamp=self.clock.now(), state=state, final=final, progress=progress,
+                           error=error, detail=detail)
+
+    def publish_report(self, *, progress: float | None = None, error: float | None = None,
+                       detail: str = "", final: bool = False) -> SkillReport:
+        with self._lock:
+            report = self._make_report(self.state, final=final, progress=progress, error=error, detail=detail)
+            self._last_report = report
+            assert self._report_pub is not None
+            self._report_pub.put(encode(report))
+            return report
+
+    def emit(self, event: str, payload: Message | None = None) -> None:
+        declared = {**BUILTIN_EVENTS, **self.skill_cls.events}
+        if event not in declared:
+            raise SkillContractError(f"{self.name} emitted undeclared event {event!r}; declared: {sorted(declared)}")
+        schema = declared[event]
+        if schema is not None and not isinstance(payload, schema):
+            raise SkillContractError(
+                f"event {event!r} of {self.name} carries {schema.__name__}, got {type(payload).__name__}")
+        with self._lock:
+            self._event_seq += 1
+            message = Event(name=event, source=self.name, seq=self._event_seq, stamp=self.clock.now(), payload=payload)
+            self._event_publishers[event].put(encode(message))
+
+    def activate_child(self, skill: str, params: Message | Mapping[str, Any] | None, *,
+                       timeout: float) -> ActivationHandle:
+        assert self._client is not None
+        generation = self._generation
+
+        def on_stopped(report: SkillReport) -> None:
+            with self._lock:
+                if self._generation != generation or self._children.get(skill) is not handle:
+                    return
+                del self._children[skill]
+            self.emit("child_lost", ChildLost(child=skill, state=report.state, detail=report.detail))
+            self._call_hook(lambda: self.skill.on_child_stopped(skill, report.state, report.detail),
+                            "on_child_stopped")
+
+        handle = self._client.activate(skill, params, timeout=timeout, on_final=on_stopped)
+        with self._lock:
+            self._children[skill] = handle
+        return handle
+
+    def deactivate_child(self, skill: str) -> None:
+        with self._lock:
+            handle = self._children.pop(skill, None)
+        if handle is None:
+            raise SkillContractError(f"{self.name} has not activated {skill!r}; children: {sorted(self._children)}")
+        handle.deactivate(reason=f"released by {self.name}")
+        handle.close()
+
+    # ------------------------------------------------------------------ status
+    def status(self) -> SkillStatus:
+        cls = self.skill_cls
+        inputs = [IOInfo(name=n, key=(self.keys.sensor(i.sensor) if i.sensor else self.keys.data(i.skill or "", i.obj or "")),
+                         schema_ref=i.schema.schema_name) for n, i in cls.inputs.items()]
+        outputs = [IOInfo(name=n, key=self.keys.data(self.name, n), schema_ref=s.schema_name)
+                   for n, s in cls.outputs.items()]
+        events = [IOInfo(name=n, key=self.keys.event(self.name, n), schema_ref=(s.schema_name if s else ""))
+                  for n, s in {**cls.events, **BUILTIN_EVENTS}.items()]
+        params = self.current_params.model_dump(mode="json") if self.current_params is not None else None
+        return SkillStatus(
+            skill=self.name, robot=self.options.robot, level=cls.level, kind=cls.kind,
+            always_active=cls.always_active, state=self.state, activated_by=self.holder,
+            activation_id=self.activation_id, params_schema=cls.params.schema_name, params=params,
+            inputs=inputs, outputs=outputs, events=events, listeners=sorted(self._listeners),
+            children=sorted(self._children), last_report=self._last_report, pid=os.getpid(),
+            host=socket.gethostname(), steps=self.steps)
+
+
+def run_skill(skill_cls: type[Skill], options: ZenohOptions) -> None:
+    """Serve ``skill_cls`` until SIGTERM or SIGINT; used by ``ad run``."""
+    import signal
+
+    server = SkillServer(skill_cls, options)
+    server.start()
+    done = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: done.set())
+    try:
+        while not done.wait(0.5):
+            pass
+    finally:
+        server.stop()

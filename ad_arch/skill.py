@@ -1,0 +1,164 @@
+"""What a skill author writes: declarations as class attributes, and small hooks.
+
+    class Watch(Skill):
+        name = "watch"
+        level = Level.AUTOMATIC
+        kind = SkillKind.SENSORIMOTOR
+        params = WatchParams
+        inputs = {"target": from_skill("object_center", "center", ObjectCenter, trigger=True)}
+        outputs = {"turret": TurretVelocityCommand}
+
+        def on_activate(self, params: WatchParams) -> None: ...
+        def step(self, target: ObjectCenter | None) -> TurretVelocityCommand | None: ...
+
+Lifecycle (the framework owns the loop, see ``ad_arch.server``):
+
+- ``__init__``: configuration only, no I/O; it takes no arguments.
+- ``on_activate(params)``: just-in-time set-up when a requester activates the skill, with its
+  validated parameters. Inputs are already connected. It may activate other skills
+  (``self.activate``) for data flow. Raising refuses the activation with the message.
+- ``step(**inputs)``: called by the active object, at ``rate_hz`` or on each new sample of
+  the ``trigger`` input, with the latest value of every input (None until one arrives). It
+  must not block. It returns the outputs: the message itself when the skill has one output,
+  a mapping ``{output_name: message}`` for several, or None for nothing this step.
+- ``on_deactivate()``: release what ``on_activate`` took. When a requester deactivates the
+  skill it may return an :class:`Outcome` for the final report (gotogoal: reached or not, and
+  the final error); otherwise the final state is ``idle``.
+
+Inside hooks a skill may call ``report``, ``emit``, ``succeed``, ``fail``, ``activate`` and
+``now``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar
+
+from schemas import Message
+from schemas.control import Level, SkillKind, SkillState
+
+from .errors import SkillContractError
+
+if TYPE_CHECKING:
+    from .client import ActivationHandle
+    from .server import SkillServer
+
+
+class Params(Message):
+    """Base of a skill's parameter model (unknown fields, NaN and inf are refused)."""
+
+
+class NoParams(Params):
+    pass
+
+
+@dataclass(frozen=True)
+class Input:
+    """Where an input comes from: ``skill``/``obj`` for a data object, or a sensor."""
+
+    schema: type[Message]
+    skill: str | None = None
+    obj: str | None = None
+    sensor: str | None = None
+    trigger: bool = False
+
+    @property
+    def source(self) -> str:
+        return f"sensors/{self.sensor}" if self.sensor else f"{self.skill}/{self.obj}"
+
+
+def from_skill(skill: str, obj: str, schema: type[Message], *, trigger: bool = False) -> Input:
+    """An input read from another skill's data object."""
+    return Input(schema=schema, skill=skill, obj=obj, trigger=trigger)
+
+
+def from_sensor(sensor: str, schema: type[Message], *, trigger: bool = False) -> Input:
+    """An input read from a sensor server."""
+    return Input(schema=schema, sensor=sensor, trigger=trigger)
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How an activation ended, for the final report."""
+
+    state: SkillState
+    error: float | None = None
+    detail: str = ""
+
+    def __post_init__(self) -> None:
+        if self.state is SkillState.ACTIVE:
+            raise SkillContractError("an Outcome is final: use idle, succeeded or failed, not active")
+
+
+class Skill:
+    """Base class of every skill; see the module docstring for the contract."""
+
+    name: ClassVar[str] = ""
+    level: ClassVar[Level] = Level.AUTOMATIC
+    kind: ClassVar[SkillKind] = SkillKind.PERCEPTIVE
+    always_active: ClassVar[bool] = False
+    params: ClassVar[type[Params]] = NoParams
+    inputs: ClassVar[Mapping[str, Input]] = {}
+    outputs: ClassVar[Mapping[str, type[Message]]] = {}
+    events: ClassVar[Mapping[str, type[Message] | None]] = {}
+    rate_hz: ClassVar[float | None] = None
+    trigger: ClassVar[str | None] = None
+
+    _server: "SkillServer | None" = None
+
+    # hooks
+    def on_activate(self, params: Any) -> None:
+        """Set up for this activation; raising refuses it."""
+
+    def step(self, **inputs: Any) -> Message | Mapping[str, Message] | None:
+        raise NotImplementedError(f"skill {self.name!r} must implement step()")
+
+    def on_deactivate(self) -> Outcome | None:
+        """Release what on_activate took; may return the Outcome of a requested deactivation."""
+        return None
+
+    def on_child_stopped(self, child: str, state: SkillState, detail: str) -> None:
+        """A skill this one activated has stopped on its own (finished, failed or crashed)."""
+        self.log.warning("child skill %s stopped: %s %s", child, state.value, detail)
+
+    # services the framework provides to hooks
+    @property
+    def log(self) -> logging.Logger:
+        return logging.getLogger(f"ad.skill.{self.name}")
+
+    def _running(self) -> "SkillServer":
+        if self._server is None:
+            raise SkillContractError(
+                f"skill {self.name!r} used a framework service outside a running server; "
+                "run it with `ad run` (or ad_arch.testing for unit tests)"
+            )
+        return self._server
+
+    def now(self) -> float:
+        return self._running().clock.now()
+
+    def report(self, *, progress: float | None = None, error: float | None = None, detail: str = "") -> None:
+        self._running().publish_report(progress=progress, error=error, detail=detail)
+
+    def emit(self, event: str, payload: Message | None = None) -> None:
+        self._running().emit(event, payload)
+
+    def succeed(self, *, error: float | None = None, detail: str = "") -> None:
+        """End this activation as succeeded (e.g. goal reached) once the current hook returns."""
+        self._running().request_finish(Outcome(SkillState.SUCCEEDED, error, detail))
+
+    def fail(self, detail: str, *, error: float | None = None) -> None:
+        """End this activation as failed, with the reason."""
+        self._running().request_finish(Outcome(SkillState.FAILED, error, detail))
+
+    def activate(self, skill: str, params: Message | Mapping[str, Any] | None = None,
+                 *, timeout: float = 2.0) -> "ActivationHandle":
+        """Activate another skill for this activation (data flow); it is released with this one."""
+        return self._running().activate_child(skill, params, timeout=timeout)
+
+    def deactivate(self, skill: str) -> None:
+        self._running().deactivate_child(skill)
+
+

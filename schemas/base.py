@@ -1,0 +1,59 @@
+"""The base of every message on the wire, and the registry of schema names.
+
+Every message class has a schema name (``ad.<ClassName>`` unless it sets ``schema_name``).
+The name travels with each sample in the zenoh encoding (``application/msgpack;ad.Event``),
+so a receiver knows which model validates the payload, and a client with only msgpack still
+gets a plain map.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+from pydantic import BaseModel, ConfigDict
+
+
+class Message(BaseModel):
+    """A typed, validated message. Unknown fields, NaN and inf are rejected."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    schema_name: ClassVar[str] = ""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "schema_name" not in cls.__dict__:
+            cls.schema_name = f"ad.{cls.__name__}"
+
+    @classmethod
+    def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
+        super().__pydantic_init_subclass__(**kwargs)
+        if not cls.__pydantic_generic_metadata__["origin"]:
+            register_schema(cls)
+
+
+_REGISTRY: dict[str, type[Message]] = {}
+
+
+def register_schema(cls: type[Message]) -> None:
+    """Make ``cls`` decodable by its schema name; a second class with the same name is an error."""
+    existing = _REGISTRY.get(cls.schema_name)
+    if existing is not None and existing is not cls and _qualname(existing) != _qualname(cls):
+        raise ValueError(
+            f"schema name {cls.schema_name!r} is used by both {_qualname(existing)} and "
+            f"{_qualname(cls)}; give one of them its own `schema_name`"
+        )
+    _REGISTRY[cls.schema_name] = cls
+
+
+def schema_class(name: str) -> type[Message] | None:
+    """The message class registered under ``name``, or None if this process does not know it."""
+    return _REGISTRY.get(name)
+
+
+def registered_schemas() -> dict[str, type[Message]]:
+    return dict(sorted(_REGISTRY.items()))
+
+
+def _qualname(cls: type) -> str:
+    return f"{cls.__module__}.{cls.__qualname__}"

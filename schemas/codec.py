@@ -1,0 +1,85 @@
+"""The one codec: msgpack maps on the wire, validated by the message's pydantic model.
+
+``bytes`` fields travel as msgpack ``bin`` (images are raw pixel buffers, never lists), enums
+as their values, nested messages as nested maps.
+"""
+
+from __future__ import annotations
+
+from typing import TypeVar
+
+import msgpack
+
+from .base import Message, schema_class
+
+MSGPACK_MIME = "application/msgpack"
+
+M = TypeVar("M", bound=Message)
+
+
+class DecodeError(ValueError):
+    """A payload that is not valid msgpack, or does not validate against its schema."""
+
+
+def encode(message: Message) -> bytes:
+    return msgpack.packb(message.model_dump(mode="python"), use_bin_type=True)
+
+
+def decode_map(payload: bytes) -> object:
+    try:
+        return msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except (msgpack.UnpackException, ValueError, TypeError) as exc:
+        raise DecodeError(
+            f"payload is not valid msgpack ({type(exc).__name__}: {exc}); "
+            "encode messages with msgpack (see `ad schemas export` for their fields)"
+        ) from exc
+
+
+def decode_as(payload: bytes, cls: type[M]) -> M:
+    """Decode and validate ``payload`` as ``cls``; raises DecodeError naming the bad fields."""
+    data = decode_map(payload)
+    if not isinstance(data, dict):
+        raise DecodeError(
+            f"{cls.schema_name} payload must be a msgpack map, got {type(data).__name__}"
+        )
+    from pydantic import ValidationError
+
+    try:
+        return cls.model_validate(data)
+    except ValidationError as exc:
+        raise DecodeError(f"invalid {cls.schema_name}: {describe_validation_error(exc)}") from exc
+
+
+def decode_named(payload: bytes, schema_name: str) -> Message | object:
+    """Decode by schema name; an unknown schema gives the plain decoded map."""
+    cls = schema_class(schema_name)
+    if cls is None:
+        return decode_map(payload)
+    return decode_as(payload, cls)
+
+
+def describe_validation_error(exc: object) -> str:
+    """One line per bad field: ``field.path: message (got value)``."""
+    from pydantic import ValidationError
+
+    if not isinstance(exc, ValidationError):
+        return str(exc)
+    parts = []
+    for err in exc.errors(include_url=False):
+        where = ".".join(str(p) for p in err["loc"]) or "(message)"
+        got = err.get("input")
+        shown = repr(got)
+        if len(shown) > 60:
+            shown = shown[:57] + "..."
+        parts.append(f"{where}: {err['msg']} (got {shown})")
+    return "; ".join(parts)
+
+
+def mime_of(message_cls: type[Message]) -> str:
+    return f"{MSGPACK_MIME};{message_cls.schema_name}"
+
+
+def split_mime(encoding: str) -> tuple[str, str | None]:
+    """``"application/msgpack;ad.Event"`` -> ``("application/msgpack", "ad.Event")``."""
+    mime, _, schema = encoding.partition(";")
+    return mime, (schema or None)

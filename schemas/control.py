@@ -1,0 +1,181 @@
+"""Messages of the skill protocol: activation, deactivation, status, reports, events, errors."""
+
+from __future__ import annotations
+
+import enum
+from typing import Any
+
+from pydantic import Field, SerializeAsAny, field_validator, model_validator
+
+from .base import Message, schema_class
+
+
+class Level(str, enum.Enum):
+    """The two levels of the AD architecture; a skill is activated only from its level or above."""
+
+    AUTOMATIC = "automatic"
+    DELIBERATIVE = "deliberative"
+
+    @property
+    def rank(self) -> int:
+        return 1 if self is Level.DELIBERATIVE else 0
+
+
+class SkillKind(str, enum.Enum):
+    PERCEPTIVE = "perceptive"
+    SENSORIMOTOR = "sensorimotor"
+    DELIBERATIVE = "deliberative"
+
+
+class SkillState(str, enum.Enum):
+    IDLE = "idle"
+    ACTIVE = "active"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+
+    @property
+    def is_final(self) -> bool:
+        return self is not SkillState.ACTIVE
+
+
+class Requester(Message):
+    """Who asks: a skill (with its level) or a user/client (level None, allowed everywhere)."""
+
+    name: str = Field(min_length=1)
+    level: Level | None = None
+
+    @property
+    def is_user(self) -> bool:
+        return self.level is None
+
+
+class ActivationRequest(Message):
+    requester: Requester
+    activation_id: str = Field(min_length=1)
+    # Validated by the skill against its own parameter model; see the skill's status for it.
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
+class ActivationReply(Message):
+    skill: str
+    activation_id: str
+    accepted: bool
+    reason: str = ""
+    reparameterised: bool = False
+
+
+class DeactivationRequest(Message):
+    requester: Requester
+    reason: str = ""
+
+
+class SkillReport(Message):
+    """A skill's state while active, and its final word when it stops (``final=True``)."""
+
+    skill: str
+    activation_id: str | None = None
+    seq: int = Field(ge=0)
+    stamp: float
+    state: SkillState
+    final: bool = False
+    progress: float | None = Field(default=None, ge=0.0, le=1.0)
+    # The skill's own measure of how far it is from its goal (e.g. metres, pixels).
+    error: float | None = None
+    detail: str = ""
+
+
+class IOInfo(Message):
+    name: str
+    key: str
+    schema_ref: str
+
+
+class SkillStatus(Message):
+    skill: str
+    robot: str
+    level: Level
+    kind: SkillKind
+    always_active: bool
+    state: SkillState
+    activated_by: str | None = None
+    activation_id: str | None = None
+    params_schema: str
+    params: dict[str, Any] | None = None
+    inputs: list[IOInfo] = Field(default_factory=list)
+    outputs: list[IOInfo] = Field(default_factory=list)
+    events: list[IOInfo] = Field(default_factory=list)
+    listeners: list[str] = Field(default_factory=list)
+    children: list[str] = Field(default_factory=list)
+    last_report: SkillReport | None = None
+    pid: int
+    host: str
+    steps: int = 0
+
+
+class EventRegistration(Message):
+    listener: str = Field(min_length=1)
+    subscribe: bool = True
+
+
+class Ack(Message):
+    ok: bool = True
+    detail: str = ""
+
+
+class ErrorReply(Message):
+    """Sent with ``reply_err``: what was wrong and what to do."""
+
+    code: str
+    message: str
+
+
+class Event(Message):
+    """An event from a skill's event manager, with a typed payload.
+
+    On the wire the payload is a nested map and ``payload_schema`` names its model, so the
+    receiver validates it into that class (a receiver that does not know it keeps the map).
+    """
+
+    name: str
+    source: str
+    seq: int = Field(ge=0)
+    stamp: float
+    payload_schema: str | None = None
+    payload: SerializeAsAny[Message] | dict[str, Any] | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _typed_payload(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            payload = data.get("payload")
+            name = data.get("payload_schema")
+            if isinstance(payload, Message):
+                data = {**data, "payload_schema": payload.schema_name}
+            elif isinstance(payload, dict) and isinstance(name, str):
+                model = schema_class(name)
+                if model is not None:
+                    data = {**data, "payload": model.model_validate(payload)}
+        return data
+
+    @field_validator("payload_schema")
+    @classmethod
+    def _known_name(cls, value: str | None) -> str | None:
+        if value is not None and not value:
+            raise ValueError("payload_schema must be a schema name or absent")
+        return value
+
+
+class InputRejected(Message):
+    """A sample on one of a skill's inputs that did not decode; it was not used."""
+
+    input: str
+    key: str
+    reason: str
+
+
+class ChildLost(Message):
+    """A skill this skill activated has stopped (failed, crashed or finished)."""
+
+    child: str
+    state: SkillState
+    detail: str = ""
