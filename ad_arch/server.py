@@ -53,7 +53,7 @@ from .clock import Clock, clock_from_env
 from .errors import ADError, SkillAlreadyRunning, SkillContractError
 from .keys import KeyLayout
 from .skill import Outcome, Skill
-from .wire import decode_query_as, decode_sample_as, encode, encoding_of, reply, reply_error
+from .wire import decode_query_as, decode_sample_as, encode, encoding_of, payload_bytes, reply, reply_error
 from .zenoh_config import ZenohOptions, open_session
 
 log = logging.getLogger("ad.server")
@@ -192,6 +192,8 @@ class SkillServer:
     # ------------------------------------------------------------------ queries
     def _latest_replier(self, out: str, key: str) -> Callable[[zenoh.Query], None]:
         def on_query(query: zenoh.Query) -> None:
+            if _refuse_payload(query, f"data object {key}"):
+                return
             value = self._outputs_latest.get(out)
             if value is None:
                 reply_error(query, "no_value",
@@ -202,6 +204,8 @@ class SkillServer:
         return on_query
 
     def _on_status(self, query: zenoh.Query) -> None:
+        if _refuse_payload(query, f"status of {self.name}"):
+            return
         reply(query, self.keys.ctl(self.name, "status"), self.status())
 
     def _on_listeners(self, query: zenoh.Query) -> None:
@@ -569,6 +573,15 @@ class SkillServer:
             inputs=inputs, outputs=outputs, events=events, listeners=sorted(self._listeners),
             children=sorted(self._children), last_report=self._last_report, pid=os.getpid(),
             host=socket.gethostname(), steps=self.steps)
+
+
+def _refuse_payload(query: zenoh.Query, what: str) -> bool:
+    """Queries that read take no payload; one that sends something has the wrong key or message."""
+    if query.payload is None or not payload_bytes(query.payload):
+        return False
+    reply_error(query, "bad_request", f"{what} takes no payload (got {len(payload_bytes(query.payload))} bytes); "
+                "send an empty query (`ad get`/`ad status`)")
+    return True
 
 
 def run_skill(skill_cls: type[Skill], options: ZenohOptions) -> None:

@@ -104,10 +104,14 @@ class BumperState(Message):
 
 
 class BaseVelocityCommand(Message):
-    """Forward speed (m/s) and turn rate (rad/s) for the differential-drive base."""
+    """Forward speed (m/s) and turn rate (rad/s) for the differential-drive base.
+
+    ``sender`` names who produced it: on an actuator key it must be the actuator's owner.
+    """
 
     v: float
     omega: float
+    sender: str = ""
 
 
 class TurretVelocityCommand(Message):
@@ -115,6 +119,35 @@ class TurretVelocityCommand(Message):
 
     pan_rate: float
     tilt_rate: float
+    sender: str = ""
+
+
+class ActuatorClaim(Message):
+    """Claim (or release) exclusive command of an actuator.
+
+    ``liveliness_key`` is the owner's liveliness token: when it disappears (the owner crashed
+    or stopped), the actuator server releases the claim and stops the actuator.
+    """
+
+    owner: str = Field(min_length=1)
+    liveliness_key: str = Field(min_length=1)
+    release: bool = False
+
+
+class ClaimReply(Message):
+    actuator: str
+    granted: bool
+    holder: str | None = None
+    reason: str = ""
+
+
+class ActuatorState(Message):
+    actuator: str
+    stamp: float
+    owner: str | None = None
+    last_command_age: float | None = None
+    stopped_by_watchdog: bool = False
+    saturated: bool = False
 
 
 class Pose2D(Message):

@@ -12,6 +12,7 @@ class TickerParams(Params):
     increment: int = Field(default=1, ge=1)
     event_every: int = Field(default=5, ge=1, description="emit `tick` every N counts")
     limit: int | None = Field(default=None, ge=1, description="succeed once the count reaches this")
+    fail_at: int | None = Field(default=None, ge=1, description="raise in step() at this count (fault drills)")
 
 
 @register
@@ -30,6 +31,8 @@ class Ticker(Skill):
 
     def step(self) -> Count:
         self.value += self.config.increment
+        if self.config.fail_at is not None and self.value >= self.config.fail_at:
+            raise RuntimeError(f"fault drill: fail_at={self.config.fail_at} reached")
         count = Count(value=self.value, stamp=self.now())
         if self.value % self.config.event_every == 0:
             self.emit("tick", count)
