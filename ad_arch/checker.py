@@ -62,6 +62,15 @@ def skill_problems(skill_cls: type[Skill]) -> list[str]:
             bad(str(exc))
         if not (isinstance(schema, type) and issubclass(schema, Message)):
             bad(f"output {out!r} must map to a Message subclass, got {schema!r}")
+    for actuator, schema in skill_cls.actuators.items():
+        try:
+            check_name(actuator, "actuator name")
+        except ValueError as exc:
+            bad(str(exc))
+        if actuator in skill_cls.outputs:
+            bad(f"{actuator!r} is both an output and an actuator; an actuator is already a data object")
+        if not (isinstance(schema, type) and issubclass(schema, Message)) or "sender" not in schema.model_fields:
+            bad(f"actuator {actuator!r} must map to a command Message with a `sender` field")
     for event, schema in skill_cls.events.items():
         if event in RESERVED_EVENTS:
             bad(f"event name {event!r} is reserved by the framework")
@@ -86,8 +95,17 @@ def skill_problems(skill_cls: type[Skill]) -> list[str]:
         missing = [n for n in skill_cls.inputs if n not in params and not accepts_any]
         if missing:
             bad(f"step() must accept the inputs {missing} as keyword arguments")
-    if skill_cls.kind is SkillKind.SENSORIMOTOR and not skill_cls.outputs:
-        bad("a sensorimotor skill must declare the commands it outputs")
+    if skill_cls.kind is SkillKind.SENSORIMOTOR and not skill_cls.actuators:
+        bad("a sensorimotor skill must declare the actuators it commands (`actuators = {...}`)")
+    from .composition import ComplexSkill
+
+    if issubclass(skill_cls, ComplexSkill):
+        if not skill_cls.actuators:
+            bad("a complex skill declares the actuators it owns (`actuators = {...}`)")
+        if skill_cls.rate_hz is None:
+            bad("a complex skill sends its combined commands at a rate: set `rate_hz`")
+    if skill_cls.kind is SkillKind.PERCEPTIVE and skill_cls.actuators:
+        bad("a perceptive skill does not command actuators; make it SENSORIMOTOR")
     return problems
 
 

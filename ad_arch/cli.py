@@ -11,6 +11,7 @@
     ad ping                         exit 0 once a router answers (a healthcheck)
     ad run NAME | --list            serve a registered skill in this process
     ad schemas export DIR           one JSON Schema per message
+    ad up / down / ps / logs        run a compose.yaml's services as local processes
     ad demo                         the protocol demo: router, ticker and tally
 """
 
@@ -330,6 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = schemas_sub.add_parser("export", help="write one JSON Schema per message to DIR")
     p.add_argument("dir")
     p.set_defaults(handler=cmd_schemas_export)
+    from .launcher import add_arguments as add_launcher_arguments
+
+    add_launcher_arguments(sub)
     p = sub.add_parser("demo", help="protocol demo: router, ticker and tally as processes")
     p.add_argument("--target", type=int, default=10)
     p.set_defaults(handler=cmd_demo)

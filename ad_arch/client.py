@@ -171,12 +171,14 @@ class Client:
 
     # ------------------------------------------------------------------ activation
     def activate(self, skill: str, params: Message | Mapping[str, Any] | None = None, *,
-                 timeout: float = 2.0, on_final: Callable[[SkillReport], None] | None = None) -> "ActivationHandle":
+                 timeout: float = 2.0, on_final: Callable[[SkillReport], None] | None = None,
+                 chain: list[str] | None = None) -> "ActivationHandle":
         if isinstance(params, Message):
             values = params.model_dump(mode="json")
         else:
             values = dict(params or {})
-        request = ActivationRequest(requester=self.requester, activation_id=uuid.uuid4().hex, params=values)
+        request = ActivationRequest(requester=self.requester, activation_id=uuid.uuid4().hex, params=values,
+                                    chain=list(chain or []))
         handle = ActivationHandle(self, skill, request.activation_id, on_final)
         try:
             answer = self._one(skill, self.keys.ctl(skill, "activate"), request, ActivationReply, timeout)

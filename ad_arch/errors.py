@@ -11,7 +11,15 @@ Each message says what was wrong and what to do about it.
     ├── SkillContractError     a skill's declarations or returned values are wrong
     ├── SkillAlreadyRunning    a second process with the same skill name
     ├── RequestTimeout         no answer within the timeout
-    └── RemoteError            the remote side replied with an error
+    ├── RemoteError            the remote side replied with an error
+    ├── RegistryError          a skill name that is not registered, or registered twice
+    ├── ActuatorUnavailable    an actuator held by someone else, or no actuator server
+    ├── CompositionError       invalid weights, priorities, children or sequences
+    ├── ProcessStartError      a local process could not be started
+    └── LauncherError          the local compose launcher (`ad up`, `ad down`, ...)
+        ├── ComposeFileNotFound, ComposeFileInvalid, ComposeInterpolationError
+        ├── UnsupportedComposeFeature, ServiceSelectionError
+        └── ProjectAlreadyRunning, ProjectNotRunning, ProjectStartFailed, ProjectStopFailed
 """
 
 from __future__ import annotations
@@ -84,3 +92,55 @@ class RemoteError(ADError):
 
 class RegistryError(ADError):
     """A skill name that is not registered, or registered twice."""
+
+
+class ProcessStartError(ADError):
+    """A local process could not be started (missing program, bad cwd, started twice)."""
+
+
+class LauncherError(ADError):
+    """Base of the compose launcher's errors."""
+
+
+class ComposeFileNotFound(LauncherError):
+    """No compose file at the given path, or none of the default names in the directory."""
+
+
+class ComposeFileInvalid(LauncherError):
+    """The compose file is not valid YAML, not valid per the Compose specification, or inconsistent."""
+
+
+class ComposeInterpolationError(ComposeFileInvalid):
+    """A ``${VAR:?message}`` variable is unset or empty, or a ``$`` expression is malformed."""
+
+
+class UnsupportedComposeFeature(LauncherError):
+    """The file relies on a Compose feature that the local launcher cannot provide."""
+
+
+class ServiceSelectionError(LauncherError):
+    """A requested service does not exist, or a needed dependency is disabled by its profiles."""
+
+
+class ProjectAlreadyRunning(LauncherError):
+    """``ad up`` on a project whose supervisor (or leftover processes) still runs."""
+
+
+class ProjectNotRunning(LauncherError):
+    """The project has no state to show (never started, or already brought down)."""
+
+
+class ProjectStartFailed(LauncherError):
+    """A service failed, exited or went unhealthy before the project was up."""
+
+
+class ProjectStopFailed(LauncherError):
+    """Some processes of the project survived ``ad down``."""
+
+
+class ActuatorUnavailable(ADError):
+    """An actuator is held by someone else, or no actuator server answers for it."""
+
+
+class CompositionError(ADError):
+    """A complex skill's combination (weights, priorities, children, sequence) is invalid."""

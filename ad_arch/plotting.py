@@ -81,7 +81,9 @@ def _bgr(color: RGB) -> tuple[int, int, int]:
     return int(color[2]), int(color[1]), int(color[0])
 
 
-def _finite_pair(xs: npt.ArrayLike, ys: npt.ArrayLike, label: str | None) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+def _finite_pair(
+    xs: npt.ArrayLike, ys: npt.ArrayLike, label: str | None
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     name = f"series {label!r}" if label else "series"
     x = np.asarray(xs, dtype=np.float64).ravel()
     y = np.asarray(ys, dtype=np.float64).ravel()
@@ -332,14 +334,21 @@ class Axes:
 
         if self.title:
             size = cv2.getTextSize(self.title, _FONT, font * 1.25, 2)[0]
-            _text(canvas, self.title, (frame.left + (frame.width - size[0]) // 2, top + int(text_h * 2.2)), font * 1.25, 2)
+            _text(
+                canvas, self.title, (frame.left + (frame.width - size[0]) // 2, top + int(text_h * 2.2)), font * 1.25, 2
+            )
         if self.xlabel:
             size = cv2.getTextSize(self.xlabel, _FONT, font * 1.1, 1)[0]
-            _text(canvas, self.xlabel, (frame.left + (frame.width - size[0]) // 2, top + height - int(text_h * 0.8)), font * 1.1)
+            _text(
+                canvas,
+                self.xlabel,
+                (frame.left + (frame.width - size[0]) // 2, top + height - int(text_h * 0.8)),
+                font * 1.1,
+            )
         if self.ylabel:
             self._draw_ylabel(canvas, font * 1.1, left + int(text_h * 0.6), frame.top, frame.height)
         if self.legend and any(s.label for s in self._series):
-            self._draw_legend(canvas, font, frame.left, frame.top, frame.width)
+            self._draw_legend(canvas, font, frame)
 
     def _draw_ylabel(self, canvas: npt.NDArray[np.uint8], font: float, x: int, plot_top: int, plot_h: int) -> None:
         (text_w, text_h), base = cv2.getTextSize(self.ylabel, _FONT, font, 1)
@@ -352,15 +361,14 @@ class Axes:
         cols = min(cols, canvas.shape[1] - x)
         canvas[y0 : y0 + rows, x : x + cols] = np.minimum(canvas[y0 : y0 + rows, x : x + cols], rotated[:rows, :cols])
 
-    def _draw_legend(self, canvas: npt.NDArray[np.uint8], font: float, plot_left: int, plot_top: int, plot_w: int) -> None:
+    def _draw_legend(self, canvas: npt.NDArray[np.uint8], font: float, frame: _Frame) -> None:
         entries = [s for s in self._series if s.label]
         text_sizes = [cv2.getTextSize(s.label or "", _FONT, font, 1)[0] for s in entries]
         row_h = max(h for _, h in text_sizes) + 10
         sample_w = 30
-        box_w = sample_w + 18 + max(w for w, _ in text_sizes)
+        box_w = sample_w + 26 + max(w for w, _ in text_sizes)
         box_h = row_h * len(entries) + 8
-        x0 = plot_left + plot_w - box_w - 10
-        y0 = plot_top + 10
+        x0, y0 = _least_covered_corner(self._series, frame, box_w, box_h)
         cv2.rectangle(canvas, (x0, y0), (x0 + box_w, y0 + box_h), _WHITE, -1)
         cv2.rectangle(canvas, (x0, y0), (x0 + box_w, y0 + box_h), _BLACK, 1)
         for row, (series, (_, th)) in enumerate(zip(entries, text_sizes, strict=True)):
@@ -372,7 +380,7 @@ class Axes:
                 cv2.line(canvas, (sx, cy), (sx + sample_w, cy), series.color_bgr, series.thickness, cv2.LINE_AA)
             if series.marker is not None:
                 _draw_marker(canvas, (sx + sample_w // 2, cy), series.marker, series.color_bgr, series.marker_size)
-            cv2.putText(canvas, series.label or "", (sx + sample_w + 10, cy + th // 2), _FONT, font, _BLACK, 1, cv2.LINE_AA)
+            _text(canvas, series.label or "", (sx + sample_w + 10, cy + th // 2), font)
 
 
 @dataclass(frozen=True)
@@ -389,7 +397,9 @@ class _Frame:
     yscale: Scale
 
     @staticmethod
-    def _fraction(values: npt.NDArray[np.float64], limits: tuple[float, float], scale: Scale) -> npt.NDArray[np.float64]:
+    def _fraction(
+        values: npt.NDArray[np.float64], limits: tuple[float, float], scale: Scale
+    ) -> npt.NDArray[np.float64]:
         low, high = limits
         if scale == "log":
             return (np.log10(values) - math.log10(low)) / (math.log10(high) - math.log10(low))
@@ -439,7 +449,40 @@ def _draw_series(plot: npt.NDArray[np.uint8], series: _Series, frame: _Frame) ->
             _draw_marker(plot, (int(round(px)), int(round(py))), series.marker, series.color_bgr, series.marker_size)
 
 
-def _draw_marker(image: npt.NDArray[np.uint8], centre: tuple[int, int], marker: MarkerName, color: tuple[int, int, int], size: int) -> None:
+def _least_covered_corner(series: Sequence[_Series], frame: _Frame, box_w: int, box_h: int) -> tuple[int, int]:
+    """Canvas position of a legend box in the plot corner that hides the fewest data points."""
+    pad = 10
+    corners = [
+        (frame.width - box_w - pad, pad),
+        (pad, pad),
+        (frame.width - box_w - pad, frame.height - box_h - pad),
+        (pad, frame.height - box_h - pad),
+    ]
+    samples: list[npt.NDArray[np.float64]] = []
+    for item in series:
+        xs, ys = frame.x_px(item.xs), frame.y_px(item.ys)
+        if item.kind is _Kind.LINE and xs.size > 1:
+            # Points along the segments too, so a line crossing a corner counts.
+            steps = np.linspace(0.0, 1.0, 12)[:, None]
+            xs = (xs[:-1] + steps * (xs[1:] - xs[:-1])).ravel()
+            ys = (ys[:-1] + steps * (ys[1:] - ys[:-1])).ravel()
+        samples.append(np.stack([xs, ys], axis=1))
+    points = np.concatenate(samples) if samples else np.zeros((0, 2))
+    hidden = [
+        int(
+            np.sum(
+                (points[:, 0] >= x) & (points[:, 0] <= x + box_w) & (points[:, 1] >= y) & (points[:, 1] <= y + box_h)
+            )
+        )
+        for x, y in corners
+    ]
+    x, y = corners[int(np.argmin(hidden))]
+    return frame.left + x, frame.top + y
+
+
+def _draw_marker(
+    image: npt.NDArray[np.uint8], centre: tuple[int, int], marker: MarkerName, color: tuple[int, int, int], size: int
+) -> None:
     if marker == "circle":
         cv2.circle(image, centre, max(2, size // 2), color, -1, cv2.LINE_AA)
     else:
@@ -529,7 +572,9 @@ class FigureGrid:
         if self.title:
             font = max(0.5, self.width / 1400.0)
             (text_w, text_h), _ = cv2.getTextSize(self.title, _FONT, font, 2)
-            cv2.putText(canvas, self.title, ((self.width - text_w) // 2, int(text_h * 1.8)), _FONT, font, _BLACK, 2, cv2.LINE_AA)
+            cv2.putText(
+                canvas, self.title, ((self.width - text_w) // 2, int(text_h * 1.8)), _FONT, font, _BLACK, 2, cv2.LINE_AA
+            )
             top = int(text_h * 2.6)
         cell_w, cell_h = self.width // self.cols, (self.height - top) // self.rows
         for (row, col), cell in self._cells.items():

@@ -11,6 +11,7 @@ parent, so logs can be read after a crash or by another process.
 
 from __future__ import annotations
 
+import atexit
 import os
 import signal as signal_module
 import subprocess
@@ -18,16 +19,17 @@ import sys
 import tempfile
 import time
 from collections.abc import Iterator, Mapping, Sequence
+from contextlib import suppress
 from pathlib import Path
 from types import TracebackType
 
-from ad_arch.launcher.errors import ProcessStartError
+from ad_arch.errors import ProcessStartError
 
 __all__ = [
     "ManagedProcess",
     "ProcessGroup",
-    "process_group_alive",
     "process_alive",
+    "process_group_alive",
     "process_start_ticks",
     "read_log_tail",
 ]
@@ -36,6 +38,15 @@ _POLL_INTERVAL_S = 0.02
 # After SIGKILL the kernel tears the group down promptly; this only bounds the wait.
 _KILL_SETTLE_TIMEOUT_S = 5.0
 _PROC = Path("/proc")
+# Log files ManagedProcess created itself (no log_path given): removed when this interpreter exits.
+_temporary_logs: set[Path] = set()
+
+
+@atexit.register
+def _remove_temporary_logs() -> None:
+    for path in _temporary_logs:
+        with suppress(OSError):
+            path.unlink()
 
 
 def _read_proc_stat(pid: int) -> list[str] | None:
@@ -45,7 +56,8 @@ def _read_proc_stat(pid: int) -> list[str] | None:
     except (FileNotFoundError, ProcessLookupError, PermissionError, NotADirectoryError):
         return None
     # The command name is in parentheses and may itself contain spaces or ')'.
-    return raw[raw.rindex(")") + 2 :].split()
+    closing = raw.rfind(")")
+    return raw[closing + 2 :].split() if closing >= 0 else None
 
 
 def process_start_ticks(pid: int) -> int | None:
@@ -85,6 +97,8 @@ def process_group_alive(pgid: int) -> bool:
     not reap (some container and VM init processes), dead members would
     otherwise keep a group "alive" forever.
     """
+    if pgid <= 0:
+        raise ValueError(f"process group id must be positive, got {pgid}")
     if not _PROC.is_dir():
         try:
             os.killpg(pgid, 0)
@@ -105,10 +119,8 @@ def process_group_alive(pgid: int) -> bool:
 
 
 def _signal_group(pgid: int, sig: int) -> None:
-    try:
+    with suppress(ProcessLookupError, PermissionError):
         os.killpg(pgid, sig)
-    except (ProcessLookupError, PermissionError):
-        pass
 
 
 def read_log_tail(path: Path, lines: int = 60, *, max_bytes: int = 256 * 1024) -> str:
@@ -182,6 +194,7 @@ class ManagedProcess:
             handle, temp_name = tempfile.mkstemp(prefix=f"ad-{self.name}-", suffix=".log")
             os.close(handle)
             self._log_path = Path(temp_name)
+            _temporary_logs.add(self._log_path)
         self._log_path.parent.mkdir(parents=True, exist_ok=True)
         env = {**os.environ, **self.env}
         # Appending keeps the output of earlier runs when a supervisor restarts a service.

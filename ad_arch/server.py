@@ -31,10 +31,12 @@ from pydantic import ValidationError
 
 from schemas import Message
 from schemas.codec import DecodeError, describe_validation_error
+from schemas.composition import FusionDecision
 from schemas.control import (
     ActivationReply,
     ActivationRequest,
     Ack,
+    ActuatorUse,
     ChildLost,
     DeactivationRequest,
     Event,
@@ -47,10 +49,12 @@ from schemas.control import (
     SkillStatus,
 )
 
+from .actuation import ActuatorLink
 from .checker import check_skill
 from .client import ActivationHandle, Client
 from .clock import Clock, clock_from_env
-from .errors import ADError, SkillAlreadyRunning, SkillContractError
+from .composition import Combiner, ComplexSkill
+from .errors import ActuatorUnavailable, ADError, CompositionError, RemoteError, SkillAlreadyRunning, SkillContractError
 from .keys import KeyLayout
 from .skill import Outcome, Skill
 from .wire import decode_query_as, decode_sample_as, encode, encoding_of, payload_bytes, reply, reply_error
@@ -97,6 +101,11 @@ class SkillServer:
         self._latest: dict[str, _Latest] = {name: _Latest() for name in skill_cls.inputs}
         self._input_subs: list[zenoh.Subscriber] = []
         self._children: dict[str, ActivationHandle] = {}
+        self._chain: list[str] = []
+        self._links: dict[str, ActuatorLink] = {}
+        self._combiners: dict[str, Combiner] = {}
+        self._child_subs: dict[str, list[zenoh.Subscriber]] = {}
+        self.is_complex = issubclass(skill_cls, ComplexSkill)
         self._listeners: set[str] = set()
         self._outputs_latest: dict[str, Message] = {}
         self._report_seq = 0
@@ -130,8 +139,10 @@ class SkillServer:
             thread.start()
             self._threads.append(thread)
         if self.skill_cls.always_active:
-            self._activate(Requester(name=self.name, level=self.skill_cls.level),
-                           f"{self.name}-always", self.skill_cls.params())
+            error = self._activate(Requester(name=self.name, level=self.skill_cls.level),
+                                   f"{self.name}-always", self.skill_cls.params(), chain=[])
+            if error:
+                raise SkillContractError(f"always-active skill {self.name!r} could not start: {error}")
         log.info("skill %s serving on %s", self.name, self.keys.skill(self.name))
 
     def _refuse_duplicate(self, session: zenoh.Session) -> None:
@@ -146,7 +157,13 @@ class SkillServer:
     def _declare(self, session: zenoh.Session) -> None:
         keys, name = self.keys, self.name
         block = dict(congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
-        for out, schema in self.skill_cls.outputs.items():
+        data_objects = dict(self.skill_cls.outputs)
+        for actuator, schema in self.skill_cls.actuators.items():
+            data_objects[actuator] = schema
+            self._links[actuator] = ActuatorLink(session, keys, name, actuator, schema)
+            if self.is_complex:
+                data_objects[f"fusion_{actuator}"] = FusionDecision
+        for out, schema in data_objects.items():
             key = keys.data(name, out)
             self._publishers[out] = session.declare_publisher(key, encoding=encoding_of(schema))
             self._declared.append(session.declare_queryable(key, self._latest_replier(out, key), complete=True))
@@ -278,7 +295,7 @@ class SkillServer:
                 reply(query, self._activate_key, ActivationReply(skill=self.name, activation_id=self.activation_id or "",
                                              accepted=True, reparameterised=True))
                 return
-            error = self._activate(request.requester, request.activation_id, params)
+            error = self._activate(request.requester, request.activation_id, params, chain=request.chain)
         reply(query, self._activate_key, self._answer(request, accepted=error is None, reason=error or ""))
 
     def _answer(self, request: ActivationRequest, *, accepted: bool, reason: str = "") -> ActivationReply:
@@ -330,8 +347,13 @@ class SkillServer:
         reply(query, self._deactivate_key, final)
 
     # ------------------------------------------------------------------ lifecycle
-    def _activate(self, requester: Requester, activation_id: str, params: Message) -> str | None:
-        """Connect inputs, run on_activate; returns the refusal reason, or None when active."""
+    def _activate(self, requester: Requester, activation_id: str, params: Message, *,
+                  chain: list[str]) -> str | None:
+        """Claim actuators, connect inputs, run on_activate; returns the refusal reason, or None."""
+        refusal = self._acquire_actuators(requester, chain, params)
+        if refusal:
+            return refusal
+        self._chain = [*chain, requester.name]
         self.state = SkillState.ACTIVE
         self.holder = requester.name
         self.activation_id = activation_id
@@ -347,6 +369,24 @@ class SkillServer:
             return error
         self.publish_report(detail=f"activated by {requester.name}")
         self._wake.notify_all()
+        return None
+
+    def _acquire_actuators(self, requester: Requester, chain: list[str], params: Message) -> str | None:
+        acquired: list[ActuatorLink] = []
+        try:
+            if self.is_complex:
+                assert isinstance(self.skill, ComplexSkill)
+                self._combiners = {
+                    a: Combiner(a, schema, self.skill.combination(a, params), self.name)  # type: ignore[arg-type]
+                    for a, schema in self.skill_cls.actuators.items()}
+            for link in self._links.values():
+                link.acquire(requester, chain)
+                acquired.append(link)
+        except (ActuatorUnavailable, CompositionError, RemoteError) as exc:
+            for link in acquired:
+                link.release()
+            self._combiners = {}
+            return str(exc)
         return None
 
     def _connect_inputs(self) -> None:
@@ -404,6 +444,10 @@ class SkillServer:
             if error and outcome.state is not SkillState.FAILED:
                 outcome = Outcome(SkillState.FAILED, outcome.error, f"{outcome.detail}; {error}".strip("; "))
         self._release_inputs()
+        for subs in self._child_subs.values():
+            for sub in subs:
+                sub.undeclare()
+        self._child_subs = {}
         children, self._children = self._children, {}
         for child, handle in children.items():
             try:
@@ -411,6 +455,9 @@ class SkillServer:
             except ADError as exc:
                 log.warning("could not deactivate child %s: %s", child, exc)
             handle.close()
+        for link in self._links.values():
+            link.release()
+        self._combiners = {}
         self.state = outcome.state
         self._generation += 1
         self._pending_finish = None
@@ -470,14 +517,37 @@ class SkillServer:
                 self._finish(Outcome(SkillState.FAILED, detail=f"step raised {type(exc).__name__}: {exc}"))
                 return
             self.steps += 1
+            if self.is_complex:
+                outputs = self._combine(outputs)
             for out, message in outputs.items():
+                link = self._links.get(out)
+                if link is not None:
+                    message = message.model_copy(update={"sender": self.name})
+                    link.send(message)
                 self._outputs_latest[out] = message
                 self._publishers[out].put(encode(message))
             if self._pending_finish is not None:
                 self._finish(self._pending_finish)
 
+    def _combine(self, outputs: dict[str, Message]) -> dict[str, Message]:
+        """A complex skill's own commands join its children's; each actuator gets the combination."""
+        now = self.clock.now()
+        combined = dict(outputs)
+        for actuator, combiner in self._combiners.items():
+            own = outputs.get(actuator)
+            if own is not None:
+                if not combiner.allows(self.name):
+                    raise CompositionError(
+                        f"{self.name} commanded {actuator!r} itself but its combination rule has no entry for "
+                        f"{self.name!r}; add one (weight or priority) or stop returning {actuator!r}")
+                combiner.offer(self.name, own, now)
+            command, decision = combiner.combine(now)
+            combined[actuator] = command
+            combined[f"fusion_{actuator}"] = decision
+        return combined
+
     def _validate_outputs(self, result: object) -> dict[str, Message]:
-        declared = self.skill_cls.outputs
+        declared = {**self.skill_cls.outputs, **self.skill_cls.actuators}
         if result is None:
             return {}
         if isinstance(result, Message):
@@ -539,14 +609,49 @@ class SkillServer:
                 if self._generation != generation or self._children.get(skill) is not handle:
                     return
                 del self._children[skill]
+            for combiner in self._combiners.values():
+                combiner.forget(skill)
             self.emit("child_lost", ChildLost(child=skill, state=report.state, detail=report.detail))
             self._call_hook(lambda: self.skill.on_child_stopped(skill, report.state, report.detail),
                             "on_child_stopped")
 
-        handle = self._client.activate(skill, params, timeout=timeout, on_final=on_stopped)
+        handle = self._client.activate(skill, params, timeout=timeout, on_final=on_stopped, chain=self._chain)
         with self._lock:
             self._children[skill] = handle
+        if self._combiners:
+            try:
+                self._route_child_commands(skill, timeout)
+            except (CompositionError, ADError):
+                with self._lock:
+                    self._children.pop(skill, None)
+                handle.deactivate(reason=f"{self.name} cannot combine its commands")
+                handle.close()
+                raise
         return handle
+
+    def _route_child_commands(self, child: str, timeout: float) -> None:
+        """Feed the child's commands for our actuators into their combiners."""
+        assert self._client is not None and self.session is not None
+        status = self._client.status(child, timeout=timeout)
+        subs = []
+        for use in status.actuators:
+            combiner = self._combiners.get(use.actuator)
+            if combiner is None:
+                continue
+            if not combiner.allows(child):
+                raise CompositionError(
+                    f"{self.name} activated {child!r}, which commands {use.actuator!r}, but the combination "
+                    f"rule for {use.actuator!r} has no weight or priority for {child!r}; add one")
+
+            def on_command(sample: zenoh.Sample, combiner: Combiner = combiner) -> None:
+                try:
+                    command = decode_sample_as(sample, combiner.schema)
+                except DecodeError as exc:
+                    self.emit("input_rejected", InputRejected(input=child, key=str(sample.key_expr), reason=str(exc)))
+                    return
+                combiner.offer(child, command, self.clock.now())
+            subs.append(self.session.declare_subscriber(use.data_key, on_command))
+        self._child_subs[child] = subs
 
     def deactivate_child(self, skill: str) -> None:
         with self._lock:
@@ -563,14 +668,21 @@ class SkillServer:
                          schema_ref=i.schema.schema_name) for n, i in cls.inputs.items()]
         outputs = [IOInfo(name=n, key=self.keys.data(self.name, n), schema_ref=s.schema_name)
                    for n, s in cls.outputs.items()]
+        if self.is_complex:
+            outputs += [IOInfo(name=f"fusion_{a}", key=self.keys.data(self.name, f"fusion_{a}"),
+                               schema_ref=FusionDecision.schema_name) for a in cls.actuators]
         events = [IOInfo(name=n, key=self.keys.event(self.name, n), schema_ref=(s.schema_name if s else ""))
                   for n, s in {**cls.events, **BUILTIN_EVENTS}.items()]
         params = self.current_params.model_dump(mode="json") if self.current_params is not None else None
+        actuators = [ActuatorUse(actuator=a, data_key=self.keys.data(self.name, a), schema_ref=schema.schema_name,
+                                 mode=self._links[a].mode if a in self._links else None,
+                                 holder=self._links[a].holder if a in self._links else None)
+                     for a, schema in cls.actuators.items()]
         return SkillStatus(
             skill=self.name, robot=self.options.robot, level=cls.level, kind=cls.kind,
             always_active=cls.always_active, state=self.state, activated_by=self.holder,
             activation_id=self.activation_id, params_schema=cls.params.schema_name, params=params,
-            inputs=inputs, outputs=outputs, events=events, listeners=sorted(self._listeners),
+            inputs=inputs, outputs=outputs, actuators=actuators, events=events, listeners=sorted(self._listeners),
             children=sorted(self._children), last_report=self._last_report, pid=os.getpid(),
             host=socket.gethostname(), steps=self.steps)
 

@@ -102,6 +102,10 @@ class Skill:
     params: ClassVar[type[Params]] = NoParams
     inputs: ClassVar[Mapping[str, Input]] = {}
     outputs: ClassVar[Mapping[str, type[Message]]] = {}
+    # Movement commands, by actuator name. Each is also a data object of the same name. On
+    # activation the framework claims the actuator, or, when a complex skill above this one
+    # holds it, leaves the commands in the data object for that skill to combine.
+    actuators: ClassVar[Mapping[str, type[Message]]] = {}
     events: ClassVar[Mapping[str, type[Message] | None]] = {}
     rate_hz: ClassVar[float | None] = None
     trigger: ClassVar[str | None] = None

@@ -54,6 +54,9 @@ class ActivationRequest(Message):
     activation_id: str = Field(min_length=1)
     # Validated by the skill against its own parameter model; see the skill's status for it.
     params: dict[str, Any] = Field(default_factory=dict)
+    # The activators above the requester, root first: a skill whose actuator is held by one of
+    # them sends its commands through its data objects instead of claiming the actuator.
+    chain: list[str] = Field(default_factory=list)
 
 
 class ActivationReply(Message):
@@ -90,6 +93,21 @@ class IOInfo(Message):
     schema_ref: str
 
 
+class ActuatorMode(str, enum.Enum):
+    """How an active sensorimotor skill's commands reach an actuator."""
+
+    DIRECT = "direct"          # it holds the claim and puts on the actuator's cmd key
+    VIA_PARENT = "via_parent"  # a complex skill above it holds the claim and reads its data object
+
+
+class ActuatorUse(Message):
+    actuator: str
+    data_key: str
+    schema_ref: str
+    mode: ActuatorMode | None = None
+    holder: str | None = None
+
+
 class SkillStatus(Message):
     skill: str
     robot: str
@@ -103,6 +121,7 @@ class SkillStatus(Message):
     params: dict[str, Any] | None = None
     inputs: list[IOInfo] = Field(default_factory=list)
     outputs: list[IOInfo] = Field(default_factory=list)
+    actuators: list["ActuatorUse"] = Field(default_factory=list)
     events: list[IOInfo] = Field(default_factory=list)
     listeners: list[str] = Field(default_factory=list)
     children: list[str] = Field(default_factory=list)

@@ -23,7 +23,9 @@ from ad_arch.launcher.errors import (
     UnsupportedComposeFeature,
 )
 from ad_arch.launcher.interpolation import Interpolator
-from ad_arch.launcher.model import DEFAULT_MAX_RESTARTS, DependencyCondition, RestartMode
+from ad_arch.launcher.model import DEFAULT_MAX_RESTARTS, DependencyCondition, LaunchPlan, RestartMode
+from ad_arch.launcher.state import ProjectStateDir, ProjectStatus
+from ad_arch.launcher.supervisor import Supervisor
 from ad_arch.launcher.validation import schema_errors
 from ad_arch.launcher.yaml_loading import read_compose_yaml
 from ad_arch.processes import process_alive, process_group_alive
@@ -77,7 +79,8 @@ class Launcher:
     def ps(self, compose_file: Path) -> dict[str, Any]:
         result = self.run("ps", "--json", "-f", str(compose_file))
         assert result.returncode == 0, result.stderr
-        return json.loads(result.stdout)
+        state: dict[str, Any] = json.loads(result.stdout)
+        return state
 
     def service(self, compose_file: Path, name: str) -> dict[str, Any]:
         return next(s for s in self.ps(compose_file)["services"] if s["name"] == name)
@@ -103,7 +106,14 @@ def recorded_pids(state: dict[str, Any]) -> list[int]:
 
 @pytest.mark.parametrize(
     "name",
-    ["healthy_chain.yaml", "healthy_chain_env_list.yaml", "crash_loop.yaml", "unhealthy.yaml", "long_running.yaml"],
+    [
+        "healthy_chain.yaml",
+        "healthy_chain_env_list.yaml",
+        "crash_loop.yaml",
+        "unhealthy.yaml",
+        "long_running.yaml",
+        "one_shot.yaml",
+    ],
 )
 def test_fixture_files_follow_the_compose_specification(name: str) -> None:
     assert schema_errors(read_compose_yaml(DATA / name)) == []
@@ -144,7 +154,7 @@ def test_interpolation_forms() -> None:
     for template, expected in cases.items():
         assert interpolator.interpolate(template, "test") == expected, template
     assert interpolator.unset_names == {"UNSET"}
-    with pytest.raises(ComposeInterpolationError, match="NEEDED.*give it a value"):
+    with pytest.raises(ComposeInterpolationError, match=r"NEEDED.*give it a value"):
         interpolator.interpolate("${NEEDED:?give it a value}", "services.x.command")
     with pytest.raises(ComposeInterpolationError, match=r"write \$\$ for a literal dollar"):
         interpolator.interpolate("5$ only", "services.x.command")
@@ -405,3 +415,52 @@ def test_ps_and_logs_on_a_project_that_never_ran(launcher: Launcher) -> None:
     assert "is not running" in launcher.run("ps", "-f", str(compose_file)).stdout
     logs = launcher.run("logs", "--file", str(compose_file))
     assert logs.returncode == 1 and "start it with `ad up`" in logs.stderr
+
+
+def test_completed_successfully_dependency_gates_start_and_its_failure_fails_up(launcher: Launcher) -> None:
+    compose_file = DATA / "one_shot.yaml"
+    result = launcher.up(compose_file, "app")
+    assert result.returncode == 0, result.stderr
+    assert (launcher.work_dir / "app.out").read_text() == "app-saw-migration\n"
+    statuses = {s["name"]: s["status"] for s in launcher.ps(compose_file)["services"]}
+    assert statuses == {"migrate": "exited", "app": "running"}
+    assert launcher.run("down", "-f", str(compose_file)).returncode == 0
+
+    failed = launcher.up(compose_file, "broken_app")
+    assert failed.returncode == 1
+    assert "service 'broken_migrate' failed: exited with status 2" in failed.stderr
+    assert "migration 0042 failed: table locked" in failed.stderr
+    assert launcher.service(compose_file, "broken_app")["starts"] == 0
+
+
+def test_supervisor_fails_start_up_when_a_dependency_can_no_longer_become_healthy(tmp_path: Path) -> None:
+    compose_file = write_compose(
+        tmp_path,
+        """
+name: inprocess
+services:
+  init:
+    command: sh -c 'echo init done'
+    healthcheck: {test: ["CMD", "false"], interval: 10s}
+  app:
+    command: sleep 600
+    depends_on: {init: {condition: service_healthy}}
+""",
+    )
+    project = load_compose(compose_file, environ={}).project
+    plan = LaunchPlan(project=project, services=select_services(project))
+    state_dir = ProjectStateDir(tmp_path / "state")
+    state_dir.clear_run_files()
+    events: list[str] = []
+    supervisor = Supervisor(plan, state_dir, detached=False, report=events.append)
+
+    assert supervisor.run(until_all_finished=True) is ProjectStatus.FAILED
+
+    state = state_dir.read_state()
+    assert state is not None and state.failed_service == "init"
+    assert state.failure == (
+        "exited (status 0) before becoming healthy, so 'app' (depends_on condition service_healthy) cannot start"
+    )
+    assert state.service("app").starts == 0
+    assert state_dir.service_log("init").read_text() == "init done\n"
+    assert any(event.startswith("project inprocess: failed") for event in events)

@@ -113,17 +113,15 @@ def test_log_tail_has_the_last_lines_of_stdout_and_stderr(tmp_path: Path) -> Non
     assert len(process.log_tail().splitlines()) == 60
 
 
-def test_default_log_is_a_temporary_file(tmp_path: Path) -> None:
+def test_default_log_is_a_temporary_file() -> None:
     process = ManagedProcess("echo", ["sh", "-c", "echo hello"])
     process.start()
     try:
         assert process.wait(timeout=10) == 0
-        assert process.log_path is not None
+        assert process.log_path is not None and process.log_path.is_file()
         assert process.log_tail() == "hello\n"
     finally:
         process.stop()
-        if process.log_path is not None:
-            process.log_path.unlink()
 
 
 def test_environment_is_merged_over_the_parent_environment(tmp_path: Path) -> None:
@@ -149,7 +147,7 @@ def test_wait_returns_none_while_running_and_signal_reaches_the_group(tmp_path: 
 
 def test_a_missing_program_is_a_clear_error(tmp_path: Path) -> None:
     process = ManagedProcess("ghost", ["no-such-program-anywhere"], log_path=tmp_path / "ghost.log")
-    with pytest.raises(ProcessStartError, match="no-such-program-anywhere.*not found"):
+    with pytest.raises(ProcessStartError, match=r"no-such-program-anywhere.*not found"):
         process.start()
     assert process.stop() is None
 
@@ -158,20 +156,20 @@ def test_process_group_stops_everything_and_dumps_tails_when_the_block_raises(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     pid_file = tmp_path / "grandchild.pid"
-    with pytest.raises(RuntimeError, match="boom"):
-        with ProcessGroup(stop_timeout=2) as group:
-            first = group.start(
-                "first", [PYTHON, "-c", "import time; print('first says hi', flush=True); time.sleep(300)"],
-                log_path=tmp_path / "first.log",
-            )
-            second = group.add(
-                ManagedProcess("second", spawn_grandchild_script(pid_file), log_path=tmp_path / "second.log")
-            )
-            second.start()
-            grandchild = read_pid(pid_file)
-            wait_until(lambda: "first says hi" in first.log_tail(), what="first's output")
-            assert group["second"] is second
-            raise RuntimeError("boom")
+    with pytest.raises(RuntimeError, match="boom"), ProcessGroup(stop_timeout=2) as group:
+        first = group.start(
+            "first",
+            [PYTHON, "-c", "import time; print('first says hi', flush=True); time.sleep(300)"],
+            log_path=tmp_path / "first.log",
+        )
+        second = group.add(
+            ManagedProcess("second", spawn_grandchild_script(pid_file), log_path=tmp_path / "second.log")
+        )
+        second.start()
+        grandchild = read_pid(pid_file)
+        wait_until(lambda: "first says hi" in first.log_tail(), what="first's output")
+        assert group["second"] is second
+        raise RuntimeError("boom")
 
     assert first.returncode is not None and second.returncode is not None
     assert not process_alive(grandchild)

@@ -39,7 +39,28 @@ _EXPORTS = {
     "Supervisor": "supervisor",
 }
 
-__all__ = sorted(_EXPORTS)
+__all__ = [
+    "ComposeProject",
+    "LaunchPlan",
+    "LoadedCompose",
+    "ProjectState",
+    "ProjectStateDir",
+    "ServiceConfig",
+    "ServiceState",
+    "ServiceStatus",
+    "Supervisor",
+    "add_arguments",
+    "add_down_arguments",
+    "add_logs_arguments",
+    "add_ps_arguments",
+    "add_up_arguments",
+    "down_command",
+    "load_compose",
+    "logs_command",
+    "ps_command",
+    "select_services",
+    "up_command",
+]
 
 if TYPE_CHECKING:
     from ad_arch.launcher.commands import (

@@ -22,7 +22,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from types import FrameType
 from typing import TextIO
@@ -67,14 +67,20 @@ _KILL_SETTLE_S = 5.0
 
 
 def _stderr(message: str) -> None:
-    sys.stderr.write(message if message.endswith("\n") else message + "\n")
-    sys.stderr.flush()
+    _stream_writer(sys.stderr)(message if message.endswith("\n") else message + "\n")
 
 
-def _stdout_writer(stream: TextIO) -> Callable[[str], None]:
+def _stream_writer(stream: TextIO) -> Callable[[str], None]:
+    """A writer that goes quiet once the terminal or pipe is gone.
+
+    A supervisor must still stop its services after its terminal closed
+    (SIGHUP) or its reader quit; a failed write must not interrupt that.
+    """
+
     def write(text: str) -> None:
-        stream.write(text)
-        stream.flush()
+        with suppress(OSError, ValueError):
+            stream.write(text)
+            stream.flush()
 
     return write
 
@@ -177,22 +183,27 @@ def _down_hint(project: str) -> str:
 
 
 def _live_processes(state: ProjectState) -> list[ServiceState]:
-    """Services whose recorded process (or what it left in its group) still runs."""
+    """Services whose recorded process, or what it left in its process group, still runs.
+
+    Only processes recorded as alive (with their start time) count, and a PID
+    now used by a different process is skipped: a stale state file must never
+    lead to signalling an unrelated process.
+    """
     live = []
     for service in state.services:
-        if service.pid is None:
+        if service.pid is None or service.pid_start_ticks is None:
             continue
-        if process_alive(service.pid, service.pid_start_ticks):
-            live.append(service)
-        elif not process_alive(service.pid) and process_group_alive(service.pid):
-            # The leader is gone but its group lives on: leftovers of that service.
+        leader_runs = process_alive(service.pid, service.pid_start_ticks)
+        # The leader gone but its group alive: what the service forked is left over.
+        leftovers_run = not process_alive(service.pid) and process_group_alive(service.pid)
+        if leader_runs or leftovers_run:
             live.append(service)
     return live
 
 
 @contextmanager
-def _stop_signals(on_signal: Callable[[], None]) -> Iterator[None]:
-    """Route SIGINT/SIGTERM to ``on_signal`` (main thread only) for the block."""
+def _stop_signals(on_signal: Callable[[], None], *, hangup: bool = False) -> Iterator[None]:
+    """Route SIGINT/SIGTERM (and SIGHUP if ``hangup``) to ``on_signal`` for the block (main thread only)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -200,7 +211,8 @@ def _stop_signals(on_signal: Callable[[], None]) -> Iterator[None]:
     def handler(signum: int, frame: FrameType | None) -> None:
         on_signal()
 
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    signals = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP) if hangup else (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.signal(sig, handler) for sig in signals}
     try:
         yield
     finally:
@@ -227,18 +239,20 @@ def _prepare_up(args: argparse.Namespace) -> tuple[LoadedCompose, LaunchPlan, Pr
             f"project '{project.name}' is already running{holder}, state in {state_dir.root}; "
             f"stop it first with {_down_hint(project.name)}, or use another --project-name"
         )
-    previous = _read_state_quietly(state_dir)
-    if previous is not None:
-        leftovers = _live_processes(previous)
+    try:
+        previous = _read_state_quietly(state_dir)
+        leftovers = _live_processes(previous) if previous is not None else []
         if leftovers:
-            lock.close()
             listed = ", ".join(f"{s.name} (pid {s.pid})" for s in leftovers)
             raise ProjectAlreadyRunning(
                 f"project '{project.name}' still has processes from an earlier run: {listed}; "
                 f"clean them up with {_down_hint(project.name)}"
             )
-    state_dir.clear_run_files()
-    state_dir.write_plan(plan)
+        state_dir.clear_run_files()
+        state_dir.write_plan(plan)
+    except BaseException:
+        lock.close()
+        raise
     return loaded, plan, state_dir, lock
 
 
@@ -295,7 +309,7 @@ def _up_detached(args: argparse.Namespace) -> int:
         daemon_pid = spawn_supervisor_daemon(state_dir, lock, plan.project.project_dir)
     finally:
         lock.close()
-    events = LogFollower({"ad": state_dir.supervisor_log}, _stdout_writer(sys.stderr), prefix=False)
+    events = LogFollower({"ad": state_dir.supervisor_log}, _stream_writer(sys.stderr), prefix=False)
     deadline = None if args.wait_timeout is None else time.monotonic() + args.wait_timeout
     interrupted = False
 
@@ -345,7 +359,7 @@ def _up_detached(args: argparse.Namespace) -> int:
 def _up_attached(args: argparse.Namespace) -> int:
     _, plan, state_dir, lock = _prepare_up(args)
     supervisor = Supervisor(plan, state_dir, detached=False, report=lambda m: _stderr(f"[ad] {m}"))
-    follower = LogFollower({name: state_dir.service_log(name) for name in plan.services}, _stdout_writer(sys.stdout))
+    follower = LogFollower({name: state_dir.service_log(name) for name in plan.services}, _stream_writer(sys.stdout))
     deadline = None if args.wait_timeout is None else time.monotonic() + args.wait_timeout
     timed_out = False
 
@@ -357,7 +371,8 @@ def _up_attached(args: argparse.Namespace) -> int:
             supervisor.request_stop()
 
     try:
-        with _stop_signals(supervisor.request_stop):
+        # A closed terminal (SIGHUP) stops the services too rather than orphaning them.
+        with _stop_signals(supervisor.request_stop, hangup=True):
             status = supervisor.run(until_all_finished=True, on_tick=on_tick)
         follower.flush()
         state = supervisor.snapshot()
@@ -389,24 +404,26 @@ def up_command(args: argparse.Namespace) -> int:
 
 def _signal_process(pid: int, start_ticks: int | None, sig: int) -> None:
     if process_alive(pid, start_ticks):
-        try:
+        with suppress(ProcessLookupError):
             os.kill(pid, sig)
-        except ProcessLookupError:
-            pass
+
+
+def _group_alive(service: ServiceState) -> bool:
+    return service.pid is not None and process_group_alive(service.pid)
 
 
 def _kill_leftovers(services: list[ServiceState], timeout: float) -> None:
     for sig, wait_s in ((signal.SIGTERM, timeout), (signal.SIGKILL, _KILL_SETTLE_S)):
-        live = [s for s in services if s.pid is not None and process_group_alive(s.pid)]
-        for service in live:
+        for service in services:
             assert service.pid is not None
-            try:
+            with suppress(ProcessLookupError, PermissionError):
                 os.killpg(service.pid, sig)
-            except (ProcessLookupError, PermissionError):
-                pass
         deadline = time.monotonic() + wait_s
-        while time.monotonic() < deadline and any(s.pid is not None and process_group_alive(s.pid) for s in live):
+        while time.monotonic() < deadline and any(_group_alive(s) for s in services):
             time.sleep(POLL_S)
+        services = [s for s in services if _group_alive(s)]
+        if not services:
+            return
 
 
 def _wait_for_lock(state_dir: ProjectStateDir, timeout: float) -> ProjectLock | None:
@@ -425,23 +442,26 @@ def down_command(args: argparse.Namespace) -> int:
         _stderr(f"project '{project}' is not running (no state in {state_dir.root})")
         return 0
     lock = state_dir.try_lock()
+    before = _read_state_quietly(state_dir)
     if lock is None:
         lock = _stop_supervisor(project, state_dir, args.timeout)
     try:
-        state = _read_state_quietly(state_dir)
+        # An attached `ad up` removes its state file as it stops; `before` still names its services.
+        state = _read_state_quietly(state_dir) or before
         if state is None:
             _stderr(f"project '{project}' is not running")
             return 0
         grace = args.timeout if args.timeout is not None else _DOWN_MARGIN_S
         # Normally the supervisor stopped everything; this catches the processes of a
         # supervisor that was killed, and what services forked and left behind.
-        _kill_leftovers([s for s in state.services if s.pid is not None], grace)
-        survivors = [s for s in state.services if s.pid is not None and process_group_alive(s.pid)]
+        leftovers = {s.name: s for s in [*_live_processes(state), *(_live_processes(before) if before else [])]}
+        _kill_leftovers(list(leftovers.values()), grace)
+        survivors = [s for s in leftovers.values() if _group_alive(s)]
         if survivors:
             listed = ", ".join(f"{s.name} (process group {s.pid})" for s in survivors)
             raise ProjectStopFailed(
-                f"could not stop {listed} of project '{project}'; they may run as another user, "
-                "kill them by hand (kill -9 -PGID)"
+                f"could not stop {listed} of project '{project}'; they may run as another user: "
+                "kill them by hand (kill -9 -PGID) and run `ad down` again"
             )
         state_dir.remove_state()
     finally:
@@ -545,9 +565,7 @@ def logs_command(args: argparse.Namespace) -> int:
     project, state_dir = _state_dir_for(args)
     known = state_dir.known_services() if state_dir.root.exists() else []
     if not known:
-        raise ProjectNotRunning(
-            f"project '{project}' has no logs in {state_dir.root}; start it with `ad up`"
-        )
+        raise ProjectNotRunning(f"project '{project}' has no logs in {state_dir.root}; start it with `ad up`")
     unknown = [name for name in args.services if name not in known]
     if unknown:
         raise ServiceSelectionError(
@@ -557,7 +575,7 @@ def logs_command(args: argparse.Namespace) -> int:
     names = args.services or known
     follower = LogFollower(
         {name: state_dir.service_log(name) for name in names},
-        _stdout_writer(sys.stdout),
+        _stream_writer(sys.stdout),
         prefix=not args.no_log_prefix,
         tail=args.tail,
     )

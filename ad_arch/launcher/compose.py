@@ -128,29 +128,21 @@ def normalize_project_name(raw: str, *, strict: bool, source: str) -> str:
         return raw
     name = re.sub(r"[^a-z0-9_-]", "", raw.lower()).lstrip("_-")
     if not name:
-        raise ComposeFileInvalid(
-            f"cannot derive a project name from {source} ({raw!r}); pass --project-name NAME"
-        )
+        raise ComposeFileInvalid(f"cannot derive a project name from {source} ({raw!r}); pass --project-name NAME")
     return name
 
 
-def _project_name(
-    compose_file: Path, override: str | None, environ: Mapping[str, str], name_in_file: Any
-) -> str:
+def _project_name(compose_file: Path, override: str | None, environ: Mapping[str, str], name_in_file: Any) -> str:
     if override:
         return normalize_project_name(override, strict=True, source="--project-name")
     if environ.get("COMPOSE_PROJECT_NAME"):
-        return normalize_project_name(
-            environ["COMPOSE_PROJECT_NAME"], strict=True, source="COMPOSE_PROJECT_NAME"
-        )
+        return normalize_project_name(environ["COMPOSE_PROJECT_NAME"], strict=True, source="COMPOSE_PROJECT_NAME")
     if isinstance(name_in_file, str) and name_in_file:
         return normalize_project_name(name_in_file, strict=True, source=f"'name:' in {compose_file}")
     return normalize_project_name(compose_file.parent.name, strict=False, source="the directory name")
 
 
-def resolve_project_name(
-    compose_file: Path, override: str | None, environ: Mapping[str, str] | None = None
-) -> str:
+def resolve_project_name(compose_file: Path, override: str | None, environ: Mapping[str, str] | None = None) -> str:
     """Project name by Compose precedence: --project-name, COMPOSE_PROJECT_NAME, ``name:``, directory.
 
     Reads only the ``name`` key, so commands like ``ad down`` still work on a
@@ -249,6 +241,7 @@ def _environment(
     raw: Mapping[str, Any],
     project_dir: Path,
     variables: Mapping[str, str],
+    reporter: _Reporter,
 ) -> dict[str, str]:
     environment: dict[str, str] = {}
     env_files = raw.get("env_file")
@@ -258,6 +251,11 @@ def _environment(
             where = f"services.{service}.env_file[{index}]"
             path_text = entry if isinstance(entry, str) else entry["path"]
             required = True if isinstance(entry, str) else _as_bool(entry.get("required", True), where)
+            if not isinstance(entry, str) and entry.get("format") not in (None, "compose"):
+                reporter.note(
+                    f"{where}.format {entry['format']!r} is not supported by the local launcher; "
+                    f"{path_text} is read as a Compose .env file"
+                )
             path = project_dir / path_text
             if not path.is_file():
                 if required:
@@ -309,8 +307,7 @@ def _healthcheck(service: str, raw: Mapping[str, Any] | None, reporter: _Reporte
         argv = ["/bin/sh", "-c", " ".join(str(part) for part in test[1:])]
     else:
         raise ComposeFileInvalid(
-            f"{where}.test must start with 'CMD', 'CMD-SHELL' or 'NONE' followed by the command, "
-            f"got {test!r}"
+            f"{where}.test must start with 'CMD', 'CMD-SHELL' or 'NONE' followed by the command, got {test!r}"
         )
     options: dict[str, Any] = {"argv": argv}
     for key, target in (
@@ -404,9 +401,7 @@ def _depends_on(service: str, raw: Any, reporter: _Reporter) -> list[DependencyC
     for name, options in raw.items():
         where = f"services.{service}.depends_on.{name}"
         if "restart" in options and _as_bool(options["restart"], f"{where}.restart"):
-            reporter.note(
-                f"{where}.restart: true is not honoured: '{service}' is not restarted when '{name}' restarts"
-            )
+            reporter.note(f"{where}.restart: true is not honoured: '{service}' is not restarted when '{name}' restarts")
         dependencies.append(
             DependencyConfig(
                 service=str(name),
@@ -451,7 +446,7 @@ def _service(
     options: dict[str, Any] = {
         "name": name,
         "argv": argv,
-        "environment": _environment(name, raw, project_dir, variables),
+        "environment": _environment(name, raw, project_dir, variables, reporter),
         "working_dir": project_dir,
         "depends_on": _depends_on(name, raw.get("depends_on"), reporter),
         "healthcheck": _healthcheck(name, raw.get("healthcheck"), reporter),
@@ -462,9 +457,7 @@ def _service(
     if "stop_signal" in raw:
         options["stop_signal"] = _stop_signal(name, raw["stop_signal"])
     if "stop_grace_period" in raw:
-        options["stop_grace_period_s"] = parse_duration(
-            raw["stop_grace_period"], f"services.{name}.stop_grace_period"
-        )
+        options["stop_grace_period_s"] = parse_duration(raw["stop_grace_period"], f"services.{name}.stop_grace_period")
     return ServiceConfig(**options)
 
 
@@ -491,7 +484,7 @@ def _check_dependencies(services: Mapping[str, ServiceConfig]) -> None:
         if name in done or name not in services:
             return
         if name in visiting:
-            cycle = trail[trail.index(name) :] + [name]
+            cycle = [*trail[trail.index(name) :], name]
             raise ComposeFileInvalid(
                 f"depends_on forms a cycle: {' -> '.join(cycle)}; remove one of these dependencies"
             )
@@ -538,9 +531,7 @@ def load_compose(
     raw_services = document.get("services") or {}
     if not raw_services:
         raise ComposeFileInvalid(f"{compose_file} defines no services; add some under 'services:'")
-    services = {
-        name: _service(name, raw or {}, project_dir, variables, reporter) for name, raw in raw_services.items()
-    }
+    services = {name: _service(name, raw or {}, project_dir, variables, reporter) for name, raw in raw_services.items()}
     _check_dependencies(services)
     name = _project_name(compose_file, project_name, environ, document.get("name"))
     warnings = [

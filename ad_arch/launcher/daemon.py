@@ -13,6 +13,7 @@ import argparse
 import os
 import signal
 import sys
+from contextlib import suppress
 from datetime import datetime
 from pathlib import Path
 from types import FrameType
@@ -84,7 +85,9 @@ def reap_if_exited(pid: int) -> int | None:
 
 
 def _log_event(message: str) -> None:
-    print(f"{datetime.now().isoformat(timespec='milliseconds')} {message}", flush=True)
+    # A full disk must not keep the supervisor from stopping its services.
+    with suppress(OSError):
+        print(f"{datetime.now().isoformat(timespec='milliseconds')} {message}", flush=True)
 
 
 def main(argv: list[str]) -> int:

@@ -16,6 +16,7 @@ import subprocess
 import tempfile
 import time
 from collections.abc import Mapping
+from contextlib import suppress
 from enum import StrEnum
 from pathlib import Path
 from typing import IO
@@ -27,10 +28,8 @@ _OUTPUT_KEPT_BYTES = 2048
 
 
 def _kill_group(pgid: int) -> None:
-    try:
+    with suppress(ProcessLookupError, PermissionError):
         os.killpg(pgid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
 
 
 class Health(StrEnum):
@@ -102,7 +101,7 @@ class HealthMonitor:
             self.health = Health.UNHEALTHY
 
     def _start_probe(self, now: float) -> None:
-        self._probe_output = tempfile.TemporaryFile()
+        self._probe_output = tempfile.TemporaryFile()  # noqa: SIM115 - open until the probe ends
         self._probe_started_at = now
         try:
             self._probe = subprocess.Popen(
@@ -117,7 +116,8 @@ class HealthMonitor:
             )
         except OSError as error:
             self._finish_probe()
-            self._record(now, passed=False, output=f"healthcheck command {self.config.argv[0]!r} failed to start: {error}")
+            output = f"healthcheck command {self.config.argv[0]!r} failed to start: {error}"
+            self._record(now, passed=False, output=output)
 
     def _read_output(self) -> str:
         if self._probe_output is None:

@@ -95,9 +95,7 @@ class Interpolator:
             result = self.interpolate(raw_argument, where) if present else ""
         else:
             if not present:
-                detail = self.interpolate(raw_argument, where) or (
-                    "is empty" if is_set else "is not set"
-                )
+                detail = self.interpolate(raw_argument, where) or ("is empty" if is_set else "is not set")
                 raise ComposeInterpolationError(
                     f"{where}: required variable {name} is missing a value: {detail}; "
                     f"set {name} in the environment or in the project's .env file"

@@ -122,9 +122,7 @@ class ProjectStateDir:
         self.root = root
 
     @classmethod
-    def for_project(
-        cls, project_dir: Path, project: str, environ: Mapping[str, str] | None = None
-    ) -> ProjectStateDir:
+    def for_project(cls, project_dir: Path, project: str, environ: Mapping[str, str] | None = None) -> ProjectStateDir:
         environ = os.environ if environ is None else environ
         override = environ.get(STATE_DIR_VARIABLE)
         base = Path(override) if override else project_dir / DEFAULT_STATE_DIR_NAME
@@ -200,9 +198,7 @@ class ProjectStateDir:
         try:
             return LaunchPlan.model_validate_json(self.plan_file.read_text(encoding="utf-8"))
         except (FileNotFoundError, ValidationError) as error:
-            raise LauncherError(
-                f"launch plan {self.plan_file} is missing or unreadable; run `ad up` again"
-            ) from error
+            raise LauncherError(f"launch plan {self.plan_file} is missing or unreadable; run `ad up` again") from error
 
     def clear_run_files(self) -> None:
         """Forget the previous run: its state, plan and logs."""

@@ -22,6 +22,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 from ad_arch.launcher.errors import ProcessStartError
@@ -78,12 +79,24 @@ def service_environment(config: ServiceConfig, base: Mapping[str, str] | None = 
     return environment
 
 
-class _Satisfied:
-    pass
+@dataclass(frozen=True)
+class DependencyVerdict:
+    """Whether a dependency's condition holds: met, not yet, or never (with why)."""
+
+    met: bool
+    broken_reason: str | None = None
+
+    @property
+    def broken(self) -> bool:
+        return self.broken_reason is not None
 
 
-SATISFIED = _Satisfied()
-PENDING = None
+MET = DependencyVerdict(met=True)
+NOT_YET = DependencyVerdict(met=False)
+
+
+def _broken(reason: str) -> DependencyVerdict:
+    return DependencyVerdict(met=False, broken_reason=reason)
 
 
 class ServiceRunner:
@@ -138,48 +151,50 @@ class ServiceRunner:
 
     # Dependencies
 
-    def satisfies(self, condition: DependencyCondition) -> _Satisfied | str | None:
-        """SATISFIED, PENDING (None), or why the condition can no longer be met."""
+    def satisfies(self, condition: DependencyCondition) -> DependencyVerdict:
         status = self.status
+        exit_text = describe_exit(self.exit_code)
         if condition is DependencyCondition.SERVICE_STARTED:
             if status in ALIVE_STATUSES or status is ServiceStatus.EXITED:
-                return SATISFIED
+                return MET
             if status in FINAL_STATUSES:
-                return f"{status.value} ({describe_exit(self.exit_code)})"
-            return PENDING
+                return _broken(f"{status.value} ({exit_text})")
+            return NOT_YET
         if condition is DependencyCondition.SERVICE_HEALTHY:
             if status is ServiceStatus.HEALTHY:
-                return SATISFIED
+                return MET
             if status is ServiceStatus.UNHEALTHY:
-                return f"is unhealthy: {self.detail}"
+                return _broken(f"is unhealthy: {self.detail}")
             if status in FINAL_STATUSES:
-                return f"{status.value} ({describe_exit(self.exit_code)}) before becoming healthy"
-            return PENDING
+                return _broken(f"{status.value} ({exit_text}) before becoming healthy")
+            return NOT_YET
         if status is ServiceStatus.EXITED:
-            return SATISFIED
+            return MET
         if status in FINAL_STATUSES:
-            return f"did not complete successfully ({describe_exit(self.exit_code)})"
-        return PENDING
+            return _broken(f"did not complete successfully ({exit_text})")
+        return NOT_YET
 
     def dependencies_verdict(
         self, runners: Mapping[str, ServiceRunner]
-    ) -> tuple[_Satisfied | str | None, DependencyConfig | None]:
+    ) -> tuple[DependencyVerdict, DependencyConfig | None]:
+        """The first dependency that is not met (and its verdict), or MET."""
         for dependency in self.config.depends_on:
             runner = runners.get(dependency.service)
             if runner is None:
                 continue
             verdict = runner.satisfies(dependency.condition)
-            if verdict is SATISFIED:
+            if verdict.met:
                 continue
-            if isinstance(verdict, str) and not dependency.required:
+            if verdict.broken and not dependency.required:
                 if dependency.service not in self._reported_optional:
                     self._reported_optional.add(dependency.service)
                     self.report(
-                        f"{self.name}: optional dependency '{dependency.service}' {verdict}; starting anyway"
+                        f"{self.name}: optional dependency '{dependency.service}' "
+                        f"{verdict.broken_reason}; starting anyway"
                     )
                 continue
             return verdict, dependency
-        return SATISFIED, None
+        return MET, None
 
     # Process lifecycle
 
@@ -212,7 +227,7 @@ class ServiceRunner:
     def tick(self, now: float, runners: Mapping[str, ServiceRunner]) -> None:
         if self.status is ServiceStatus.WAITING:
             verdict, _ = self.dependencies_verdict(runners)
-            if verdict is SATISFIED:
+            if verdict.met:
                 self.spawn(now)
         elif self.status in ALIVE_STATUSES:
             assert self.process is not None
@@ -372,17 +387,18 @@ class Supervisor:
                 return
             if runner.status is ServiceStatus.WAITING:
                 verdict, dependency = runner.dependencies_verdict(self.runners)
-                if isinstance(verdict, str) and dependency is not None:
+                if verdict.broken and dependency is not None:
                     culprit = self.runners[dependency.service]
                     reason = (
-                        f"{verdict}, so '{runner.name}' (depends_on condition "
+                        f"{verdict.broken_reason}, so '{runner.name}' (depends_on condition "
                         f"{dependency.condition.value}) cannot start"
                     )
                     self._fail(culprit.name, reason)
                     return
         if all(self._ready(runner) for runner in self.runners.values()):
             self._set_status(ProjectStatus.UP)
-            self.report(f"project {self.plan.project.name}: up ({len(self.runners)} services)")
+            count = len(self.runners)
+            self.report(f"project {self.plan.project.name}: up ({count} service{'s' if count != 1 else ''})")
 
     @staticmethod
     def _ready(runner: ServiceRunner) -> bool:
@@ -427,8 +443,7 @@ class Supervisor:
             while not self._force_stop and time.monotonic() < deadline:
                 if not any(r.process is not None and r.process.group_alive() for r in level):
                     break
-                if on_tick is not None:
-                    on_tick()
+                self._tick_while_stopping(on_tick)
                 time.sleep(TICK_S / 2)
             for runner in level:
                 runner.finish_stop(keep_status=failed and runner.name == self.failed_service)
@@ -436,8 +451,15 @@ class Supervisor:
         if not failed:
             self._set_status(ProjectStatus.STOPPED)
         self.write_state(force=True)
-        if on_tick is not None:
+        self._tick_while_stopping(on_tick)
+
+    def _tick_while_stopping(self, on_tick: Callable[[], None] | None) -> None:
+        if on_tick is None:
+            return
+        try:
             on_tick()
+        except Exception as error:  # stopping the services must finish regardless
+            self.report(f"log output failed while stopping: {error!r}")
 
     def _stop_levels(self) -> list[list[ServiceRunner]]:
         depth: dict[str, int] = {}

@@ -16,7 +16,7 @@ from importlib.metadata import version
 from typing import Any
 
 import jsonschema
-from check_jsonschema.builtin_schemas import get_builtin_schema
+from check_jsonschema.builtin_schemas import get_builtin_schema  # type: ignore[import-untyped]
 from jsonschema.exceptions import ValidationError
 
 from ad_arch.launcher.errors import ComposeFileInvalid
@@ -27,7 +27,8 @@ _MAX_REPORTED_ERRORS = 10
 
 @functools.cache
 def compose_schema() -> Mapping[str, Any]:
-    return get_builtin_schema(_SCHEMA_NAME)
+    schema: Mapping[str, Any] = get_builtin_schema(_SCHEMA_NAME)
+    return schema
 
 
 def compose_schema_source() -> str:
@@ -104,11 +105,7 @@ def _messages(error: ValidationError) -> list[tuple[tuple[Any, ...], str]]:
         if branch:
             return [message for sub_error in branch for message in _messages(sub_error)]
         expected = sorted(
-            {
-                str(sub_error.validator_value)
-                for sub_error in error.context or []
-                if sub_error.validator == "type"
-            }
+            {str(sub_error.validator_value) for sub_error in error.context or [] if sub_error.validator == "type"}
         )
         return [(path, f"{error.instance!r} is not of type {' or '.join(expected)}")]
     if error.validator in ("additionalProperties", "unevaluatedProperties"):

@@ -52,9 +52,7 @@ ComposeYamlLoader.yaml_implicit_resolvers = {
     first: [(tag, regex) for tag, regex in resolvers if tag not in (_BOOL, _INT, _FLOAT, _TIMESTAMP)]
     for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
 }
-ComposeYamlLoader.add_implicit_resolver(
-    _BOOL, re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF")
-)
+ComposeYamlLoader.add_implicit_resolver(_BOOL, re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF"))
 ComposeYamlLoader.add_implicit_resolver(
     _INT, re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$"), list("-+0123456789")
 )
@@ -73,7 +71,7 @@ def read_compose_yaml(path: Path) -> dict[str, Any]:
     """The compose file's top-level mapping."""
     try:
         with path.open(encoding="utf-8") as stream:
-            document = yaml.load(stream, Loader=ComposeYamlLoader)  # noqa: S506 - a SafeLoader subclass
+            document = yaml.load(stream, Loader=ComposeYamlLoader)  # a SafeLoader subclass
     except FileNotFoundError as error:
         raise ComposeFileInvalid(f"{path} disappeared while reading it; check the path") from error
     except yaml.YAMLError as error:
@@ -82,7 +80,6 @@ def read_compose_yaml(path: Path) -> dict[str, Any]:
         raise ComposeFileInvalid(f"{path} is empty; define at least one service under 'services:'")
     if not isinstance(document, dict):
         raise ComposeFileInvalid(
-            f"{path} must be a mapping at the top level (services:, name:, ...), "
-            f"not a {type(document).__name__}"
+            f"{path} must be a mapping at the top level (services:, name:, ...), not a {type(document).__name__}"
         )
     return document

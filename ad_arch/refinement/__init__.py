@@ -1,0 +1,105 @@
+"""Hierarchical skill refinement after Kaiser & Dillmann (1997), as pure logic.
+
+Modules, one concept each:
+
+* :mod:`~ad_arch.refinement.skill_model`: s = (C_s, r_s, e_s, t_s) and the extended model with
+  A_s and E_s.
+* :mod:`~ad_arch.refinement.region_list`: ordered labelled hyperintervals for t_s and e_s.
+* :mod:`~ad_arch.refinement.tdrbf`: RBF networks with time delays for C_s and r_s.
+* :mod:`~ad_arch.refinement.srv`: SRV exploration and the 13-step application-and-refinement
+  procedure with a teacher.
+* :mod:`~ad_arch.refinement.coordination`: Q(C, s), Boltzmann selection, Fig. 11.
+* :mod:`~ad_arch.refinement.cloning`: cloning skills and the 6-step integration procedure.
+* :mod:`~ad_arch.refinement.point_robot`: a toy reaching task to exercise the procedure.
+"""
+
+from ad_arch.refinement.cloning import (
+    IntegrationAction,
+    IntegrationDecision,
+    SkillEvaluation,
+    clone_skill,
+    plan_integration,
+)
+from ad_arch.refinement.coordination import (
+    FIG11_TEMPERATURE,
+    CoordinationSkill,
+    boltzmann_probabilities,
+    simple_q_update,
+    watkins_q_update,
+    write_fig11,
+)
+from ad_arch.refinement.region_list import (
+    ExclusionStrategy,
+    Hyperinterval,
+    Region,
+    RegionList,
+    error_regions_from_demonstrations,
+    termination_regions_from_demonstrations,
+)
+from ad_arch.refinement.skill_model import (
+    AttributeRequirement,
+    Context,
+    ContextRequirements,
+    Fact,
+    LocalSkillModel,
+    Postconditions,
+    RefinableSkill,
+    SkillIdentity,
+    SkillModel,
+    Verdict,
+)
+from ad_arch.refinement.srv import (
+    ApplicationReport,
+    FinalStateLabel,
+    RefinementConfig,
+    ScriptedTeacher,
+    SRVUnit,
+    Teacher,
+    TerminationCause,
+    apply_and_refine,
+    apply_skill,
+)
+from ad_arch.refinement.tdrbf import ClusteringConfig, Demonstration, StreamingNetwork, TimeDelayRBFNetwork
+
+__all__ = [
+    "FIG11_TEMPERATURE",
+    "ApplicationReport",
+    "AttributeRequirement",
+    "ClusteringConfig",
+    "Context",
+    "ContextRequirements",
+    "CoordinationSkill",
+    "Demonstration",
+    "ExclusionStrategy",
+    "Fact",
+    "FinalStateLabel",
+    "Hyperinterval",
+    "IntegrationAction",
+    "IntegrationDecision",
+    "LocalSkillModel",
+    "Postconditions",
+    "RefinableSkill",
+    "RefinementConfig",
+    "Region",
+    "RegionList",
+    "SRVUnit",
+    "ScriptedTeacher",
+    "SkillEvaluation",
+    "SkillIdentity",
+    "SkillModel",
+    "StreamingNetwork",
+    "Teacher",
+    "TerminationCause",
+    "TimeDelayRBFNetwork",
+    "Verdict",
+    "apply_and_refine",
+    "apply_skill",
+    "boltzmann_probabilities",
+    "clone_skill",
+    "error_regions_from_demonstrations",
+    "plan_integration",
+    "simple_q_update",
+    "termination_regions_from_demonstrations",
+    "watkins_q_update",
+    "write_fig11",
+]

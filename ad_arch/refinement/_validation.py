@@ -39,7 +39,9 @@ def as_matrix(value: npt.ArrayLike, field: str, columns: int | None = None) -> F
     return array
 
 
-def broadcast_positive(value: float | Sequence[float] | FloatArray, field: str, size: int, allow_zero: bool) -> FloatArray:
+def broadcast_positive(
+    value: float | Sequence[float] | FloatArray, field: str, size: int, allow_zero: bool
+) -> FloatArray:
     """A per-component vector from a scalar or a vector, every entry positive (or >= 0)."""
     array = np.asarray(value, dtype=np.float64)
     if array.ndim == 0:

@@ -237,8 +237,9 @@ class RefinableSkill:
 
     ``control`` maps a situation to an action vector; ``evaluation`` maps it to one predicted
     reward; ``exploration_width`` is gamma_r per action component (see
-    :func:`ad_arch.refinement.srv.exploration_width_from_demonstration`). :meth:`model` gives the runtime-facing :class:`SkillModel` that shares these parts,
-    so refinement is visible to it at once.
+    :func:`ad_arch.refinement.srv.exploration_width_from_demonstration`). :meth:`model` gives the
+    runtime-facing :class:`SkillModel` that shares these parts, so refinement is visible to it
+    at once.
     """
 
     identity: SkillIdentity
@@ -267,8 +268,7 @@ class RefinableSkill:
         for name, regions in (("error_regions", self.error_regions), ("termination_regions", self.termination_regions)):
             if regions.dimension != self.control.input_dimension:
                 raise ValueError(
-                    f"{name}: spans {regions.dimension} dimensions but the situation has "
-                    f"{self.control.input_dimension}"
+                    f"{name}: spans {regions.dimension} dimensions but the situation has {self.control.input_dimension}"
                 )
 
     def model(self) -> SkillModel:

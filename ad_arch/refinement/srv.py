@@ -42,7 +42,13 @@ where gamma solves gamma^T r_final = r_start if the teacher gives an overall eva
 r_start, and is fixed otherwise. C_s is moved towards the executed action u(t) wherever
 r_n(t) > r_hat(t) (step 12; eta = eta_0 sgn(r_n - r_hat) of the text, restricted to the
 positive case as step 12 says), with rate eta_0 gamma^(T - t), so later actions, closer to the
-outcome, are adapted more. r_s is moved towards r_n(t) at every step (step 13).
+outcome, are adapted more. r_s is moved towards r_n(t) at every step (step 13). Both are
+normalised steps (:meth:`TimeDelayRBFNetwork.adapt_towards`): a rate of 1 would move the
+network's output for that situation all the way to the target.
+
+New situations (steps 2 and 5): where every C_s activation is below delta_s a cluster is
+inserted with the teacher's suggested action or the nearest cluster's; where every r_s
+activation is, a cluster predicting 0 is inserted.
 """
 
 from __future__ import annotations
@@ -70,9 +76,7 @@ class RewardRange:
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.minimum) and np.isfinite(self.maximum)) or self.minimum >= self.maximum:
-            raise ValueError(
-                f"RewardRange: needs finite minimum < maximum, got [{self.minimum}, {self.maximum}]"
-            )
+            raise ValueError(f"RewardRange: needs finite minimum < maximum, got [{self.minimum}, {self.maximum}]")
 
     @property
     def span(self) -> float:
@@ -90,6 +94,19 @@ def exploration_width_from_demonstration(actions: npt.ArrayLike) -> FloatArray:
     if demonstrated.shape[0] < 2:
         raise ValueError("actions: the exploration width needs at least two demonstrated actions")
     return np.asarray(demonstrated.max(axis=0) - demonstrated.min(axis=0), dtype=np.float64)
+
+
+def demonstration_reinforcement(steps: int, discount: float, final: float = 1.0) -> FloatArray:
+    """r_n(t) = gamma^(T - t) r_final for the ``steps`` actions of a demonstration (T = steps - 1).
+
+    These are the targets r_s is built from: a demonstration reaches the goal, so by default
+    r_final = 1 and the same credit the refinement procedure gives applies.
+    """
+    if steps < 1:
+        raise ValueError(f"steps: a demonstration has at least one action, got {steps}")
+    if not 0.0 <= discount <= 1.0:
+        raise ValueError(f"discount: gamma must lie in [0, 1], got {discount}")
+    return np.asarray(final * discount ** (steps - 1 - np.arange(steps, dtype=np.float64)), dtype=np.float64)
 
 
 def srv_sigma(predicted_reward: float, rewards: RewardRange, exploration_width: FloatArray) -> FloatArray:
@@ -373,7 +390,7 @@ class _Episode:
     control_inserted: int
     evaluation_inserted: int
 
-    def trace(self, state_dim: int, action_dim: int) -> ApplicationTrace:
+    def trace(self, action_dim: int) -> ApplicationTrace:
         return ApplicationTrace(
             states=np.stack(self.states),
             actions=np.stack(self.actions) if self.actions else np.zeros((0, action_dim)),
@@ -385,17 +402,24 @@ def _run(
     skill: RefinableSkill,
     environment: Environment,
     teacher: Teacher | None,
-    config: RefinementConfig,
+    max_actions: int,
+    rewards: RewardRange,
+    extend: bool,
+    explore: bool,
     rng: np.random.Generator,
-    learning: bool,
 ) -> _Episode:
-    """Steps 1-8: act until a criterion fires, the teacher aborts or the budget is spent."""
+    """Steps 1-8: act until a criterion fires, the teacher aborts or the budget is spent.
+
+    ``extend`` inserts clusters for new situations (step 2) instead of stopping (step 3);
+    ``explore`` perturbs the actions following Fig. 9 (step 6).
+    """
     state_dim = skill.control.input_dimension
-    episode = _Episode([as_vector(environment.reset(), "environment.reset()", state_dim)], [], [], TerminationCause.ACTION_LIMIT, 0, 0)
-    for t in range(config.max_actions):
+    first = as_vector(environment.reset(), "environment.reset()", state_dim)
+    episode = _Episode([first], [], [], TerminationCause.ACTION_LIMIT, 0, 0)
+    for t in range(max_actions):
         state = episode.states[t]
         if skill.control.is_new_situation(state):
-            if not (learning and config.adaptation_enabled):
+            if not extend:
                 episode.cause = TerminationCause.UNKNOWN_SITUATION
                 break
             advice = teacher.suggest_action(state) if teacher is not None else None
@@ -403,13 +427,13 @@ def _run(
             episode.control_inserted += 1
         history = np.stack(episode.states)
         mean = skill.control.output(skill.control.window(history, t))
-        if learning and skill.evaluation.is_new_situation(state):
+        if extend and skill.evaluation.is_new_situation(state):
             skill.evaluation.insert_cluster(state, np.zeros(1))
             episode.evaluation_inserted += 1
         predicted = float(skill.evaluation.output(skill.evaluation.window(history, t))[0])
         action = mean
-        if learning and config.exploration_enabled:
-            sigma = srv_sigma(predicted, config.rewards, skill.exploration_width)
+        if explore:
+            sigma = srv_sigma(predicted, rewards, skill.exploration_width)
             action = mean + sigma * rng.standard_normal(mean.shape[0])
         episode.actions.append(action)
         episode.predicted.append(predicted)
@@ -431,9 +455,87 @@ def apply_skill(
     skill: RefinableSkill, environment: Environment, max_actions: int
 ) -> tuple[ApplicationTrace, TerminationCause]:
     """Apply the skill as it is: no exploration, no learning; stop at a new situation (step 3)."""
-    config = RefinementConfig(max_actions=max_actions, control_rate=1.0, critic_rate=1.0, discount=1.0)
-    episode = _run(skill, environment, None, config, np.random.default_rng(0), learning=False)
-    return episode.trace(skill.control.input_dimension, skill.control.output_dimension), episode.cause
+    if max_actions < 1:
+        raise ValueError(f"max_actions: must be >= 1, got {max_actions}")
+    episode = _run(skill, environment, None, max_actions, RewardRange(), False, False, np.random.default_rng(0))
+    return episode.trace(skill.control.output_dimension), episode.cause
+
+
+@dataclass
+class _Feedback:
+    """The outcome of the feedback rules: the final state's label and the criteria edits."""
+
+    label: FinalStateLabel | None
+    update_control: bool
+    termination_edits: list[RegionEdit]
+    error_edits: list[RegionEdit]
+
+
+def _apply_feedback_rules(
+    skill: RefinableSkill, teacher: Teacher, cause: TerminationCause, final_state: FloatArray, config: RefinementConfig
+) -> _Feedback:
+    """Rules 1 and 2 of section 3.1: ask the teacher, correct t_s or e_s, decide on C_s."""
+    feedback = _Feedback(None, False, [], [])
+
+    def teach(label: FinalStateLabel | None) -> None:
+        if label is FinalStateLabel.GOAL:
+            feedback.termination_edits.append(skill.termination_regions.include(final_state, config.goal_label))
+        elif label is FinalStateLabel.ERROR:
+            feedback.error_edits.append(skill.error_regions.include(final_state, config.taught_error_label))
+
+    if cause in (TerminationCause.TEACHER_ABORT, TerminationCause.ACTION_LIMIT):
+        feedback.label = teacher.classify_final_state(final_state)
+        teach(feedback.label)
+        feedback.update_control = feedback.label is not None
+    elif cause in (TerminationCause.TERMINATION_CRITERION, TerminationCause.ERROR_CRITERION):
+        fired = FiredCriterion.TERMINATION if cause is TerminationCause.TERMINATION_CRITERION else FiredCriterion.ERROR
+        if teacher.criterion_fired_correctly(fired, final_state):
+            feedback.label = FinalStateLabel.GOAL if fired is FiredCriterion.TERMINATION else FinalStateLabel.ERROR
+            feedback.update_control = True
+        else:
+            if fired is FiredCriterion.TERMINATION:
+                edit = skill.termination_regions.exclude(final_state, config.exclusion_strategy)
+                feedback.termination_edits.append(edit)
+            else:
+                feedback.error_edits.append(skill.error_regions.exclude(final_state, config.exclusion_strategy))
+            feedback.label = teacher.classify_final_state(final_state)
+            teach(feedback.label)
+            feedback.update_control = feedback.label is not None
+    return feedback
+
+
+@dataclass(frozen=True)
+class _Credit:
+    control_updates: int
+    final_reinforcement: float
+    discount: float
+
+
+def _refine_from_outcome(
+    skill: RefinableSkill, trace: ApplicationTrace, reached: bool, teacher: Teacher, config: RefinementConfig
+) -> _Credit:
+    """Steps 9-13: discounted credit for every action, then update C_s and r_s."""
+    final_reinforcement = config.reward_maximum if reached else config.reward_minimum
+    last = trace.actions.shape[0] - 1
+    overall = teacher.overall_evaluation(trace, reached)
+    if overall is None:
+        discount = config.discount
+    else:
+        overall = config.rewards.check(overall, "overall_evaluation")
+        discount = discount_from_overall_evaluation(overall, final_reinforcement, last)
+    credit = discount ** (last - np.arange(last + 1, dtype=np.float64))
+    reinforcement = credit * final_reinforcement
+    acted_states = trace.states[: last + 1]
+    control_updates = 0
+    for t in range(last + 1):
+        if reinforcement[t] > trace.predicted_rewards[t] and credit[t] > 0.0:
+            window = skill.control.window(acted_states, t)
+            skill.control.adapt_towards(window, trace.actions[t], config.control_rate * credit[t])
+            control_updates += 1
+    for t in range(last + 1):
+        window = skill.evaluation.window(acted_states, t)
+        skill.evaluation.adapt_towards(window, reinforcement[t : t + 1], config.critic_rate)
+    return _Credit(control_updates, final_reinforcement, discount)
 
 
 def apply_and_refine(
@@ -444,77 +546,30 @@ def apply_and_refine(
     rng: np.random.Generator,
 ) -> ApplicationReport:
     """One application of the skill with exploration, feedback and refinement (steps 1-13)."""
-    episode = _run(skill, environment, teacher, config, rng, learning=True)
-    trace = episode.trace(skill.control.input_dimension, skill.control.output_dimension)
-    final_state = trace.states[-1]
-    termination_edits: list[RegionEdit] = []
-    error_edits: list[RegionEdit] = []
-
-    def teach(label: FinalStateLabel | None) -> None:
-        if label is FinalStateLabel.GOAL:
-            termination_edits.append(skill.termination_regions.include(final_state, config.goal_label))
-        elif label is FinalStateLabel.ERROR:
-            error_edits.append(skill.error_regions.include(final_state, config.taught_error_label))
-
-    label: FinalStateLabel | None
-    update_control: bool
-    if episode.cause in (TerminationCause.TEACHER_ABORT, TerminationCause.ACTION_LIMIT):
-        label = teacher.classify_final_state(final_state)
-        teach(label)
-        update_control = label is not None
-    elif episode.cause in (TerminationCause.TERMINATION_CRITERION, TerminationCause.ERROR_CRITERION):
-        fired = (
-            FiredCriterion.TERMINATION
-            if episode.cause is TerminationCause.TERMINATION_CRITERION
-            else FiredCriterion.ERROR
-        )
-        if teacher.criterion_fired_correctly(fired, final_state):
-            label = FinalStateLabel.GOAL if fired is FiredCriterion.TERMINATION else FinalStateLabel.ERROR
-            update_control = True
-        else:
-            if fired is FiredCriterion.TERMINATION:
-                termination_edits.append(skill.termination_regions.exclude(final_state, config.exclusion_strategy))
-            else:
-                error_edits.append(skill.error_regions.exclude(final_state, config.exclusion_strategy))
-            label = teacher.classify_final_state(final_state)
-            teach(label)
-            update_control = label is not None
-    else:
-        label = None
-        update_control = False
-
-    control_updates = 0
-    final_reinforcement: float | None = None
-    discount: float | None = None
-    if update_control and trace.actions.shape[0] > 0:
-        reached = label is FinalStateLabel.GOAL
-        final_reinforcement = config.reward_maximum if reached else config.reward_minimum
-        last = trace.actions.shape[0] - 1
-        overall = teacher.overall_evaluation(trace, reached)
-        discount = (
-            config.discount
-            if overall is None
-            else discount_from_overall_evaluation(config.rewards.check(overall, "overall_evaluation"), final_reinforcement, last)
-        )
-        credit = discount ** (last - np.arange(last + 1, dtype=np.float64))
-        reinforcement = credit * final_reinforcement
-        acted_states = trace.states[: last + 1]
-        for t in range(last + 1):
-            if reinforcement[t] > trace.predicted_rewards[t]:
-                skill.control.adapt_towards(skill.control.window(acted_states, t), trace.actions[t], config.control_rate * credit[t])
-                control_updates += 1
-        for t in range(last + 1):
-            skill.evaluation.adapt_towards(skill.evaluation.window(acted_states, t), reinforcement[t : t + 1], config.critic_rate)
-
+    episode = _run(
+        skill,
+        environment,
+        teacher,
+        config.max_actions,
+        config.rewards,
+        config.adaptation_enabled,
+        config.exploration_enabled,
+        rng,
+    )
+    trace = episode.trace(skill.control.output_dimension)
+    feedback = _apply_feedback_rules(skill, teacher, episode.cause, trace.states[-1], config)
+    credit: _Credit | None = None
+    if feedback.update_control and trace.actions.shape[0] > 0:
+        credit = _refine_from_outcome(skill, trace, feedback.label is FinalStateLabel.GOAL, teacher, config)
     return ApplicationReport(
         cause=episode.cause,
-        final_label=label,
+        final_label=feedback.label,
         trace=trace,
         control_clusters_inserted=episode.control_inserted,
         evaluation_clusters_inserted=episode.evaluation_inserted,
-        termination_edits=tuple(termination_edits),
-        error_edits=tuple(error_edits),
-        control_updates=control_updates,
-        final_reinforcement=final_reinforcement,
-        discount=discount,
+        termination_edits=tuple(feedback.termination_edits),
+        error_edits=tuple(feedback.error_edits),
+        control_updates=0 if credit is None else credit.control_updates,
+        final_reinforcement=None if credit is None else credit.final_reinforcement,
+        discount=None if credit is None else credit.discount,
     )

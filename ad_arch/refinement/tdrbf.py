@@ -49,15 +49,26 @@ class ClusteringConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    cluster_radius: float = Field(gt=0.0, description="input distance (scaled) within which a sample may join a cluster")
+    cluster_radius: float = Field(
+        gt=0.0, description="input distance (scaled) within which a sample may join a cluster"
+    )
     output_tolerance: float = Field(gt=0.0, description="output distance within which a sample may join a cluster")
-    insertion_threshold: float = Field(gt=0.0, lt=1.0, description="delta_s: new situation when every activation is below it")
-    overlap_threshold: float = Field(gt=0.0, lt=1.0, description="delta_t: activation allowed at the centre of a dissimilar neighbour")
-    similar_overlap: float = Field(gt=0.0, lt=1.0, description="activation allowed at the centre of a neighbour with the same output")
+    insertion_threshold: float = Field(
+        gt=0.0, lt=1.0, description="delta_s: new situation when every activation is below it"
+    )
+    overlap_threshold: float = Field(
+        gt=0.0, lt=1.0, description="delta_t: activation allowed at the centre of a dissimilar neighbour"
+    )
+    similar_overlap: float = Field(
+        gt=0.0, lt=1.0, description="activation allowed at the centre of a neighbour with the same output"
+    )
     hidden_delays: int = Field(ge=0, description="d: number of past membership vectors the output layer adds")
     training_epochs: int = Field(ge=0, description="full-batch gradient-descent epochs for the output weights")
     training_step_fraction: float = Field(
-        default=1.0, gt=0.0, lt=2.0, description="gradient step as a fraction of 1/lambda_max (2 is the stability limit)"
+        default=1.0,
+        gt=0.0,
+        lt=2.0,
+        description="gradient step as a fraction of 1/lambda_max (2 is the stability limit)",
     )
 
     @model_validator(mode="after")
@@ -145,9 +156,7 @@ class TimeDelayRBFNetwork:
             raise ValueError(f"widths: every cluster width must be > 0, got {self._widths.tolist()}")
         self._weights = np.array(weights, dtype=np.float64)
         if self._weights.ndim != 3 or self._weights.shape[1] != clusters:
-            raise ValueError(
-                f"weights: expected shape (delays + 1, {clusters}, outputs), got {self._weights.shape}"
-            )
+            raise ValueError(f"weights: expected shape (delays + 1, {clusters}, outputs), got {self._weights.shape}")
         if not np.all(np.isfinite(self._weights)):
             raise ValueError("weights: contains NaN or infinity")
         self._input_scale = as_vector(input_scale, "input_scale", input_dim)

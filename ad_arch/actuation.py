@@ -1,0 +1,94 @@
+"""A skill's side of the actuator servers: claim, command, release (section 3.3 of the AD paper).
+
+When a sensorimotor skill is activated it looks at who holds each actuator it commands:
+
+- nobody: it claims the actuator and puts its commands on the actuator's ``cmd`` key;
+- a complex skill above it (its activator, or one of theirs): it leaves its commands in its
+  own data object, where that complex skill reads and combines them;
+- anyone else: the activation is refused, naming the holder.
+
+The skill's code is the same in every case; :class:`ActuatorLink` makes the choice.
+"""
+
+from __future__ import annotations
+
+import zenoh
+
+from schemas import Message
+from schemas.control import ActuatorMode, Requester
+from schemas.robot import ActuatorClaim, ClaimReply
+
+from .errors import ActuatorUnavailable, RemoteError
+from .keys import KeyLayout
+from .wire import decode_sample_as, encode, encoding_of, error_of
+
+
+def zero_command(schema: type[Message], sender: str) -> Message:
+    """The stop command of an actuator: every float channel at zero."""
+    values: dict[str, object] = {name: 0.0 for name, field in schema.model_fields.items()
+                                 if field.annotation is float}
+    return schema.model_validate({**values, "sender": sender})
+
+
+def command_channels(schema: type[Message]) -> list[str]:
+    return [name for name, field in schema.model_fields.items() if field.annotation is float]
+
+
+class ActuatorLink:
+    def __init__(self, session: zenoh.Session, keys: KeyLayout, owner: str, actuator: str,
+                 schema: type[Message]) -> None:
+        self.session = session
+        self.keys = keys
+        self.owner = owner
+        self.actuator = actuator
+        self.schema = schema
+        self.mode: ActuatorMode | None = None
+        self.holder: str | None = None
+        # Commands are "latest wins": a late one is worth less than the next one.
+        self._cmd = session.declare_publisher(keys.actuator(actuator, "cmd"), encoding=encoding_of(schema),
+                                              congestion_control=zenoh.CongestionControl.DROP, express=True)
+
+    def acquire(self, requester: Requester, chain: list[str], timeout: float = 2.0) -> None:
+        """Claim the actuator, or find the complex skill above us that holds it."""
+        reply = self._claim(release=False, timeout=timeout)
+        if reply.granted:
+            self.mode, self.holder = ActuatorMode.DIRECT, self.owner
+            return
+        above = [*chain, requester.name]
+        if reply.holder is not None and reply.holder in above:
+            self.mode, self.holder = ActuatorMode.VIA_PARENT, reply.holder
+            return
+        raise ActuatorUnavailable(
+            f"actuator {self.actuator!r} is held by {reply.holder!r}, which did not activate "
+            f"{self.owner!r}; deactivate {reply.holder!r} first, or have it activate {self.owner!r} "
+            f"so it combines the commands ({reply.reason})")
+
+    def _claim(self, *, release: bool, timeout: float) -> ClaimReply:
+        claim = ActuatorClaim(owner=self.owner, liveliness_key=self.keys.alive_skill(self.owner), release=release)
+        key = self.keys.actuator(self.actuator, "claim")
+        for answer in self.session.get(key, payload=encode(claim), encoding=encoding_of(ActuatorClaim),
+                                       timeout=timeout):
+            if answer.ok is not None:
+                return decode_sample_as(answer.ok, ClaimReply)
+            err = error_of(answer.err)
+            raise RemoteError(key, err.code, err.message)
+        raise ActuatorUnavailable(
+            f"no actuator server answers for {self.actuator!r} on robot {self.keys.robot!r}; start the robot's "
+            "servers (`ad sim`) or check AD_ROBOT")
+
+    def send(self, command: Message) -> None:
+        if self.mode is ActuatorMode.DIRECT:
+            self._cmd.put(encode(command))
+
+    def release(self) -> None:
+        """Stop the actuator and give the claim back (only if we hold it)."""
+        if self.mode is ActuatorMode.DIRECT:
+            self._cmd.put(encode(zero_command(self.schema, self.owner)))
+            try:
+                self._claim(release=True, timeout=1.0)
+            except (ActuatorUnavailable, RemoteError):
+                pass  # the server is gone or restarted: it holds no claim of ours any more
+        self.mode, self.holder = None, None
+
+    def close(self) -> None:
+        self._cmd.undeclare()

@@ -1,0 +1,224 @@
+"""Complex skills: the generic structure of Fig. 8 of the AD paper.
+
+A :class:`ComplexSkill` claims its actuators before it activates any child. Its children
+find the actuator held by their activator and leave their commands in their data objects;
+the complex skill reads them and, per actuator, combines them with an explicit rule:
+
+- :class:`WeightedSum` (output addition): the weighted sum of every fresh command, with a weight
+  per child and, optionally, per channel;
+- :class:`Priority` (arbitration, as twist_mux users know it): the freshest command of the
+  highest-priority child wins.
+
+A child's command older than the rule's ``timeout`` is left out. Every decision is published
+as the data object ``fusion_<actuator>`` (:class:`schemas.composition.FusionDecision`): which
+inputs were used, with which weight or priority, why the others were not, and the result.
+
+The complex skill may contribute commands itself, under its own name: ``step`` returns them
+for the actuators it owns, as any sensorimotor skill would.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from pydantic import Field, model_validator
+
+from schemas import Message
+from schemas.composition import (
+    ChannelValue,
+    ChildPriority,
+    ChildWeight,
+    FusionDecision,
+    FusionInput,
+    FusionMethod,
+    InputUse,
+)
+
+from .actuation import command_channels, zero_command
+from .errors import CompositionError
+from .skill import Params, Skill
+
+
+class WeightedSum(Params):
+    """Output addition. A child's channel weight is its own entry for that channel, else its
+    entry with ``channel=None``; a child with no entry may not command this actuator."""
+
+    weights: list[ChildWeight] = Field(min_length=1)
+    timeout: float = Field(default=0.3, gt=0.0)
+    method: FusionMethod = FusionMethod.WEIGHTED_SUM
+
+    @model_validator(mode="after")
+    def _no_duplicates(self) -> "WeightedSum":
+        seen: set[tuple[str, str | None]] = set()
+        for entry in self.weights:
+            pair = (entry.child, entry.channel)
+            if pair in seen:
+                raise ValueError(f"weight for child {entry.child!r} channel {entry.channel!r} is given twice")
+            seen.add(pair)
+        return self
+
+    def children(self) -> set[str]:
+        return {w.child for w in self.weights}
+
+    def weight(self, child: str, channel: str) -> float | None:
+        general = None
+        for entry in self.weights:
+            if entry.child == child:
+                if entry.channel == channel:
+                    return entry.weight
+                if entry.channel is None:
+                    general = entry.weight
+        return general
+
+
+class Priority(Params):
+    """Arbitration: the highest priority with a fresh command wins; priorities are unique."""
+
+    priorities: list[ChildPriority] = Field(min_length=1)
+    timeout: float = Field(default=0.3, gt=0.0)
+    method: FusionMethod = FusionMethod.PRIORITY
+
+    @model_validator(mode="after")
+    def _unique(self) -> "Priority":
+        by_level: dict[int, str] = {}
+        for entry in self.priorities:
+            if entry.priority in by_level:
+                raise ValueError(f"children {by_level[entry.priority]!r} and {entry.child!r} share priority "
+                                 f"{entry.priority}; give each a distinct priority")
+            by_level[entry.priority] = entry.child
+        children = [p.child for p in self.priorities]
+        if len(set(children)) != len(children):
+            raise ValueError("a child is listed twice; give each child one priority")
+        return self
+
+    def children(self) -> set[str]:
+        return {p.child for p in self.priorities}
+
+    def priority(self, child: str) -> int | None:
+        for entry in self.priorities:
+            if entry.child == child:
+                return entry.priority
+        return None
+
+
+Combination = WeightedSum | Priority
+
+
+def check_combination(actuator: str, schema: type[Message], rule: Combination) -> None:
+    """Channels must exist on the command; pydantic has already refused NaN and inf."""
+    channels = command_channels(schema)
+    if isinstance(rule, WeightedSum):
+        for entry in rule.weights:
+            if entry.channel is not None and entry.channel not in channels:
+                raise CompositionError(
+                    f"weight for child {entry.child!r} names channel {entry.channel!r}, which "
+                    f"{schema.__name__} on actuator {actuator!r} does not have; channels: {channels}")
+
+
+@dataclass
+class _Command:
+    message: Message
+    received: float
+
+
+class Combiner:
+    """Combines the latest commands for one actuator by one rule."""
+
+    def __init__(self, actuator: str, schema: type[Message], rule: Combination, owner: str) -> None:
+        check_combination(actuator, schema, rule)
+        self.actuator = actuator
+        self.schema = schema
+        self.rule = rule
+        self.owner = owner
+        self.channels = command_channels(schema)
+        self._latest: dict[str, _Command] = {}
+        self._lock = threading.Lock()
+
+    def allows(self, child: str) -> bool:
+        return child in self.rule.children()
+
+    def offer(self, child: str, message: Message, now: float) -> None:
+        with self._lock:
+            self._latest[child] = _Command(message, now)
+
+    def forget(self, child: str) -> None:
+        with self._lock:
+            self._latest.pop(child, None)
+
+    def combine(self, now: float) -> tuple[Message, FusionDecision]:
+        with self._lock:
+            latest = dict(self._latest)
+        uses: dict[str, tuple[InputUse, float | None, Message | None]] = {}
+        fresh: dict[str, Message] = {}
+        for child in sorted(self.rule.children()):
+            entry = latest.get(child)
+            if entry is None:
+                uses[child] = (InputUse.MISSING, None, None)
+                continue
+            age = max(0.0, now - entry.received)
+            if age > self.rule.timeout:
+                uses[child] = (InputUse.STALE, age, entry.message)
+            else:
+                fresh[child] = entry.message
+                uses[child] = (InputUse.USED, age, entry.message)
+        winner: str | None = None
+        if not fresh:
+            result = zero_command(self.schema, self.owner)
+        elif isinstance(self.rule, WeightedSum):
+            result = self._weighted(fresh)
+        else:
+            winner = max(fresh, key=lambda child: self.rule.priority(child) or 0)  # type: ignore[union-attr]
+            result = fresh[winner].model_copy(update={"sender": self.owner})
+        inputs = [self._describe(child, use, age, command, winner) for child, (use, age, command) in uses.items()]
+        decision = FusionDecision(actuator=self.actuator, stamp=now, method=self.rule.method, inputs=inputs,
+                                  result=self._values(result), winner=winner,
+                                  detail="" if fresh else "no fresh command from any child: stopping")
+        return result, decision
+
+    def _describe(self, child: str, use: InputUse, age: float | None, command: Message | None,
+                  winner: str | None) -> FusionInput:
+        if isinstance(self.rule, WeightedSum):
+            weights = [ChildWeight(child=child, channel=c, weight=self.rule.weight(child, c) or 0.0)
+                       for c in self.channels]
+            return FusionInput(child=child, use=use, age=age, command=self._values(command), weights=weights)
+        if use is InputUse.USED and child != winner:
+            use = InputUse.OUTRANKED
+        return FusionInput(child=child, use=use, age=age, command=self._values(command),
+                           priority=self.rule.priority(child))
+
+    def _values(self, command: Message | None) -> list[ChannelValue]:
+        if command is None:
+            return []
+        return [ChannelValue(channel=c, value=float(getattr(command, c))) for c in self.channels]
+
+    def _weighted(self, fresh: Mapping[str, Message]) -> Message:
+        assert isinstance(self.rule, WeightedSum)
+        totals = {c: 0.0 for c in self.channels}
+        for child, message in fresh.items():
+            for channel in self.channels:
+                weight = self.rule.weight(child, channel) or 0.0
+                totals[channel] += weight * float(getattr(message, channel))
+        bad = [c for c, v in totals.items() if not math.isfinite(v)]
+        if bad:
+            raise CompositionError(f"weighted sum on {self.actuator!r} overflowed on {bad}")
+        return self.schema.model_validate({**totals, "sender": self.owner})
+
+
+class ComplexSkill(Skill):
+    """A skill that owns actuators and combines its children's commands on them.
+
+    Declare the actuators in ``actuators`` (claimed before any child is activated) and the
+    rule per actuator by overriding :meth:`combination` (it sees the activation's parameters,
+    so weights and priorities can be parameters). Activate children in ``on_activate``.
+    """
+
+    def combination(self, actuator: str, params: Params) -> Combination:
+        rules = getattr(params, "combine", None)
+        if isinstance(rules, Mapping) and actuator in rules:
+            return rules[actuator]
+        raise CompositionError(
+            f"complex skill {self.name!r} has no combination rule for actuator {actuator!r}; override "
+            "combination() or give a `combine` parameter mapping actuator -> WeightedSum/Priority")

@@ -1,0 +1,34 @@
+"""``ad demo``: the protocol demo, every part a real process on a private router.
+
+It starts an embedded router on a free port, the ``ticker`` and ``tally`` skills, prints
+``ad list``, activates ``tally`` (which activates ``ticker``: data flow) and prints each report
+until the final one.
+"""
+
+from __future__ import annotations
+
+import subprocess
+
+from schemas.control import SkillState
+
+from .cli import _print_report
+from .testing import System, ad_command
+
+
+def run_protocol_demo(*, target: int = 10) -> int:
+    with System(robot="demo") as system:
+        print(f"router on {system.endpoint}, robot namespace {system.robot!r}")
+        for skill in ("ticker", "tally"):
+            system.start_skill(skill)
+        env = {**__import__("os").environ, **system.env}
+        print("$ ad list")
+        print(subprocess.run(ad_command("list"), env=env, capture_output=True, text=True, check=True).stdout)
+        print(f"$ ad activate tally target={target} --wait")
+        handle = system.client.activate("tally", {"target": target})
+        final = None
+        for report in handle.reports(timeout=10):
+            _print_report(report, False)
+            final = report
+        handle.close()
+    assert final is not None
+    return 0 if final.state is SkillState.SUCCEEDED else 1

@@ -1,0 +1,153 @@
+"""Data-object hop and activation round trip, against raw zenoh (and dora, if installed).
+
+    python bench/bench_hop.py [--n 2000]
+
+One-way latency is half the round trip of a ping from this process through an echo process and
+back, on loopback through an embedded router. Three paths, measured in the same run:
+
+- raw: eclipse-zenoh bytes, a subscriber that re-publishes the payload;
+- ad_arch: a typed message published as a data object; the echo is a real skill process whose
+  active object is triggered by the input, validates it, and returns it as its own data object;
+- dora (optional, `pip install -e '.[bench]'`): two dora Python nodes doing the same.
+
+Sizes: a ~200 B message and a 320x240 RGB image. Then: activation round trip (activate, then
+the first report).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import threading
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import numpy as np
+import zenoh
+
+from ad_arch.keys import KeyLayout
+from ad_arch.testing import System, ad_command
+from ad_arch.wire import decode_sample_as, encode, encoding_of
+from hop_messages import SmallSample
+from schemas.robot import CameraImage
+
+
+class PingPong:
+    """Send one payload, wait for its echo; returns round-trip seconds."""
+
+    def __init__(self, session: zenoh.Session, ping_key: str, pong_key: str, decode=None) -> None:
+        self.got = threading.Event()
+        self.decode = decode
+        self.pub = session.declare_publisher(ping_key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                           **({"encoding": decode[1]} if decode else {}))
+        self.sub = session.declare_subscriber(pong_key, self._on_pong)
+
+    def _on_pong(self, sample: zenoh.Sample) -> None:
+        if self.decode:
+            decode_sample_as(sample, self.decode[0])
+        self.got.set()
+
+    def once(self, payload_factory) -> float:
+        self.got.clear()
+        t0 = time.perf_counter()
+        self.pub.put(payload_factory())
+        if not self.got.wait(5.0):
+            raise TimeoutError("echo did not answer within 5 s")
+        return time.perf_counter() - t0
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.pub.undeclare()
+
+
+def stats(samples: list[float]) -> tuple[float, float]:
+    one_way = sorted(s / 2 for s in samples)
+    return statistics.median(one_way), one_way[min(len(one_way) - 1, int(0.99 * len(one_way)))]
+
+
+def measure(pp: PingPong, factory, n: int, warmup: int = 200) -> tuple[float, float]:
+    for _ in range(warmup):
+        pp.once(factory)
+    return stats([pp.once(factory) for _ in range(n)])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--n", type=int, default=2000, help="round trips per measurement")
+    args = parser.parse_args()
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    small = SmallSample(seq=1, stamp=time.time(), values=[float(v) for v in rng.normal(size=20)])
+    small_wire = encode(small)
+    frame_wire = encode(CameraImage.from_array(image, stamp=0.0))
+    print(f"payloads: small {len(small_wire)} B, image {len(frame_wire)} B")
+
+    results: dict[tuple[str, str], tuple[float, float]] = {}
+    with System() as system:
+        keys = KeyLayout(system.robot)
+        echo = [sys.executable, str(HERE / "hop_echo.py")]
+        common = ["--connect", system.endpoint, "--robot", system.robot]
+        raw = system.start("echo-raw", [*echo, "raw", *common])
+        system.wait_alive(f"bench/{system.robot}/alive/raw", raw)
+        for kind in ("small", "image"):
+            proc = system.start(f"echo-{kind}", [*echo, kind, *common])
+            system.wait_alive(keys.alive_skill(f"bench_echo_{kind}"), proc)
+        session = system.client.session
+
+        raw_pp = PingPong(session, f"bench/{system.robot}/raw/ping", f"bench/{system.robot}/raw/pong")
+        small_bytes = small_wire
+        frame_bytes = image.tobytes()
+        results[("raw", "small")] = measure(raw_pp, lambda: small_bytes, args.n)
+        results[("raw", "image")] = measure(raw_pp, lambda: frame_bytes, args.n // 4)
+        raw_pp.close()
+
+        for kind, schema, make in (
+            ("small", SmallSample, lambda: encode(small)),
+            ("image", CameraImage, lambda: encode(CameraImage.from_array(image, stamp=0.0))),
+        ):
+            pp = PingPong(session, keys.data("bench_ping", kind), keys.data(f"bench_echo_{kind}", "pong"),
+                          decode=(schema, encoding_of(schema)))
+            results[("ad_arch", kind)] = measure(pp, make, args.n if kind == "small" else args.n // 4)
+            pp.close()
+
+        system.start_skill("ticker")
+        rtts = []
+        for _ in range(100):
+            t0 = time.perf_counter()
+            handle = system.client.activate("ticker")
+            handle.next_report(timeout=5)
+            rtts.append(time.perf_counter() - t0)
+            handle.deactivate()
+            handle.close()
+        rtts.sort()
+
+    dora = dora_hop(args.n)
+    if dora:
+        results.update(dora)
+
+    print(f"\n{'path':<9} {'size':<6} {'median us':>10} {'p99 us':>9} {'x raw':>7}")
+    for (path, size), (median, p99) in sorted(results.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        base = results[("raw", size)][0]
+        print(f"{path:<9} {size:<6} {median * 1e6:>10.1f} {p99 * 1e6:>9.1f} {median / base:>7.2f}")
+    print("\ntargets: ad_arch <= 1.3x raw (small), <= 1.1x raw (image), faster than dora at both")
+    print(f"activation round trip (activate -> first report): median {statistics.median(rtts) * 1e3:.2f} ms, "
+          f"p99 {rtts[98] * 1e3:.2f} ms")
+    if not dora:
+        print("dora: not installed (pip install -e '.[bench]') — skipped")
+    return 0
+
+
+def dora_hop(n: int) -> dict[tuple[str, str], tuple[float, float]] | None:
+    try:
+        from bench_dora import run_dora_hop
+    except ImportError:
+        return None
+    return run_dora_hop(n)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

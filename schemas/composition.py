@@ -1,0 +1,60 @@
+"""Messages of complex skills: combination rules and the decisions they publish."""
+
+from __future__ import annotations
+
+import enum
+
+from pydantic import Field
+
+from .base import Message
+
+
+class FusionMethod(str, enum.Enum):
+    WEIGHTED_SUM = "weighted_sum"
+    PRIORITY = "priority"
+
+
+class ChildWeight(Message):
+    """Weight of ``child``'s commands; ``channel=None`` applies to every channel without its own."""
+
+    child: str = Field(min_length=1)
+    channel: str | None = None
+    weight: float
+
+
+class ChildPriority(Message):
+    child: str = Field(min_length=1)
+    priority: int
+
+
+class InputUse(str, enum.Enum):
+    USED = "used"
+    STALE = "stale"          # older than the rule's timeout: left out
+    MISSING = "missing"      # no command received in this activation
+    OUTRANKED = "outranked"  # fresh, but a higher priority won
+
+
+class ChannelValue(Message):
+    channel: str
+    value: float
+
+
+class FusionInput(Message):
+    child: str
+    use: InputUse
+    age: float | None = None
+    command: list[ChannelValue] = Field(default_factory=list)
+    weights: list[ChildWeight] = Field(default_factory=list)
+    priority: int | None = None
+
+
+class FusionDecision(Message):
+    """What a complex skill sent to one actuator, and from which inputs."""
+
+    actuator: str
+    stamp: float
+    method: FusionMethod
+    inputs: list[FusionInput]
+    result: list[ChannelValue]
+    winner: str | None = None
+    detail: str = ""

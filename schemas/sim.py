@@ -1,0 +1,225 @@
+"""Messages of the simulator's services and events, under ``ad/<robot>/sim/``.
+
+Services are queryables on ``sim/ctl/<service>``; each takes one request and answers one reply,
+or an ``ErrorReply`` (via ``reply_err``) naming what was wrong:
+
+    pause        NoArguments        -> SimClock       stop advancing (realtime and fast modes)
+    resume       NoArguments        -> SimClock       advance again
+    step         SimStepRequest     -> SimStepReply   N physics steps or a duration, then reply
+    reset        SimResetRequest    -> SimInfo        new episode: seed, start, world
+    move_object  MoveObjectRequest  -> GroundTruth    teleport a movable object (the target)
+    place_robot  PlaceRobotRequest  -> GroundTruth    teleport the robot (odometry does not notice)
+    info         NoArguments        -> SimInfo        world, seed, mode, rates, limits, camera
+
+A request whose fields all have defaults may be sent with no payload at all.
+
+Events are ``schemas.control.Event`` messages from source ``"sim"`` on ``sim/events/<name>``,
+with these typed payloads (``SIM_EVENT_PAYLOADS``):
+
+    command_rejected  CommandRejected   a command that was not applied, and why
+    watchdog_stop     WatchdogStop      no valid command within the timeout: the actuator stopped
+    saturation        Saturation        a valid command the actuator cannot fully follow
+    claim_released    ClaimReleased     an actuator's owner released it or disappeared
+"""
+
+from __future__ import annotations
+
+import enum
+
+from pydantic import Field, model_validator
+
+from .base import Message
+
+MAX_STEPS_PER_REQUEST = 1_000_000
+
+
+class SimMode(str, enum.Enum):
+    """How simulation time advances."""
+
+    REALTIME = "realtime"  # paced by the wall clock
+    FAST = "fast"  # as fast as the machine allows
+    LOCKSTEP = "lockstep"  # only through the step service
+
+
+class NoArguments(Message):
+    """The request of a service that takes no arguments; the payload may also be absent."""
+
+
+class SimStepRequest(Message):
+    """Advance by ``steps`` physics steps, or by ``duration`` seconds rounded up to whole steps.
+
+    With neither, one physics step. Sensors that come due on the way are published as in free
+    running; ``publish_all`` also publishes every sensor (a fresh camera frame included) at the
+    final time, so their latest values all describe the new state.
+    """
+
+    steps: int | None = Field(default=None, ge=1, le=MAX_STEPS_PER_REQUEST)
+    duration: float | None = Field(default=None, gt=0.0, le=3600.0)
+    publish_all: bool = False
+
+    @model_validator(mode="after")
+    def _one_of(self) -> "SimStepRequest":
+        if self.steps is not None and self.duration is not None:
+            raise ValueError(f"give steps ({self.steps}) or duration ({self.duration}), not both")
+        return self
+
+
+class SimStepReply(Message):
+    """The simulation after a step: ``time`` runs on across resets, ``episode_time`` restarts at 0."""
+
+    time: float = Field(ge=0.0)
+    episode_time: float = Field(ge=0.0)
+    steps: int = Field(ge=0)
+
+
+class SimResetRequest(Message):
+    """Start a new episode. ``None`` keeps the current seed and start (and world).
+
+    A new ``world`` without a ``start`` uses that world's default start.
+    """
+
+    seed: int | None = Field(default=None, ge=0)
+    start: str | None = Field(default=None, min_length=1)
+    world: str | None = Field(default=None, min_length=1)
+
+
+class MoveObjectRequest(Message):
+    """Move a movable object's origin (world frame, m); ``z=None`` keeps its height."""
+
+    name: str = Field(min_length=1)
+    x: float
+    y: float
+    z: float | None = None
+
+
+class PlaceRobotRequest(Message):
+    """Put the robot, at rest, at a world pose (m, rad)."""
+
+    x: float
+    y: float
+    theta: float
+
+
+class SensorRates(Message):
+    """Publication rates in Hz of simulation time; 0 turns an output off."""
+
+    camera: float = Field(default=30.0, ge=0.0)
+    turret: float = Field(default=50.0, ge=0.0)
+    wheels: float = Field(default=100.0, ge=0.0)
+    odometry: float = Field(default=100.0, ge=0.0)
+    ranges: float = Field(default=20.0, ge=0.0)
+    bumper: float = Field(default=20.0, ge=0.0)
+    clock: float = Field(default=100.0, ge=0.0)
+    truth: float = Field(default=50.0, ge=0.0)
+    actuator_state: float = Field(default=10.0, ge=0.0)
+
+
+class SimLimits(Message):
+    """The robot's documented limits; commands beyond them are rejected, never clipped."""
+
+    max_linear_speed: float  # m/s, |v|
+    max_angular_speed: float  # rad/s, |omega|
+    max_wheel_speed: float  # rad/s of each wheel
+    pan_min: float  # rad
+    pan_max: float
+    tilt_min: float
+    tilt_max: float
+    max_pan_rate: float  # rad/s
+    max_tilt_rate: float
+    sonar_count: int
+    sonar_max_range: float  # m; also the reading with no echo
+    camera_fovy_deg: float
+    wheel_radius: float  # m
+    wheel_track: float  # m
+
+
+class SimInfo(Message):
+    world: str
+    worlds: list[str]
+    seed: int
+    start: str
+    starts: list[str]
+    movable_objects: list[str]
+    mode: SimMode
+    paused: bool
+    time: float
+    episode_time: float
+    timestep: float
+    rates: SensorRates
+    camera_width: int
+    camera_height: int
+    watchdog_timeout: float
+    # "wall" in realtime mode, "sim" in fast and lockstep modes.
+    watchdog_clock: str
+    limits: SimLimits
+    sensors: list[str]
+    actuators: list[str]
+    real_time_factor: float = Field(ge=0.0)
+    # Fraction of the last wall-clock second the simulation loop was working rather than waiting.
+    loop_busy_fraction: float = Field(ge=0.0, le=1.0)
+
+
+# ------------------------------------------------------------------ event payloads
+
+
+class RejectionCause(str, enum.Enum):
+    INVALID = "invalid"  # not decodable: not msgpack, missing or extra fields, NaN or inf
+    OUT_OF_RANGE = "out_of_range"  # beyond the limits in SimInfo.limits
+    NOT_CLAIMED = "not_claimed"  # nobody holds the actuator
+    NOT_OWNER = "not_owner"  # someone else holds it
+
+
+class CommandRejected(Message):
+    """A command that was not applied; the actuator keeps the last valid command in force."""
+
+    actuator: str
+    sender: str  # "" when the command named none (or did not decode far enough to tell)
+    holder: str | None = None
+    cause: RejectionCause
+    reason: str
+
+
+class WatchdogStop(Message):
+    """No valid command within ``timeout`` seconds: the actuator's velocities were set to zero."""
+
+    actuator: str
+    owner: str | None = None
+    timeout: float
+    last_command_age: float
+    clock: str  # "wall" or "sim": which clock measured the timeout
+
+
+class Saturation(Message):
+    """A valid command the actuator cannot follow on one axis; it was applied as far as possible.
+
+    ``command`` is what that axis was asked for and ``limit`` what it can do, in the axis's units
+    (wheel speed in rad/s; for a turret joint, its angle limit in rad, which it is pushing against).
+    """
+
+    actuator: str
+    axis: str
+    command: float
+    limit: float
+    detail: str
+
+
+class ReleaseCause(str, enum.Enum):
+    RELEASED = "released"  # the owner released it
+    OWNER_LOST = "owner_lost"  # the owner's liveliness token disappeared
+
+
+class ClaimReleased(Message):
+    """An actuator became free; it was stopped."""
+
+    actuator: str
+    owner: str
+    cause: ReleaseCause
+    detail: str
+
+
+SIM_EVENT_PAYLOADS: dict[str, type[Message]] = {
+    "command_rejected": CommandRejected,
+    "watchdog_stop": WatchdogStop,
+    "saturation": Saturation,
+    "claim_released": ClaimReleased,
+}
