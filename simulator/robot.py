@@ -143,7 +143,7 @@ class RobotMJCF:
 
 
 def _f(value: float) -> str:
-    return f"{value:.6g}"
+    return f"{value:.9g}"
 
 
 def _vec(*values: float) -> str:

@@ -9,6 +9,21 @@ from +x. Every world is an axis-aligned layout of 2 m high, 0.1 m thick walls.
 * ``rooms``: four rooms and an L-shaped corridor joined by doors of different widths, a corridor
   turn, and a dock in a recess, with the connectivity graph of Fig. 7 of Kaiser & Dillmann 1997.
 
+Named starts (the first of each world is its default and is randomised by the seed; the others
+are fixed, the seed then only changes the odometry's errors and the sonar noise):
+
+* visual_target ``random``: robot pose, turret angles and target drawn so that the target is
+  inside the image (within 80 % of the half-width and half-height from the centre);
+  ``random_anywhere``: target anywhere in the room, seen or not. ``paper``: the watch experiment, robot at (-2, 0, 0) with pan
+  and tilt 0 and the target at (243 W/640, 82 H/480) px from the centre of a W x H image, 3 m
+  away in plan. ``orientation``: turret pan +0.61 rad (turret left of the body), body heading
+  -0.61 rad, so body heading minus turret heading is -0.61 rad, with the target centred in the
+  image. ``approach``: robot at (0, 0, 0), turret straight, target at (3.0, 0.9), 0.75 m high.
+* docking ``random``: 1.0-2.2 m in front of the recess, +-0.8 m to the side, heading within
+  0.6 rad of facing it; ``front``: 1.5 m in front, facing it; ``docked``: at the docked pose.
+* rooms ``random``: anywhere in a room or the corridor; ``corridor``: west end of the south
+  corridor facing east; ``dock_front``: 1.5 m in front of the dock, facing it.
+
 Movable objects are MuJoCo mocap bodies: static for the physics (the robot cannot push them), and
 moved only through ``SimWorld.move_object``. An object's z is the height of its body origin (the
 ball's centre for the target, the box's centre for boxes).
@@ -41,9 +56,7 @@ PAPER_PIXEL_640x480 = (243.0, 82.0)
 PAPER_IMAGE_SIZE = (640, 480)
 ORIENTATION_BODY_TO_TURRET = -0.61  # body heading minus turret heading at the orientation start
 
-# Named starts; the first of each is the world's default, randomised by the seed.
-# visual_target: "random" has the target inside the image, "random_anywhere" anywhere in the room;
-# "paper", "orientation" and "approach" are fixed (the seed only changes the odometry's errors).
+# Named starts, described in the module docstring; the first is each world's default.
 VISUAL_TARGET_STARTS = ("random", "random_anywhere", "paper", "orientation", "approach")
 DOCKING_STARTS = ("random", "front", "docked")
 ROOMS_STARTS = ("random", "corridor", "dock_front")
@@ -273,7 +286,7 @@ class WorldSpec:
 
 
 def _f(value: float) -> str:
-    return f"{value:.6g}"
+    return f"{value:.9g}"
 
 
 def _vec(*values: float) -> str:
