@@ -9,6 +9,7 @@
     ad events SKILL                 follow the skill's events (registers as a listener)
     ad router                       an embedded zenoh router
     ad ping                         exit 0 once a router answers (a healthcheck)
+    ad memory --dir DIR             the long-term memory, persisted in DIR
     ad run NAME | --list            serve a registered skill in this process
     ad schemas export DIR           one JSON Schema per message
     ad up / down / ps / logs        run a compose.yaml's services as local processes
@@ -277,6 +278,22 @@ def cmd_schemas_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_memory(args: argparse.Namespace) -> int:
+    from .keys import KeyLayout
+    from .memory import run_memory
+
+    options = _options(args)
+    session = open_session(options)
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    try:
+        run_memory(Path(args.dir), session, KeyLayout(options.robot), done)
+    finally:
+        session.close()
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_protocol_demo
 
@@ -323,6 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout-events", type=float, default=30.0, help="with --count: give up after this long")
     command("router", cmd_router, "run an embedded zenoh router", timeout=None, json_flag=False)
     command("ping", cmd_ping, "check that a zenoh router is reachable", timeout=None, json_flag=False)
+    p = command("memory", cmd_memory, "serve the long-term memory from a directory", timeout=None, json_flag=False)
+    p.add_argument("--dir", default=".ad/memory", help="where records persist (default .ad/memory)")
     p = command("run", cmd_run, "serve a registered skill", timeout=None, json_flag=False)
     p.add_argument("name", nargs="?")
     p.add_argument("--list", action="store_true", help="list registered skills")

@@ -15,6 +15,7 @@ Each message says what was wrong and what to do about it.
     ├── RegistryError          a skill name that is not registered, or registered twice
     ├── ActuatorUnavailable    an actuator held by someone else, or no actuator server
     ├── CompositionError       invalid weights, priorities, children or sequences
+    ├── MemoryError_           long-term memory unreachable, or a value of another type
     ├── ProcessStartError      a local process could not be started
     └── LauncherError          the local compose launcher (`ad up`, `ad down`, ...)
         ├── ComposeFileNotFound, ComposeFileInvalid, ComposeInterpolationError
@@ -144,3 +145,19 @@ class ActuatorUnavailable(ADError):
 
 class CompositionError(ADError):
     """A complex skill's combination (weights, priorities, children, sequence) is invalid."""
+
+
+class SimulatorAlreadyRunning(ADError):
+    """A second simulator tried to serve a robot whose sensors and actuators are already served."""
+
+
+class SimRequestRefused(ADError):
+    """A simulator service request that cannot be carried out; ``code`` goes into the ErrorReply."""
+
+    def __init__(self, code: str, message: str) -> None:
+        self.code = code
+        super().__init__(message)
+
+
+class MemoryError_(ADError):
+    """The long-term memory is unreachable, or holds another kind of value at that key."""

@@ -55,5 +55,24 @@ def registered_schemas() -> dict[str, type[Message]]:
     return dict(sorted(_REGISTRY.items()))
 
 
+def resolve_typed_payload(data: Any, payload_field: str, schema_field: str) -> Any:
+    """For a model carrying another message: name its schema on the way out, validate it on the way in.
+
+    A sender passes the message instance (its schema name is filled in); a receiver gets a nested
+    map plus the name, and the registered class validates it. An unknown name keeps the map.
+    """
+    if not isinstance(data, dict):
+        return data
+    payload = data.get(payload_field)
+    if isinstance(payload, Message):
+        return {**data, schema_field: payload.schema_name}
+    name = data.get(schema_field)
+    if isinstance(payload, dict) and isinstance(name, str):
+        model = schema_class(name)
+        if model is not None:
+            return {**data, payload_field: model.model_validate(payload)}
+    return data
+
+
 def _qualname(cls: type) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"

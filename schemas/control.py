@@ -7,7 +7,7 @@ from typing import Any
 
 from pydantic import Field, SerializeAsAny, field_validator, model_validator
 
-from .base import Message, schema_class
+from .base import Message, resolve_typed_payload
 
 
 class Level(str, enum.Enum):
@@ -165,16 +165,7 @@ class Event(Message):
     @model_validator(mode="before")
     @classmethod
     def _typed_payload(cls, data: Any) -> Any:
-        if isinstance(data, dict):
-            payload = data.get("payload")
-            name = data.get("payload_schema")
-            if isinstance(payload, Message):
-                data = {**data, "payload_schema": payload.schema_name}
-            elif isinstance(payload, dict) and isinstance(name, str):
-                model = schema_class(name)
-                if model is not None:
-                    data = {**data, "payload": model.model_validate(payload)}
-        return data
+        return resolve_typed_payload(data, "payload", "payload_schema")
 
     @field_validator("payload_schema")
     @classmethod
