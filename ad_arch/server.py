@@ -51,7 +51,7 @@ from schemas.control import (
 
 from .actuation import ActuatorLink
 from .checker import check_skill
-from .client import ActivationHandle, Client
+from .client import ActivationHandle, Client, EventSubscription
 from .clock import Clock, clock_from_env
 from .composition import Combiner, ComplexSkill
 from .errors import ActuatorUnavailable, ADError, CompositionError, RemoteError, SkillAlreadyRunning, SkillContractError
@@ -105,6 +105,7 @@ class SkillServer:
         self._links: dict[str, ActuatorLink] = {}
         self._combiners: dict[str, Combiner] = {}
         self._child_subs: dict[str, list[zenoh.Subscriber]] = {}
+        self._event_subs: list[EventSubscription] = []
         self.is_complex = issubclass(skill_cls, ComplexSkill)
         self._listeners: set[str] = set()
         self._outputs_latest: dict[str, Message] = {}
@@ -448,6 +449,7 @@ class SkillServer:
             for sub in subs:
                 sub.undeclare()
         self._child_subs = {}
+        self.unlisten_all()
         children, self._children = self._children, {}
         for child, handle in children.items():
             try:
@@ -660,6 +662,22 @@ class SkillServer:
             raise SkillContractError(f"{self.name} has not activated {skill!r}; children: {sorted(self._children)}")
         handle.deactivate(reason=f"released by {self.name}")
         handle.close()
+
+    def status_of(self, skill: str) -> SkillStatus:
+        assert self._client is not None
+        return self._client.status(skill)
+
+    def listen_events(self, skill: str, event: str, callback: Callable[[Event], None]) -> None:
+        assert self._client is not None
+        subscription = self._client.events(skill, callback, event=event)
+        with self._lock:
+            self._event_subs.append(subscription)
+
+    def unlisten_all(self) -> None:
+        with self._lock:
+            subs, self._event_subs = self._event_subs, []
+        for subscription in subs:
+            subscription.close()
 
     # ------------------------------------------------------------------ status
     def status(self) -> SkillStatus:

@@ -42,6 +42,10 @@ from schemas.control import Level, SkillKind, SkillState
 from .errors import SkillContractError
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from schemas.control import Event, SkillStatus
+
     from .client import ActivationHandle
     from .server import SkillServer
 
@@ -163,6 +167,19 @@ class Skill:
         return self._running().activate_child(skill, params, timeout=timeout)
 
     def deactivate(self, skill: str) -> None:
+        """Deactivate a skill this one activated."""
         self._running().deactivate_child(skill)
+
+    def skill_status(self, skill: str) -> "SkillStatus":
+        """Another skill's status (level, actuators, state)."""
+        return self._running().status_of(skill)
+
+    def listen(self, skill: str, event: str, callback: "Callable[[Event], None]") -> None:
+        """Register with ``skill``'s event manager for ``event`` until ``unlisten`` or the end of
+        this activation. The callback runs on a zenoh thread: keep it to setting a flag."""
+        self._running().listen_events(skill, event, callback)
+
+    def unlisten(self) -> None:
+        self._running().unlisten_all()
 
 

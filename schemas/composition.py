@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import enum
+from typing import Any
 
 from pydantic import Field
 
@@ -58,3 +59,38 @@ class FusionDecision(Message):
     result: list[ChannelValue]
     winner: str | None = None
     detail: str = ""
+
+
+class SkillActivation(Message):
+    skill: str = Field(min_length=1)
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
+class EventTransition(Message):
+    """When ``skill`` emits ``event``, leave the step for ``goto``."""
+
+    skill: str = Field(min_length=1)
+    event: str = Field(min_length=1)
+    goto: str = Field(min_length=1)
+
+
+class SequenceStep(Message):
+    """One step: its skills run together until they all succeed, one fails, an event fires or it times out.
+
+    Targets are a step name, ``next``, ``succeed`` or ``fail``.
+    """
+
+    name: str = Field(min_length=1)
+    skills: list[SkillActivation] = Field(min_length=1)
+    on_success: str = "next"
+    on_failure: str = "fail"
+    on_event: list[EventTransition] = Field(default_factory=list)
+    timeout: float | None = Field(default=None, gt=0.0)
+    on_timeout: str = "fail"
+
+
+class SequenceProgress(Message):
+    step: str
+    index: int
+    entered: float
+    reason: str = ""
