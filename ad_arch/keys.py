@@ -13,6 +13,7 @@
     ad/<robot>/sensors/<sensor>                 sensor publication + latest-value queryable
     ad/<robot>/actuators/<actuator>/cmd         movement commands (from the owner only)
     ad/<robot>/actuators/<actuator>/claim       queryable: claim / release ownership
+    ad/<robot>/actuators/<actuator>/reflex      reflex overrides: win over the owner while they last
     ad/<robot>/actuators/<actuator>/state       owner, last command, saturation
     ad/<robot>/sim/clock                        simulation time
     ad/<robot>/sim/truth                        ground truth, for evaluation only
@@ -101,8 +102,8 @@ class KeyLayout:
         return f"{self.prefix}/sensors/{check_name(sensor, 'sensor name')}"
 
     def actuator(self, actuator: str, part: str) -> str:
-        if part not in ("cmd", "claim", "state"):
-            raise KeyLayoutError(f"unknown actuator key {part!r}; use cmd, claim or state")
+        if part not in ("cmd", "claim", "state", "reflex"):
+            raise KeyLayoutError(f"unknown actuator key {part!r}; use cmd, claim, state or reflex")
         return f"{self.prefix}/actuators/{check_name(actuator, 'actuator name')}/{part}"
 
     # simulator

@@ -103,6 +103,7 @@ class SkillServer:
         self._children: dict[str, ActivationHandle] = {}
         self._chain: list[str] = []
         self._links: dict[str, ActuatorLink] = {}
+        self._reflex_pubs: dict[str, zenoh.Publisher] = {}
         self._combiners: dict[str, Combiner] = {}
         self._child_subs: dict[str, list[zenoh.Subscriber]] = {}
         self._event_subs: list[EventSubscription] = []
@@ -159,6 +160,12 @@ class SkillServer:
         keys, name = self.keys, self.name
         block = dict(congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
         data_objects = dict(self.skill_cls.outputs)
+        overrides = getattr(self.skill_cls, "overrides", {})
+        for actuator, schema in overrides.items():
+            data_objects[actuator] = schema
+            self._reflex_pubs[actuator] = session.declare_publisher(
+                keys.actuator(actuator, "reflex"), encoding=encoding_of(schema),
+                congestion_control=zenoh.CongestionControl.DROP, express=True)
         for actuator, schema in self.skill_cls.actuators.items():
             data_objects[actuator] = schema
             self._links[actuator] = ActuatorLink(session, keys, name, actuator, schema)
@@ -523,9 +530,13 @@ class SkillServer:
                 outputs = self._combine(outputs)
             for out, message in outputs.items():
                 link = self._links.get(out)
-                if link is not None:
+                reflex = self._reflex_pubs.get(out)
+                if link is not None or reflex is not None:
                     message = message.model_copy(update={"sender": self.name})
+                if link is not None:
                     link.send(message)
+                if reflex is not None:
+                    reflex.put(encode(message))
                 self._outputs_latest[out] = message
                 self._publishers[out].put(encode(message))
             if self._pending_finish is not None:
@@ -549,7 +560,8 @@ class SkillServer:
         return combined
 
     def _validate_outputs(self, result: object) -> dict[str, Message]:
-        declared = {**self.skill_cls.outputs, **self.skill_cls.actuators}
+        declared = {**self.skill_cls.outputs, **self.skill_cls.actuators,
+                    **getattr(self.skill_cls, "overrides", {})}
         if result is None:
             return {}
         if isinstance(result, Message):
