@@ -11,8 +11,17 @@ It owns everything of Fig. 4 of the AD paper that is not the skill's own logic:
   ``ctl/listeners`` queryables, the level rule, parameter validation, reports;
 - the **liveliness token** used for discovery and crash detection.
 
-Activation and deactivation run on one control thread (they may block on other skills);
-status, data and listener queries are answered at once from zenoh's callbacks.
+Threads. Activation and deactivation run on one control thread (they may block on other
+skills); status, data and listener queries are answered at once from zenoh's callbacks. A
+zenoh callback runs on the session's receive path, so it never waits for the lifecycle lock
+(held across network calls): it stores, counts and notifies, under small locks only.
+
+Stepping. A rate-driven skill steps on its active object's thread. An input-driven skill steps
+as soon as its trigger sample is delivered, on the delivery thread, whenever the skill is not
+busy (its lifecycle lock is free); otherwise its active object steps it. Skipping the thread
+hand-off is what keeps a data-object hop near the raw zenoh hop (see bench/bench_hop.py). Such
+a step must not make blocking calls (activate, deactivate, status, listen: do those in
+on_activate); set ``step_on_delivery = False`` on a skill whose step needs them.
 """
 
 from __future__ import annotations
@@ -87,8 +96,16 @@ class SkillServer:
         self._deactivate_key = self.keys.ctl(self.name, "deactivate")
         self._probe_timeout = duplicate_probe_timeout
 
+        # Lifecycle lock: activation, steps, finishing. Never taken in a zenoh callback.
         self._lock = threading.RLock()
-        self._wake = threading.Condition(self._lock)
+        # Small locks, safe in callbacks: the active object's wake-ups, reports, events, listeners.
+        self._wake = threading.Condition(threading.Lock())
+        self._report_lock = threading.Lock()
+        self._event_lock = threading.Lock()
+        self._listeners_lock = threading.Lock()
+        self._delivery = threading.local()
+        self._notices: list[tuple[str, SkillReport]] = []
+        self._stepped_count = 0
         self._stop = threading.Event()
         self._control: queue.Queue[tuple[str, zenoh.Query] | None] = queue.Queue()
 
@@ -196,8 +213,7 @@ class SkillServer:
                 self._finish(Outcome(SkillState.IDLE, detail="skill process stopping"))
         self._stop.set()
         self._control.put(None)
-        with self._wake:
-            self._wake.notify_all()
+        self._notify()
         for thread in self._threads:
             if thread is not threading.current_thread():
                 thread.join(timeout=2.0)
@@ -239,7 +255,7 @@ class SkillServer:
         except DecodeError as exc:
             reply_error(query, "bad_request", str(exc))
             return
-        with self._lock:
+        with self._listeners_lock:
             if reg.subscribe:
                 self._listeners.add(reg.listener)
             else:
@@ -250,7 +266,7 @@ class SkillServer:
         if sample.kind != zenoh.SampleKind.DELETE:
             return
         gone = str(sample.key_expr).rsplit("/", 1)[-1]
-        with self._lock:
+        with self._listeners_lock:
             self._listeners.discard(gone)
 
     def _control_loop(self) -> None:
@@ -368,15 +384,17 @@ class SkillServer:
         self.current_params = params
         self._generation += 1
         self._pending_finish = None
-        for latest in self._latest.values():
-            latest.value, latest.count = None, 0
+        with self._wake:
+            for latest in self._latest.values():
+                latest.value, latest.count = None, 0
+            self._stepped_count = 0
         self._connect_inputs()
         error = self._call_hook(lambda: self.skill.on_activate(params), "on_activate")
         if error:
             self._finish(Outcome(SkillState.FAILED, detail=error), call_hook=False)
             return error
         self.publish_report(detail=f"activated by {requester.name}")
-        self._wake.notify_all()
+        self._notify()
         return None
 
     def _acquire_actuators(self, requester: Requester, chain: list[str], params: Message) -> str | None:
@@ -419,13 +437,31 @@ class SkillServer:
                 self.emit("input_rejected", InputRejected(input=name, key=str(sample.key_expr), reason=str(exc)))
                 return
             latest = self._latest[name]
-            if trigger:
-                with self._wake:
-                    latest.value, latest.count = value, latest.count + 1
-                    self._wake.notify_all()
-            else:
+            with self._wake:
                 latest.value, latest.count = value, latest.count + 1
+            if trigger:
+                if self.skill_cls.step_on_delivery and self._lock.acquire(blocking=False):
+                    try:
+                        self._delivery.active = True
+                        self._step_locked(self._generation)
+                    finally:
+                        self._delivery.active = False
+                        self._lock.release()
+                    if self._pending_finish is not None:
+                        self._notify()
+                else:
+                    self._notify()
         return on_sample
+
+    def _notify(self) -> None:
+        with self._wake:
+            self._wake.notify_all()
+
+    def _refuse_on_delivery(self, what: str) -> None:
+        if getattr(self._delivery, "active", False):
+            raise SkillContractError(
+                f"{self.name}.step() called {what}, a blocking call, while stepping on its trigger's delivery "
+                f"thread; call it from on_activate, or set `step_on_delivery = False` on {type(self.skill).__name__}")
 
     def _release_inputs(self) -> None:
         subs, self._input_subs = self._input_subs, []
@@ -441,9 +477,9 @@ class SkillServer:
         return None
 
     def request_finish(self, outcome: Outcome) -> None:
-        with self._lock:
-            if self.state is SkillState.ACTIVE:
-                self._pending_finish = outcome
+        if self.state is SkillState.ACTIVE and self._pending_finish is None:
+            self._pending_finish = outcome
+        self._notify()
 
     def _finish(self, outcome: Outcome, *, call_hook: bool = True) -> SkillReport:
         """End the current activation (lock held): hook, inputs, children, final report."""
@@ -472,7 +508,7 @@ class SkillServer:
         self._pending_finish = None
         report = self.publish_report(error=outcome.error, detail=outcome.detail, final=True)
         self.holder = None
-        self._wake.notify_all()
+        self._notify()
         return report
 
     # ------------------------------------------------------------------ active object
@@ -480,19 +516,35 @@ class SkillServer:
         rate = self.skill_cls.rate_hz
         while not self._stop.is_set():
             with self._wake:
-                while self.state is not SkillState.ACTIVE and not self._stop.is_set():
+                while self.state is not SkillState.ACTIVE and not self._notices and not self._stop.is_set():
                     self._wake.wait()
-                generation = self._generation
+            self._drain()
             if self._stop.is_set():
                 return
+            generation = self._generation
+            if self.state is not SkillState.ACTIVE:
+                continue
             if rate:
                 self._run_at_rate(generation, 1.0 / rate)
             else:
                 self._run_on_trigger(generation)
 
+    def _drain(self) -> None:
+        """Work handed over by callbacks: children that stopped, a finish requested on delivery."""
+        with self._wake:
+            notices, self._notices = self._notices, []
+        with self._lock:
+            for child, report in notices:
+                self.emit("child_lost", ChildLost(child=child, state=report.state, detail=report.detail))
+                self._call_hook(lambda: self.skill.on_child_stopped(child, report.state, report.detail),
+                                "on_child_stopped")
+            if self._pending_finish is not None and self.state is SkillState.ACTIVE:
+                self._finish(self._pending_finish)
+
     def _run_at_rate(self, generation: int, period: float) -> None:
         deadline = self.clock.now()
         while self._generation == generation and not self._stop.is_set():
+            self._drain()
             self._step_once(generation)
             deadline += period
             now = self.clock.now()
@@ -503,44 +555,53 @@ class SkillServer:
 
     def _run_on_trigger(self, generation: int) -> None:
         trigger = self._latest[self.skill_cls.trigger or ""]
-        seen = 0
         while True:
             with self._wake:
-                while trigger.count == seen and self._generation == generation and not self._stop.is_set():
+                while (trigger.count <= self._stepped_count and self._generation == generation
+                       and self._pending_finish is None and not self._notices and not self._stop.is_set()):
                     self._wake.wait()
-                if self._generation != generation or self._stop.is_set():
-                    return
-                seen = trigger.count
-            self._step_once(generation)
+            self._drain()
+            if self._generation != generation or self._stop.is_set():
+                return
+            if trigger.count > self._stepped_count:
+                self._step_once(generation)
 
     def _step_once(self, generation: int) -> None:
         with self._lock:
-            if self._generation != generation or self.state is not SkillState.ACTIVE:
-                return
+            self._step_locked(generation)
+            if self._pending_finish is not None and self.state is SkillState.ACTIVE:
+                self._finish(self._pending_finish)
+
+    def _step_locked(self, generation: int) -> None:
+        """One step (lifecycle lock held). A finish it asks for is left for the active object."""
+        if self._generation != generation or self.state is not SkillState.ACTIVE or self._pending_finish:
+            return
+        trigger = self.skill_cls.trigger
+        with self._wake:
             values = {name: latest.value for name, latest in self._latest.items()}
-            try:
-                result = self.skill.step(**values)
-                outputs = self._validate_outputs(result)
-            except Exception as exc:
-                log.error("%s.step raised:\n%s", self.name, traceback.format_exc())
-                self._finish(Outcome(SkillState.FAILED, detail=f"step raised {type(exc).__name__}: {exc}"))
-                return
+            if trigger is not None:
+                self._stepped_count = self._latest[trigger].count
+        try:
+            result = self.skill.step(**values)
+            outputs = self._validate_outputs(result)
             self.steps += 1
             if self.is_complex:
                 outputs = self._combine(outputs)
-            for out, message in outputs.items():
-                link = self._links.get(out)
-                reflex = self._reflex_pubs.get(out)
-                if link is not None or reflex is not None:
-                    message = message.model_copy(update={"sender": self.name})
-                if link is not None:
-                    link.send(message)
-                if reflex is not None:
-                    reflex.put(encode(message))
-                self._outputs_latest[out] = message
-                self._publishers[out].put(encode(message))
-            if self._pending_finish is not None:
-                self._finish(self._pending_finish)
+        except Exception as exc:
+            log.error("%s.step raised:\n%s", self.name, traceback.format_exc())
+            self._pending_finish = Outcome(SkillState.FAILED, detail=f"step raised {type(exc).__name__}: {exc}")
+            return
+        for out, message in outputs.items():
+            link = self._links.get(out)
+            reflex = self._reflex_pubs.get(out)
+            if link is not None or reflex is not None:
+                message = message.model_copy(update={"sender": self.name})
+            if link is not None:
+                link.send(message)
+            if reflex is not None:
+                reflex.put(encode(message))
+            self._outputs_latest[out] = message
+            self._publishers[out].put(encode(message))
 
     def _combine(self, outputs: dict[str, Message]) -> dict[str, Message]:
         """A complex skill's own commands join its children's; each actuator gets the combination."""
@@ -593,7 +654,7 @@ class SkillServer:
 
     def publish_report(self, *, progress: float | None = None, error: float | None = None,
                        detail: str = "", final: bool = False) -> SkillReport:
-        with self._lock:
+        with self._report_lock:
             report = self._make_report(self.state, final=final, progress=progress, error=error, detail=detail)
             self._last_report = report
             assert self._report_pub is not None
@@ -608,7 +669,7 @@ class SkillServer:
         if schema is not None and not isinstance(payload, schema):
             raise SkillContractError(
                 f"event {event!r} of {self.name} carries {schema.__name__}, got {type(payload).__name__}")
-        with self._lock:
+        with self._event_lock:
             self._event_seq += 1
             message = Event(name=event, source=self.name, seq=self._event_seq, stamp=self.clock.now(), payload=payload)
             self._event_publishers[event].put(encode(message))
@@ -616,18 +677,19 @@ class SkillServer:
     def activate_child(self, skill: str, params: Message | Mapping[str, Any] | None, *,
                        timeout: float) -> ActivationHandle:
         assert self._client is not None
+        self._refuse_on_delivery(f"activate({skill!r})")
         generation = self._generation
 
         def on_stopped(report: SkillReport) -> None:
-            with self._lock:
-                if self._generation != generation or self._children.get(skill) is not handle:
-                    return
-                del self._children[skill]
-            for combiner in self._combiners.values():
+            # A zenoh callback: drop the child's commands now, tell the skill on its own thread.
+            if self._generation != generation or self._children.get(skill) is not handle:
+                return
+            self._children.pop(skill, None)
+            for combiner in list(self._combiners.values()):
                 combiner.forget(skill)
-            self.emit("child_lost", ChildLost(child=skill, state=report.state, detail=report.detail))
-            self._call_hook(lambda: self.skill.on_child_stopped(skill, report.state, report.detail),
-                            "on_child_stopped")
+            with self._wake:
+                self._notices.append((skill, report))
+                self._wake.notify_all()
 
         handle = self._client.activate(skill, params, timeout=timeout, on_final=on_stopped, chain=self._chain)
         with self._lock:
@@ -668,6 +730,7 @@ class SkillServer:
         self._child_subs[child] = subs
 
     def deactivate_child(self, skill: str) -> None:
+        self._refuse_on_delivery(f"deactivate({skill!r})")
         with self._lock:
             handle = self._children.pop(skill, None)
         if handle is None:
@@ -677,10 +740,12 @@ class SkillServer:
 
     def status_of(self, skill: str) -> SkillStatus:
         assert self._client is not None
+        self._refuse_on_delivery(f"skill_status({skill!r})")
         return self._client.status(skill)
 
     def listen_events(self, skill: str, event: str, callback: Callable[[Event], None]) -> None:
         assert self._client is not None
+        self._refuse_on_delivery(f"listen({skill!r}, {event!r})")
         subscription = self._client.events(skill, callback, event=event)
         with self._lock:
             self._event_subs.append(subscription)
@@ -712,8 +777,8 @@ class SkillServer:
             skill=self.name, robot=self.options.robot, level=cls.level, kind=cls.kind,
             always_active=cls.always_active, state=self.state, activated_by=self.holder,
             activation_id=self.activation_id, params_schema=cls.params.schema_name, params=params,
-            inputs=inputs, outputs=outputs, actuators=actuators, events=events, listeners=sorted(self._listeners),
-            children=sorted(self._children), last_report=self._last_report, pid=os.getpid(),
+            inputs=inputs, outputs=outputs, actuators=actuators, events=events, listeners=sorted(list(self._listeners)),
+            children=sorted(list(self._children)), last_report=self._last_report, pid=os.getpid(),
             host=socket.gethostname(), steps=self.steps)
 
 

@@ -113,6 +113,9 @@ class Skill:
     events: ClassVar[Mapping[str, type[Message] | None]] = {}
     rate_hz: ClassVar[float | None] = None
     trigger: ClassVar[str | None] = None
+    # Input-driven skills step on their trigger's delivery thread when free (no hand-off);
+    # a step that makes blocking calls (activate, status, listen) must set this False.
+    step_on_delivery: ClassVar[bool] = True
 
     _server: "SkillServer | None" = None
 
