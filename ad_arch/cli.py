@@ -9,6 +9,7 @@
     ad events SKILL                 follow the skill's events (registers as a listener)
     ad router                       an embedded zenoh router
     ad ping                         exit 0 once a router answers (a healthcheck)
+    ad alive skills/NAME | sim      exit 0 if that process is live (a healthcheck)
     ad memory --dir DIR             the long-term memory, persisted in DIR
     ad run NAME | --list            serve a registered skill in this process
     ad schemas export DIR           one JSON Schema per message
@@ -249,6 +250,24 @@ def cmd_ping(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_alive(args: argparse.Namespace) -> int:
+    """Exit 0 if ``ad/<robot>/alive/<what>`` has a liveliness token: a compose healthcheck."""
+    from .keys import KeyLayout
+
+    options = _options(args)
+    key = f"{KeyLayout(options.robot).prefix}/alive/{args.what}"
+    session = open_session(options)
+    try:
+        found = any(r.ok is not None for r in session.liveliness().get(key, timeout=args.timeout))
+    finally:
+        session.close()
+    if not found:
+        print(f"{key}: not alive", file=sys.stderr)
+        return 1
+    print(f"{key}: alive")
+    return 0
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .registry import registered, skill_class
     from .server import run_skill
@@ -340,6 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout-events", type=float, default=30.0, help="with --count: give up after this long")
     command("router", cmd_router, "run an embedded zenoh router", timeout=None, json_flag=False)
     command("ping", cmd_ping, "check that a zenoh router is reachable", timeout=None, json_flag=False)
+    p = command("alive", cmd_alive, "exit 0 if a liveliness token is present (healthchecks)", json_flag=False)
+    p.add_argument("what", help="skills/NAME, sim, memory, clients/NAME")
     p = command("memory", cmd_memory, "serve the long-term memory from a directory", timeout=None, json_flag=False)
     p.add_argument("--dir", default=".ad/memory", help="where records persist (default .ad/memory)")
     p = command("run", cmd_run, "serve a registered skill", timeout=None, json_flag=False)

@@ -106,6 +106,8 @@ class SkillServer:
         self._delivery = threading.local()
         self._notices: list[tuple[str, SkillReport]] = []
         self._stepped_count = 0
+        # True between a successful on_activate and the end of the activation: only then may step run.
+        self._ready = False
         self._stop = threading.Event()
         self._control: queue.Queue[tuple[str, zenoh.Query] | None] = queue.Queue()
 
@@ -394,6 +396,7 @@ class SkillServer:
             self._finish(Outcome(SkillState.FAILED, detail=error), call_hook=False)
             return error
         self.publish_report(detail=f"activated by {requester.name}")
+        self._ready = True
         self._notify()
         return None
 
@@ -420,26 +423,20 @@ class SkillServer:
         for name, spec in self.skill_cls.inputs.items():
             key = self.keys.sensor(spec.sensor) if spec.sensor else self.keys.data(spec.skill or "", spec.obj or "")
             self._input_subs.append(self.session.declare_subscriber(key, self._input_receiver(name, key, spec.schema)))
-            # A late joiner starts from the data object's latest value rather than waiting.
+            # A late joiner starts from the data object's latest value rather than waiting;
+            # the first step sees it once on_activate has run.
             for answer in self.session.get(key, timeout=0.5):
                 if answer.ok is not None:
-                    self._input_receiver(name, key, spec.schema)(answer.ok)
+                    self._store_input(name, key, spec.schema, answer.ok)
                     break
 
     def _input_receiver(self, name: str, key: str, schema: type[Message]) -> Callable[[zenoh.Sample], None]:
         trigger = self.skill_cls.trigger == name
 
         def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                value = decode_sample_as(sample, schema)
-            except DecodeError as exc:
-                log.warning("input %s on %s rejected: %s", name, key, exc)
-                self.emit("input_rejected", InputRejected(input=name, key=str(sample.key_expr), reason=str(exc)))
+            if not self._store_input(name, key, schema, sample):
                 return
-            latest = self._latest[name]
-            with self._wake:
-                latest.value, latest.count = value, latest.count + 1
-            if trigger:
+            if trigger and self._ready:
                 if self.skill_cls.step_on_delivery and self._lock.acquire(blocking=False):
                     try:
                         self._delivery.active = True
@@ -452,6 +449,18 @@ class SkillServer:
                 else:
                     self._notify()
         return on_sample
+
+    def _store_input(self, name: str, key: str, schema: type[Message], sample: zenoh.Sample) -> bool:
+        try:
+            value = decode_sample_as(sample, schema)
+        except DecodeError as exc:
+            log.warning("input %s on %s rejected: %s", name, key, exc)
+            self.emit("input_rejected", InputRejected(input=name, key=str(sample.key_expr), reason=str(exc)))
+            return False
+        latest = self._latest[name]
+        with self._wake:
+            latest.value, latest.count = value, latest.count + 1
+        return True
 
     def _notify(self) -> None:
         with self._wake:
@@ -503,6 +512,7 @@ class SkillServer:
         for link in self._links.values():
             link.release()
         self._combiners = {}
+        self._ready = False
         self.state = outcome.state
         self._generation += 1
         self._pending_finish = None
@@ -574,7 +584,8 @@ class SkillServer:
 
     def _step_locked(self, generation: int) -> None:
         """One step (lifecycle lock held). A finish it asks for is left for the active object."""
-        if self._generation != generation or self.state is not SkillState.ACTIVE or self._pending_finish:
+        if (self._generation != generation or self.state is not SkillState.ACTIVE or not self._ready
+                or self._pending_finish):
             return
         trigger = self.skill_cls.trigger
         with self._wake:

@@ -441,6 +441,8 @@ def _service(
         if key not in _HONOURED_SERVICE_KEYS and key not in _IGNORED_SERVICE_KEYS and not key.startswith("x-"):
             if key == "scale" and _as_int(raw[key], f"services.{name}.scale") == 1:
                 continue
+            if key == "network_mode" and raw[key] == "host":
+                continue  # local processes are on the host network: exactly what was asked
             reporter.ignored(key, name)
     argv = _argv(raw.get("entrypoint")) + _argv(raw.get("command"))
     options: dict[str, Any] = {

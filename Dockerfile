@@ -1,0 +1,14 @@
+# The image every service of compose.yaml runs. Rendering is software EGL (Mesa), so no GPU.
+FROM python:3.11-slim
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends libegl1 libgl1 libgles2 libegl-mesa0 libgl1-mesa-dri \
+    && rm -rf /var/lib/apt/lists/*
+ENV MUJOCO_GL=egl PYTHONUNBUFFERED=1
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY ad_arch ad_arch
+COPY schemas schemas
+COPY simulator simulator
+COPY skills skills
+RUN pip install --no-cache-dir .
+CMD ["ad", "--help"]
