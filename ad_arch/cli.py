@@ -10,6 +10,8 @@
     ad router                       an embedded zenoh router
     ad ping                         exit 0 once a router answers (a healthcheck)
     ad alive skills/NAME | sim      exit 0 if that process is live (a healthcheck)
+    ad sim [--world W --start S]    the MuJoCo simulator: sensor and actuator servers
+    ad sim-snapshot                 a camera frame and a top-down view as PNG
     ad memory --dir DIR             the long-term memory, persisted in DIR
     ad run NAME | --list            serve a registered skill in this process
     ad schemas export DIR           one JSON Schema per message
@@ -361,6 +363,14 @@ def build_parser() -> argparse.ArgumentParser:
     command("ping", cmd_ping, "check that a zenoh router is reachable", timeout=None, json_flag=False)
     p = command("alive", cmd_alive, "exit 0 if a liveliness token is present (healthchecks)", json_flag=False)
     p.add_argument("what", help="skills/NAME, sim, memory, clients/NAME")
+    from simulator.cli import add_sim_arguments, add_snapshot_arguments, run_sim, run_snapshot
+
+    p = command("sim", run_sim, "run the MuJoCo simulator: the robot's sensor and actuator servers",
+                timeout=None, json_flag=False)
+    add_sim_arguments(p)
+    p = sub.add_parser("sim-snapshot", help="save a camera frame and a top-down view as PNG (no zenoh)")
+    add_snapshot_arguments(p)
+    p.set_defaults(handler=run_snapshot)
     p = command("memory", cmd_memory, "serve the long-term memory from a directory", timeout=None, json_flag=False)
     p.add_argument("--dir", default=".ad/memory", help="where records persist (default .ad/memory)")
     p = command("run", cmd_run, "serve a registered skill", timeout=None, json_flag=False)

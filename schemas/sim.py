@@ -29,6 +29,7 @@ import enum
 from pydantic import Field, model_validator
 
 from .base import Message
+from .robot import BaseVelocityCommand, TurretVelocityCommand
 
 MAX_STEPS_PER_REQUEST = 1_000_000
 
@@ -48,17 +49,25 @@ class NoArguments(Message):
 class SimStepRequest(Message):
     """Advance by ``steps`` physics steps, or by ``duration`` seconds rounded up to whole steps.
 
-    With neither, one physics step. Sensors that come due on the way are published as in free
-    running; ``publish_all`` also publishes every sensor (a fresh camera frame included) at the
-    final time, so their latest values all describe the new state.
+    With neither, one physics step. ``base`` and ``turret`` are commands applied just before
+    stepping, checked like commands on the actuators' ``cmd`` keys (the sender must hold the
+    actuator; limits are not clipped): zenoh does not order a put before a later query, even
+    from one session, so a trainer that needs reproducible episodes sends its actions here.
+    A rejected command refuses the whole request, and nothing is applied or stepped.
+
+    Sensors that come due on the way are published as in free running; ``publish_all`` also
+    publishes every sensor (a fresh camera frame included) at the final time, so their latest
+    values all describe the new state.
     """
 
     steps: int | None = Field(default=None, ge=1, le=MAX_STEPS_PER_REQUEST)
     duration: float | None = Field(default=None, gt=0.0, le=3600.0)
+    base: BaseVelocityCommand | None = None
+    turret: TurretVelocityCommand | None = None
     publish_all: bool = False
 
     @model_validator(mode="after")
-    def _one_of(self) -> "SimStepRequest":
+    def _one_of(self) -> SimStepRequest:
         if self.steps is not None and self.duration is not None:
             raise ValueError(f"give steps ({self.steps}) or duration ({self.duration}), not both")
         return self
