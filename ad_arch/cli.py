@@ -230,7 +230,10 @@ def cmd_events(args: argparse.Namespace) -> int:
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    options = ZenohOptions.from_args(args, mode="router").with_overrides(mode="router")
+    # A router connects only where its --connect flags say (to chain routers): the
+    # AD_ZENOH_CONNECT that every other process shares names this very router.
+    options = ZenohOptions.from_args(args, mode="router").with_overrides(
+        mode="router", connect=tuple(args.connect or ()))
     session = open_session(options)
     print(f"zenoh router listening on {', '.join(options.effective_listen())}", flush=True)
     try:

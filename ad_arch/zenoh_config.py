@@ -35,6 +35,8 @@ Mode = Literal["peer", "client", "router"]
 MODES: tuple[Mode, ...] = ("peer", "client", "router")
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_ROBOT = "robot"
+RECONNECT_INITIAL_MS = 50
+RECONNECT_MAX_MS = 250
 
 
 @dataclass(frozen=True)
@@ -107,6 +109,10 @@ class ZenohOptions:
         settings: list[tuple[str, object]] = [
             ("mode", self.mode),
             ("scouting/multicast/enabled", False),
+            # After a router restart every session must be back within a second, not zenoh's
+            # default back-off of 1 s growing to 4 s.
+            ("connect/retry", {"period_init_ms": RECONNECT_INITIAL_MS, "period_max_ms": RECONNECT_MAX_MS,
+                               "period_increase_factor": 1.5}),
         ]
         if self.effective_connect():
             settings.append(("connect/endpoints", list(self.effective_connect())))
