@@ -20,6 +20,7 @@ from schemas.robot import ActuatorClaim, ClaimReply
 
 from .errors import ActuatorUnavailable, RemoteError
 from .keys import KeyLayout
+from .security.diagnostics import ACCESS_DENIED_HINT
 from .wire import decode_sample_as, encode, encoding_of, error_of
 
 
@@ -74,7 +75,7 @@ class ActuatorLink:
             raise RemoteError(key, err.code, err.message)
         raise ActuatorUnavailable(
             f"no actuator server answers for {self.actuator!r} on robot {self.keys.robot!r}; start the robot's "
-            "servers (`ad sim`) or check AD_ROBOT")
+            f"servers (`ad sim`) or check AD_ROBOT ({ACCESS_DENIED_HINT})")
 
     def send(self, command: Message) -> None:
         if self.mode is ActuatorMode.DIRECT:

@@ -15,6 +15,7 @@
     ad memory --dir DIR             the long-term memory, persisted in DIR
     ad run NAME | --list            serve a registered skill in this process
     ad schemas export DIR           one JSON Schema per message
+    ad certs DIR                    development CA, certificates and configs of the secure profile
     ad up / down / ps / logs        run a compose.yaml's services as local processes
     ad demo                         the protocol demo: router, ticker and tally
 """
@@ -385,8 +386,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir")
     p.set_defaults(handler=cmd_schemas_export)
     from .launcher import add_arguments as add_launcher_arguments
+    from .security.cli import add_certs_arguments
 
     add_launcher_arguments(sub)
+    add_certs_arguments(sub)
     p = sub.add_parser("demo", help="protocol demo: router, ticker and tally as processes")
     p.add_argument("--target", type=int, default=10)
     p.set_defaults(handler=cmd_demo)

@@ -40,6 +40,7 @@ from schemas.control import (
 
 from .errors import ActivationRefused, RemoteError, RequestTimeout, SchemaError, SkillNotFound
 from .keys import KeyLayout
+from .security.diagnostics import ACCESS_DENIED_HINT
 from .wire import decode_any, decode_as, decode_sample_as, encode, encoding_of, error_of, payload_bytes
 from .zenoh_config import ZenohOptions, open_session
 
@@ -134,7 +135,7 @@ class Client:
             if skill not in live:
                 raise SkillNotFound(skill, self.robot, live)
         raise RequestTimeout(f"nothing answered {key} within {timeout}s; check the name (`ad list`) "
-                             "and that its server is running")
+                             f"and that its server is running ({ACCESS_DENIED_HINT})")
 
     def get_as(self, ref: str, cls: type[M], *, timeout: float = 2.0) -> M:
         value = self.get(ref, timeout=timeout)

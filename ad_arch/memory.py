@@ -27,11 +27,14 @@ from schemas.memory import MemoryRecord, MemoryWrite
 
 from .errors import MemoryError_, RemoteError
 from .keys import KeyLayout, check_name
+from .security.limits import check_control_payload
 from .wire import decode_query_as, decode_sample_as, encoding_of, error_of, reply, reply_error
 
 log = logging.getLogger("ad.memory")
 M = TypeVar("M", bound=Message)
 SUFFIX = ".msgpack"
+# Learned networks and maps are bigger than control requests, but still bounded.
+MEMORY_RECORD_LIMIT = 16 * 1024 * 1024
 
 
 class MemoryStore:
@@ -120,6 +123,8 @@ class MemoryServer:
         key = str(query.key_expr)
         if query.payload is None or not query.payload.to_bytes():
             self._answer_read(query, key)
+            return
+        if not check_control_payload(query, MEMORY_RECORD_LIMIT):
             return
         path = self._path_of(key)
         if path is None or any(c in path for c in "*$?#"):

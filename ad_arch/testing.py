@@ -49,9 +49,11 @@ class System:
     """A router plus the processes a test starts, with a client in the test process."""
 
     def __init__(self, *, robot: str | None = None, log_dir: Path | None = None,
-                 env: Mapping[str, str] | None = None, ready_timeout: float = 20.0) -> None:
+                 env: Mapping[str, str] | None = None, ready_timeout: float = 20.0,
+                 protocol: str = "tcp", router_env: Mapping[str, str] | None = None,
+                 client_config: str | None = None) -> None:
         self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.endpoint = f"{protocol}/127.0.0.1:{self.port}"
         self.robot = robot or f"test-{uuid.uuid4().hex[:8]}"
         self.keys = KeyLayout(self.robot)
         self.ready_timeout = ready_timeout
@@ -59,7 +61,10 @@ class System:
         self.processes = ProcessGroup(stop_timeout=5.0)
         self.env = {"AD_ZENOH_CONNECT": self.endpoint, "AD_ROBOT": self.robot, "AD_ZENOH_MODE": "client",
                     "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONUNBUFFERED": "1", **(env or {})}
-        self.options = ZenohOptions(mode="client", connect=(self.endpoint,), robot=self.robot)
+        # The router's own environment on top of ``env`` (e.g. its AD_ZENOH_CONFIG).
+        self.router_env = dict(router_env or {})
+        self.options = ZenohOptions(mode="client", connect=(self.endpoint,), robot=self.robot,
+                                    config_file=client_config)
         self._client: Client | None = None
 
     # lifecycle
@@ -97,7 +102,7 @@ class System:
         return self.processes.start(name, argv, env={**self.env, **(env or {})}, log_path=self._log_path(name))
 
     def start_router(self) -> ManagedProcess:
-        process = self.start("router", ad_command("router", "--listen", self.endpoint))
+        process = self.start("router", ad_command("router", "--listen", self.endpoint), env=self.router_env)
         deadline = time.monotonic() + self.ready_timeout
         while True:
             try:

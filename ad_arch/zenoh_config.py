@@ -146,11 +146,16 @@ def open_session(options: ZenohOptions, *, connect_timeout: float = 10.0) -> zen
     """
     try:
         session = zenoh.open(options.to_zenoh())
+    except ConfigError:
+        raise
     except Exception as exc:
+        from .security.diagnostics import open_failure_hint
+
+        hint = open_failure_hint(options.config_file)
         raise ConfigError(
             f"cannot open a zenoh session (mode {options.mode}, connect "
             f"{list(options.effective_connect())}, listen {list(options.effective_listen())}): {exc}. "
-            "Check that the endpoints are free/reachable and that `ad router` is running."
+            + (hint or "Check that the endpoints are free/reachable and that `ad router` is running.")
         ) from exc
     if options.mode == "router" or not options.effective_connect():
         return session

@@ -180,3 +180,11 @@ def test_cli_activate_wait_and_events(demo):
         assert json.loads(out.splitlines()[0])["name"] == "tick"
     finally:
         events.kill()
+
+
+def test_a_reactivated_producer_s_old_value_is_not_taken_as_new(demo):
+    assert demo.client.activate("tally", {"target": 8}).wait(timeout=10).state is SkillState.SUCCEEDED
+    # ticker's data object still holds 8 from that run; tally activates ticker afresh, so it must count again
+    reports = list(demo.client.activate("tally", {"target": 5}).reports(timeout=10))
+    assert reports[-1].state is SkillState.SUCCEEDED and reports[-1].detail == "counted to 5"
+    assert [r.error for r in reports if r.error is not None][0] == 4.0
