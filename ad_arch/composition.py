@@ -13,6 +13,10 @@ A child's command older than the rule's ``timeout`` is left out. Every decision 
 as the data object ``fusion_<actuator>`` (:class:`schemas.composition.FusionDecision`): which
 inputs were used, with which weight or priority, why the others were not, and the result.
 
+The rule's ``timing`` says when the combination goes out: at the complex skill's rate, or also
+on each child command (:class:`schemas.composition.FusionTiming`; bench/bench_proxy.py measures
+both against a direct command).
+
 The complex skill may contribute commands itself, under its own name: ``step`` returns them
 for the actuators it owns, as any sensorimotor skill would.
 """
@@ -34,6 +38,7 @@ from schemas.composition import (
     FusionDecision,
     FusionInput,
     FusionMethod,
+    FusionTiming,
     InputUse,
 )
 
@@ -48,6 +53,7 @@ class WeightedSum(Params):
 
     weights: list[ChildWeight] = Field(min_length=1)
     timeout: float = Field(default=0.3, gt=0.0)
+    timing: FusionTiming = FusionTiming.RATE
     method: FusionMethod = FusionMethod.WEIGHTED_SUM
 
     @model_validator(mode="after")
@@ -79,6 +85,7 @@ class Priority(Params):
 
     priorities: list[ChildPriority] = Field(min_length=1)
     timeout: float = Field(default=0.3, gt=0.0)
+    timing: FusionTiming = FusionTiming.RATE
     method: FusionMethod = FusionMethod.PRIORITY
 
     @model_validator(mode="after")
@@ -139,6 +146,11 @@ class Combiner:
 
     def allows(self, child: str) -> bool:
         return child in self.rule.children()
+
+    @property
+    def on_child_command(self) -> bool:
+        """Whether each child command is combined and sent at once (not only at the rate)."""
+        return self.rule.timing is FusionTiming.CHILD_COMMAND
 
     def offer(self, child: str, message: Message, now: float) -> None:
         with self._lock:

@@ -22,6 +22,11 @@ busy (its lifecycle lock is free); otherwise its active object steps it. Skippin
 hand-off is what keeps a data-object hop near the raw zenoh hop (see bench/bench_hop.py). Such
 a step must not make blocking calls (activate, deactivate, status, listen: do those in
 on_activate); set ``step_on_delivery = False`` on a skill whose step needs them.
+
+Complex skills send their combined commands at their rate; with a rule whose ``timing`` is
+``child_command`` they also combine and send on each child command, on its delivery thread
+(``_send_combined``). Every send of a complex skill's actuator commands holds the small send
+lock, so that they leave in the order they were combined.
 """
 
 from __future__ import annotations
@@ -59,6 +64,7 @@ from schemas.control import (
 )
 
 from .actuation import ActuatorLink
+from .security.limits import check_control_payload
 from .checker import check_skill
 from .client import ActivationHandle, Client, EventSubscription
 from .clock import Clock, clock_from_env
@@ -101,6 +107,8 @@ class SkillServer:
         # Small locks, safe in callbacks: the active object's wake-ups, reports, events, listeners.
         self._wake = threading.Condition(threading.Lock())
         self._report_lock = threading.Lock()
+        # Combining and sending a complex skill's actuator commands (steps and child commands).
+        self._send_lock = threading.Lock()
         self._event_lock = threading.Lock()
         self._listeners_lock = threading.Lock()
         self._delivery = threading.local()
@@ -200,7 +208,8 @@ class SkillServer:
         self._report_pub = session.declare_publisher(keys.report(name), encoding=encoding_of(SkillReport), **block)
         for op in ("activate", "deactivate"):
             self._declared.append(session.declare_queryable(
-                keys.ctl(name, op), lambda q, op=op: self._control.put((op, q)), complete=True))
+                keys.ctl(name, op), lambda q, op=op: check_control_payload(q) and self._control.put((op, q)),
+                complete=True))
         self._declared.append(session.declare_queryable(keys.ctl(name, "status"), self._on_status, complete=True))
         self._declared.append(session.declare_queryable(keys.ctl(name, "listeners"), self._on_listeners, complete=True))
         self._declared.append(session.liveliness().declare_subscriber(keys.alive_any(), self._on_liveliness))
@@ -252,6 +261,8 @@ class SkillServer:
         reply(query, self.keys.ctl(self.name, "status"), self.status())
 
     def _on_listeners(self, query: zenoh.Query) -> None:
+        if not check_control_payload(query):
+            return
         try:
             reg = decode_query_as(query, EventRegistration)
         except DecodeError as exc:
@@ -509,9 +520,10 @@ class SkillServer:
             except ADError as exc:
                 log.warning("could not deactivate child %s: %s", child, exc)
             handle.close()
+        with self._send_lock:
+            self._combiners = {}
         for link in self._links.values():
             link.release()
-        self._combiners = {}
         self._ready = False
         self.state = outcome.state
         self._generation += 1
@@ -596,12 +608,24 @@ class SkillServer:
             result = self.skill.step(**values)
             outputs = self._validate_outputs(result)
             self.steps += 1
-            if self.is_complex:
-                outputs = self._combine(outputs)
         except Exception as exc:
             log.error("%s.step raised:\n%s", self.name, traceback.format_exc())
             self._pending_finish = Outcome(SkillState.FAILED, detail=f"step raised {type(exc).__name__}: {exc}")
             return
+        if not self.is_complex:
+            self._send(outputs)
+            return
+        with self._send_lock:
+            try:
+                outputs = self._combine(outputs)
+            except Exception as exc:
+                log.error("%s combining failed:\n%s", self.name, traceback.format_exc())
+                self._pending_finish = Outcome(SkillState.FAILED, detail=f"combining raised {type(exc).__name__}: {exc}")
+                return
+            self._send(outputs)
+
+    def _send(self, outputs: Mapping[str, Message]) -> None:
+        """Publish the outputs; actuator commands also go to the actuator (or reflex) key."""
         for out, message in outputs.items():
             link = self._links.get(out)
             reflex = self._reflex_pubs.get(out)
@@ -613,6 +637,19 @@ class SkillServer:
                 reflex.put(encode(message))
             self._outputs_latest[out] = message
             self._publishers[out].put(encode(message))
+
+    def _send_combined(self, combiner: Combiner) -> None:
+        """A child's command goes out at once, combined with the latest of the others (a zenoh callback)."""
+        with self._send_lock:
+            if not self._ready or self._combiners.get(combiner.actuator) is not combiner:
+                return
+            try:
+                command, decision = combiner.combine(self.clock.now())
+            except CompositionError as exc:
+                log.error("%s: %s", self.name, exc)
+                self.request_finish(Outcome(SkillState.FAILED, detail=str(exc)))
+                return
+            self._send({combiner.actuator: command, f"fusion_{combiner.actuator}": decision})
 
     def _combine(self, outputs: dict[str, Message]) -> dict[str, Message]:
         """A complex skill's own commands join its children's; each actuator gets the combination."""
@@ -702,12 +739,13 @@ class SkillServer:
                 self._notices.append((skill, report))
                 self._wake.notify_all()
 
+        self._forget_inputs_from(skill)
         handle = self._client.activate(skill, params, timeout=timeout, on_final=on_stopped, chain=self._chain)
         with self._lock:
             self._children[skill] = handle
         if self._combiners:
             try:
-                self._route_child_commands(skill, timeout)
+                self._route_child_commands(skill, handle, timeout)
             except (CompositionError, ADError):
                 with self._lock:
                     self._children.pop(skill, None)
@@ -716,7 +754,16 @@ class SkillServer:
                 raise
         return handle
 
-    def _route_child_commands(self, child: str, timeout: float) -> None:
+    def _forget_inputs_from(self, skill: str) -> None:
+        """A skill we (re)activate starts afresh: its data from an earlier activation is stale."""
+        with self._wake:
+            for name, spec in self.skill_cls.inputs.items():
+                if spec.skill == skill:
+                    self._latest[name].value = None
+                    if name == self.skill_cls.trigger:
+                        self._stepped_count = self._latest[name].count
+
+    def _route_child_commands(self, child: str, handle: ActivationHandle, timeout: float) -> None:
         """Feed the child's commands for our actuators into their combiners."""
         assert self._client is not None and self.session is not None
         status = self._client.status(child, timeout=timeout)
@@ -731,12 +778,17 @@ class SkillServer:
                     f"rule for {use.actuator!r} has no weight or priority for {child!r}; add one")
 
             def on_command(sample: zenoh.Sample, combiner: Combiner = combiner) -> None:
+                # A command still in flight when the child stopped is not its contribution any more.
+                if self._children.get(child) is not handle:
+                    return
                 try:
                     command = decode_sample_as(sample, combiner.schema)
                 except DecodeError as exc:
                     self.emit("input_rejected", InputRejected(input=child, key=str(sample.key_expr), reason=str(exc)))
                     return
                 combiner.offer(child, command, self.clock.now())
+                if combiner.on_child_command:
+                    self._send_combined(combiner)
             subs.append(self.session.declare_subscriber(use.data_key, on_command))
         self._child_subs[child] = subs
 

@@ -15,6 +15,20 @@ class FusionMethod(str, enum.Enum):
     PRIORITY = "priority"
 
 
+class FusionTiming(str, enum.Enum):
+    """When a complex skill sends its combination to the actuator.
+
+    ``rate``: at the complex skill's rate only; a child's command waits for the next tick (on
+    average half a period). ``child_command``: also at once whenever a child's command arrives,
+    combined with the latest of the others, on the delivery thread; the rate goes on as the
+    heartbeat that ages out silent children. Lower latency, more actuator traffic (the sum of the
+    children's rates plus the tick).
+    """
+
+    RATE = "rate"
+    CHILD_COMMAND = "child_command"
+
+
 class ChildWeight(Message):
     """Weight of ``child``'s commands; ``channel=None`` applies to every channel without its own."""
 
