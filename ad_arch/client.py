@@ -108,10 +108,21 @@ class Client:
         return answers[0]
 
     def live_skills(self, *, timeout: float = 1.0) -> list[str]:
-        names = []
+        """Skills with a liveliness token, or answering status.
+
+        Both are asked because a liveliness query can come back empty while tokens exist (seen
+        with zenoh 1.x when the session also has a liveliness subscriber).
+        """
+        names = set()
         for answer in self.session.liveliness().get(self.keys.alive_skills(), timeout=timeout):
             if answer.ok is not None:
-                names.append(str(answer.ok.key_expr).rsplit("/", 1)[-1])
+                names.add(str(answer.ok.key_expr).rsplit("/", 1)[-1])
+        for answer in self.session.get(self.keys.all_status(), timeout=timeout, target=zenoh.QueryTarget.ALL,
+                                       consolidation=zenoh.ConsolidationMode.NONE):
+            if answer.ok is not None:
+                skill = self.keys.skill_of(str(answer.ok.key_expr))
+                if skill:
+                    names.add(skill)
         return sorted(names)
 
     def list_skills(self, *, timeout: float = 2.0) -> list[SkillStatus]:

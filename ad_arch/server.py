@@ -175,8 +175,9 @@ class SkillServer:
         log.info("skill %s serving on %s", self.name, self.keys.skill(self.name))
 
     def _refuse_duplicate(self, session: zenoh.Session) -> None:
-        replies = list(session.liveliness().get(self.keys.alive_skill(self.name),
-                                                timeout=self._probe_timeout))
+        # Token and status both: a liveliness query alone can come back empty while the token exists.
+        replies = [*session.liveliness().get(self.keys.alive_skill(self.name), timeout=self._probe_timeout),
+                   *session.get(self.keys.ctl(self.name, "status"), timeout=self._probe_timeout)]
         if any(r.ok is not None for r in replies):
             raise SkillAlreadyRunning(
                 f"skill {self.name!r} is already running on robot {self.options.robot!r}; "
