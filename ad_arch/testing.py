@@ -1,5 +1,11 @@
 """Test support that ships with the package: real processes on free ports, waited on by readiness.
 
+Two systems: :class:`System`, a router plus whatever processes a test starts, and
+:class:`ComposeSystem`, a compose file (or a subset of its services) brought up with the local
+launcher, with fault injection (kill -9, SIGSTOP/SIGCONT, restarts). Both are context managers;
+``pytest_plugins = ["ad_arch.testing"]`` in a conftest gives the fixtures ``ad_system`` and
+``compose_system`` (a factory).
+
     with System() as system:                   # a router on a free port, its own robot namespace
         system.start_skill("ticker")           # `ad run ticker`, returns once its token is live
         handle = system.client.activate("ticker", {"limit": 3})
@@ -12,6 +18,9 @@ each process's log tail is printed.
 from __future__ import annotations
 
 import os
+import subprocess
+import signal
+import json
 import socket
 import sys
 import threading
@@ -26,7 +35,8 @@ import zenoh
 from .client import Client
 from .errors import ADError
 from .keys import KeyLayout
-from .processes import ManagedProcess, ProcessGroup
+from .launcher.state import ProjectState
+from .processes import ManagedProcess, ProcessGroup, process_alive
 from .zenoh_config import ZenohOptions
 
 
@@ -160,3 +170,161 @@ class System:
                 raise NotReady(f"{token_key} still live after {timeout}s")
         finally:
             sub.undeclare()
+
+
+# --------------------------------------------------------------------------- compose systems
+
+
+class ComposeSystemError(ADError):
+    """The compose system did not come up, or a fault drill could not be applied."""
+
+
+class ComposeSystem:
+    def __init__(self, compose_file: str | Path, services: Sequence[str] = (), *, state_dir: Path,
+                 robot: str | None = None, env: Mapping[str, str] | None = None,
+                 up_timeout: float = 120.0) -> None:
+        self.compose_file = Path(compose_file).resolve()
+        self.services = list(services)
+        self.state_dir = state_dir
+        self.port = free_port()
+        self.robot = robot or f"test-{uuid.uuid4().hex[:8]}"
+        self.project = f"ad-{self.robot}"
+        self.keys = KeyLayout(self.robot)
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.up_timeout = up_timeout
+        self.env = {**os.environ, "AD_ROUTER_PORT": str(self.port), "AD_ROBOT": self.robot,
+                    "AD_STATE_DIR": str(state_dir / "launcher"), "AD_MEMORY_DIR": str(state_dir / "memory"),
+                    "AD_ZENOH_CONNECT": self.endpoint, "AD_ZENOH_MODE": "client", **(env or {})}
+        self.options = ZenohOptions(mode="client", connect=(self.endpoint,), robot=self.robot)
+        self._client: Client | None = None
+
+    # lifecycle
+    def __enter__(self) -> "ComposeSystem":
+        try:
+            self.up()
+        except BaseException:
+            self.down(dump_logs=True)
+            raise
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.down(dump_logs=exc_type is not None)
+
+    def _ad(self, *args: str, timeout: float) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(ad_command(*args), env=self.env, capture_output=True, text=True, timeout=timeout,
+                              cwd=self.compose_file.parent)
+
+    def up(self) -> None:
+        result = self._ad("up", "--detach", "-f", str(self.compose_file), "-p", self.project,
+                          "--wait-timeout", str(self.up_timeout), *self.services, timeout=self.up_timeout + 30)
+        if result.returncode != 0:
+            raise ComposeSystemError(f"`ad up` failed ({result.returncode}):\n{result.stdout}\n{result.stderr}")
+
+    def down(self, *, dump_logs: bool = False) -> None:
+        if dump_logs:
+            sys.stderr.write(self.log_tails())
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        self._ad("down", "-f", str(self.compose_file), "-p", self.project, timeout=120)
+
+    @property
+    def client(self) -> Client:
+        if self._client is None:
+            self._client = Client.connect(self.options)
+        return self._client
+
+    # introspection
+    def state(self) -> ProjectState:
+        result = self._ad("ps", "-f", str(self.compose_file), "-p", self.project, "--json", timeout=30)
+        if result.returncode != 0:
+            raise ComposeSystemError(f"`ad ps` failed: {result.stderr}")
+        document = json.loads(result.stdout)
+        document.pop("supervisor_running", None)
+        return ProjectState.model_validate(document)
+
+    def service(self, name: str):  # type: ignore[no-untyped-def]
+        for service in self.state().services:
+            if service.name == name:
+                return service
+        raise ComposeSystemError(f"no service {name!r} in project {self.project}")
+
+    def pid(self, name: str) -> int:
+        pid = self.service(name).pid
+        if pid is None or not process_alive(pid):
+            raise ComposeSystemError(f"service {name!r} has no running process")
+        return pid
+
+    def log_tails(self, lines: int = 40) -> str:
+        out = []
+        try:
+            services = self.state().services
+        except (ComposeSystemError, ValueError, subprocess.SubprocessError):
+            return ""
+        for service in services:
+            try:
+                text = Path(service.log_file).read_text(errors="replace").splitlines()[-lines:]
+            except OSError:
+                continue
+            out.append(f"----- {service.name} (last {len(text)} lines) -----\n" + "\n".join(text) + "\n")
+        return "".join(out)
+
+    # fault injection
+    def signal(self, name: str, sig: int) -> int:
+        pid = self.pid(name)
+        os.killpg(os.getpgid(pid), sig)
+        return pid
+
+    def kill(self, name: str) -> int:
+        """kill -9 the service's process group; returns the PID that was killed."""
+        return self.signal(name, signal.SIGKILL)
+
+    def pause(self, name: str) -> None:
+        self.signal(name, signal.SIGSTOP)
+
+    def resume(self, name: str) -> None:
+        self.signal(name, signal.SIGCONT)
+
+    def wait_restarted(self, name: str, old_pid: int, timeout: float = 60.0) -> int:
+        """Wait until the launcher has restarted ``name`` and it is healthy again."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            service = self.service(name)
+            if service.pid not in (None, old_pid) and service.status.value in ("healthy", "running"):
+                return service.pid  # type: ignore[return-value]
+            time.sleep(0.05)
+        raise ComposeSystemError(f"{name} was not restarted within {timeout}s:\n{self.log_tails()}")
+
+    def restart(self, name: str, timeout: float = 60.0) -> int:
+        """Kill a service and wait for its restart policy to bring it back."""
+        return self.wait_restarted(name, self.kill(name), timeout)
+
+
+try:
+    import pytest
+except ImportError:  # the fixtures are only for pytest users
+    pytest = None  # type: ignore[assignment]
+
+if pytest is not None:
+
+    @pytest.fixture
+    def ad_system(tmp_path: Path):  # type: ignore[no-untyped-def]
+        """A router on a free port with its own robot namespace; logs in tmp_path."""
+        with System(log_dir=tmp_path) as running:
+            yield running
+
+    @pytest.fixture
+    def compose_system(tmp_path: Path):  # type: ignore[no-untyped-def]
+        """``compose_system("compose.yaml", ["sim", "watch"])`` brings those services up."""
+        opened: list[ComposeSystem] = []
+
+        def bring_up(compose_file: str | Path, services: Sequence[str] = (), **kwargs: object) -> ComposeSystem:
+            system = ComposeSystem(compose_file, services, state_dir=tmp_path / f"compose{len(opened)}", **kwargs)  # type: ignore[arg-type]
+            system.__enter__()
+            opened.append(system)
+            return system
+
+        yield bring_up
+        for system in reversed(opened):
+            system.down(dump_logs=False)

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from ad_arch.compose_system import ComposeSystem
+from ad_arch.testing import ComposeSystem
 from ad_arch.errors import ComposeFileInvalid
 from ad_arch.launcher.compose import load_compose
 from ad_arch.launcher.validation import compose_schema_source, validate_compose_document

@@ -331,7 +331,7 @@ def test_compose_secure_gives_every_service_its_role_and_tls(tmp_path):
 
 
 def test_the_demo_runs_from_compose_under_the_secure_profile(tmp_path):
-    from ad_arch.compose_system import ComposeSystem
+    from ad_arch.testing import ComposeSystem
 
     _, _, merged = secure_compose_file(tmp_path)
     system = ComposeSystem(merged, ["ticker", "tally"], state_dir=tmp_path / "state")
