@@ -17,7 +17,7 @@
     ad schemas export DIR           one JSON Schema per message
     ad certs DIR                    development CA, certificates and configs of the secure profile
     ad up / down / ps / logs        run a compose.yaml's services as local processes
-    ad demo                         the protocol demo: router, ticker and tally
+    ad demo protocol|fusion|sequence|reflex|approach   whole-system demonstrations
 """
 
 from __future__ import annotations
@@ -390,9 +390,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_launcher_arguments(sub)
     add_certs_arguments(sub)
-    p = sub.add_parser("demo", help="protocol demo: router, ticker and tally as processes")
+    demo = sub.add_parser("demo", help="demonstrations, each a whole system of real processes")
+    demos = demo.add_subparsers(dest="demo", required=True)
+    p = demos.add_parser("protocol", help="the skill protocol without a robot: router, ticker and tally")
     p.add_argument("--target", type=int, default=10)
     p.set_defaults(handler=cmd_demo)
+    from .composition_demo import add_demo_arguments
+
+    add_demo_arguments(demos)
     return parser
 
 

@@ -62,7 +62,8 @@ class WeightedSum(Params):
         for entry in self.weights:
             pair = (entry.child, entry.channel)
             if pair in seen:
-                raise ValueError(f"weight for child {entry.child!r} channel {entry.channel!r} is given twice")
+                where = "every channel" if entry.channel is None else f"channel {entry.channel!r}"
+                raise ValueError(f"weight for child {entry.child!r} on {where} is given twice; give it once")
             seen.add(pair)
         return self
 
@@ -131,6 +132,18 @@ class _Command:
     received: float
 
 
+@dataclass(frozen=True)
+class Selection:
+    """One combination: the command, and what went into it (for its FusionDecision)."""
+
+    stamp: float
+    command: Message
+    # per child: how its latest command was used, its age, the command itself
+    uses: dict[str, tuple[InputUse, float | None, Message | None]]
+    winner: str | None
+    fresh: bool
+
+
 class Combiner:
     """Combines the latest commands for one actuator by one rule."""
 
@@ -161,6 +174,12 @@ class Combiner:
             self._latest.pop(child, None)
 
     def combine(self, now: float) -> tuple[Message, FusionDecision]:
+        selection = self.select(now)
+        return selection.command, self.decision(selection)
+
+    def select(self, now: float) -> Selection:
+        """The combined command; :meth:`decision` describes it (apart, so that the command can go
+        out before the description is built)."""
         with self._lock:
             latest = dict(self._latest)
         uses: dict[str, tuple[InputUse, float | None, Message | None]] = {}
@@ -184,11 +203,14 @@ class Combiner:
         else:
             winner = max(fresh, key=lambda child: self.rule.priority(child) or 0)  # type: ignore[union-attr]
             result = fresh[winner].model_copy(update={"sender": self.owner})
-        inputs = [self._describe(child, use, age, command, winner) for child, (use, age, command) in uses.items()]
-        decision = FusionDecision(actuator=self.actuator, stamp=now, method=self.rule.method, inputs=inputs,
-                                  result=self._values(result), winner=winner,
-                                  detail="" if fresh else "no fresh command from any child: stopping")
-        return result, decision
+        return Selection(stamp=now, command=result, uses=uses, winner=winner, fresh=bool(fresh))
+
+    def decision(self, selection: Selection) -> FusionDecision:
+        inputs = [self._describe(child, use, age, command, selection.winner)
+                  for child, (use, age, command) in selection.uses.items()]
+        return FusionDecision(actuator=self.actuator, stamp=selection.stamp, method=self.rule.method, inputs=inputs,
+                              result=self._values(selection.command), winner=selection.winner,
+                              detail="" if selection.fresh else "no fresh command from any child: stopping")
 
     def _describe(self, child: str, use: InputUse, age: float | None, command: Message | None,
                   winner: str | None) -> FusionInput:

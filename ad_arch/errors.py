@@ -161,3 +161,19 @@ class SimRequestRefused(ADError):
 
 class MemoryError_(ADError):
     """The long-term memory is unreachable, or holds another kind of value at that key."""
+
+
+class SkillNotApplicable(ADError):
+    """A_s does not hold in the context a refined skill was activated in (the reason says why)."""
+
+
+class SkillModelMissing(ADError):
+    """A refined skill has no skill model in long-term memory yet (demonstrate it first)."""
+
+
+class TeachingError(ADError):
+    """A teaching session could not demonstrate, apply or refine a skill (the message says why)."""
+
+
+class DemoFailed(ADError):
+    """A demonstration (``ad demo fusion|sequence|reflex``) did not see what it shows; the message says what."""

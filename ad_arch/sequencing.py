@@ -123,7 +123,7 @@ class Sequencer(Skill):
             detail = "; ".join(f"{n}: {finals[n].state.value} {finals[n].detail}" for n in failed)  # type: ignore[union-attr]
             self.leave(self.current.on_failure, f"failure of {detail}")
         elif all(f is not None for f in finals.values()):
-            self.leave(self.current.on_success, "success")
+            self.leave(self.current.on_success, "its skills succeeded")
         elif self.current.timeout is not None and self.now() - self.entered > self.current.timeout:
             self.leave(self.current.on_timeout, f"timeout after {self.current.timeout:g}s")
 

@@ -68,7 +68,7 @@ from .security.limits import check_control_payload
 from .checker import check_skill
 from .client import ActivationHandle, Client, EventSubscription
 from .clock import Clock, clock_from_env
-from .composition import Combiner, ComplexSkill
+from .composition import Combiner, ComplexSkill, Selection
 from .errors import ActuatorUnavailable, ADError, CompositionError, RemoteError, SkillAlreadyRunning, SkillContractError
 from .keys import KeyLayout
 from .skill import Outcome, Skill
@@ -618,12 +618,14 @@ class SkillServer:
             return
         with self._send_lock:
             try:
-                outputs = self._combine(outputs)
+                outputs, selections = self._combine(outputs)
             except Exception as exc:
                 log.error("%s combining failed:\n%s", self.name, traceback.format_exc())
                 self._pending_finish = Outcome(SkillState.FAILED, detail=f"combining raised {type(exc).__name__}: {exc}")
                 return
             self._send(outputs)
+            self._send({f"fusion_{combiner.actuator}": combiner.decision(selection)
+                        for combiner, selection in selections})
 
     def _send(self, outputs: Mapping[str, Message]) -> None:
         """Publish the outputs; actuator commands also go to the actuator (or reflex) key."""
@@ -645,17 +647,20 @@ class SkillServer:
             if not self._ready or self._combiners.get(combiner.actuator) is not combiner:
                 return
             try:
-                command, decision = combiner.combine(self.clock.now())
+                selection = combiner.select(self.clock.now())
             except CompositionError as exc:
                 log.error("%s: %s", self.name, exc)
                 self.request_finish(Outcome(SkillState.FAILED, detail=str(exc)))
                 return
-            self._send({combiner.actuator: command, f"fusion_{combiner.actuator}": decision})
+            self._send({combiner.actuator: selection.command})
+            self._send({f"fusion_{combiner.actuator}": combiner.decision(selection)})
 
-    def _combine(self, outputs: dict[str, Message]) -> dict[str, Message]:
-        """A complex skill's own commands join its children's; each actuator gets the combination."""
+    def _combine(self, outputs: dict[str, Message]) -> tuple[dict[str, Message], list[tuple[Combiner, Selection]]]:
+        """A complex skill's own commands join its children's; each actuator gets the combination
+        (the FusionDecisions are built from the selections once the commands are out)."""
         now = self.clock.now()
         combined = dict(outputs)
+        selections = []
         for actuator, combiner in self._combiners.items():
             own = outputs.get(actuator)
             if own is not None:
@@ -664,10 +669,10 @@ class SkillServer:
                         f"{self.name} commanded {actuator!r} itself but its combination rule has no entry for "
                         f"{self.name!r}; add one (weight or priority) or stop returning {actuator!r}")
                 combiner.offer(self.name, own, now)
-            command, decision = combiner.combine(now)
-            combined[actuator] = command
-            combined[f"fusion_{actuator}"] = decision
-        return combined
+            selection = combiner.select(now)
+            combined[actuator] = selection.command
+            selections.append((combiner, selection))
+        return combined, selections
 
     def _validate_outputs(self, result: object) -> dict[str, Message]:
         declared = {**self.skill_cls.outputs, **self.skill_cls.actuators,

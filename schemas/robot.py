@@ -142,12 +142,16 @@ class ClaimReply(Message):
 
 
 class ActuatorState(Message):
+    """``owner`` holds the claim; ``reflex`` names the reflex whose override is in force (its
+    commands win over the owner's until they stop for the reflex timeout), or None."""
+
     actuator: str
     stamp: float
     owner: str | None = None
     last_command_age: float | None = None
     stopped_by_watchdog: bool = False
     saturated: bool = False
+    reflex: str | None = None
 
 
 class Pose2D(Message):

@@ -16,7 +16,7 @@ A request whose fields all have defaults may be sent with no payload at all.
 Events are ``schemas.control.Event`` messages from source ``"sim"`` on ``sim/events/<name>``,
 with these typed payloads (``SIM_EVENT_PAYLOADS``):
 
-    command_rejected  CommandRejected   a command that was not applied, and why
+    command_rejected  CommandRejected   a command (owner's or reflex's) that was not applied, and why
     watchdog_stop     WatchdogStop      no valid command within the timeout: the actuator stopped
     saturation        Saturation        a valid command the actuator cannot fully follow
     claim_released    ClaimReleased     an actuator's owner released it or disappeared
@@ -158,8 +158,9 @@ class SimInfo(Message):
     camera_width: int
     camera_height: int
     watchdog_timeout: float
-    # "wall" in realtime mode, "sim" in fast and lockstep modes.
+    # "wall" in realtime mode, "sim" in fast and lockstep modes; the reflex timeout uses it too.
     watchdog_clock: str
+    reflex_timeout: float
     limits: SimLimits
     sensors: list[str]
     actuators: list[str]
@@ -176,6 +177,7 @@ class RejectionCause(str, enum.Enum):
     OUT_OF_RANGE = "out_of_range"  # beyond the limits in SimInfo.limits
     NOT_CLAIMED = "not_claimed"  # nobody holds the actuator
     NOT_OWNER = "not_owner"  # someone else holds it
+    NOT_LIVE = "not_live"  # a reflex command whose sender has no live liveliness token
 
 
 class CommandRejected(Message):

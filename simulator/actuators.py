@@ -14,6 +14,14 @@ reached.
 
 The watchdog stops an actuator whose owner has sent no valid command for ``timeout`` seconds
 while a non-zero command is in force, once per stop.
+
+Reflex overrides (section 2.2 of the AD paper) come on the actuator's ``reflex`` key from any
+sender with a live liveliness token (``alive/skills/<sender>`` or ``alive/clients/<sender>``);
+no claim is needed. They are checked like the owner's commands. While they keep arriving, each
+within the reflex timeout of the last, the latest one is in force, whoever holds the actuator
+(or nobody); the owner's commands go on being received and the latest is kept back. When the
+override lapses, the owner's latest command applies again (and the watchdog judges its age),
+or the actuator stops if nobody holds it. Two reflexes on one actuator: the latest command wins.
 """
 
 from __future__ import annotations
@@ -158,20 +166,38 @@ class TurretActuator(Actuator):
 ACTUATORS: dict[str, Actuator] = {a.name: a for a in (BaseActuator(), TurretActuator())}
 
 
+@dataclass(frozen=True)
+class ReflexOverride:
+    """A reflex's command in force; it lapses ``reflex_timeout`` after ``received_at``."""
+
+    sender: str
+    command: ActuatorCommand
+    received_at: float  # on the watchdog's clock
+
+
 @dataclass
 class ActuatorChannel:
     """What the loop tracks for one actuator between commands (owner excepted: see ClaimBook)."""
 
     actuator: Actuator
-    # When the last valid command arrived, on the watchdog's clock; None since a stop or reset.
+    # When the owner's last valid command arrived, on the watchdog's clock; None since a stop or reset.
     last_valid_at: float | None = None
+    # The owner's latest valid command: in force, or kept back while a reflex overrides it.
+    owner_command: ActuatorCommand | None = None
+    reflex: ReflexOverride | None = None
     stopped_by_watchdog: bool = False
     saturated: frozenset[str] = frozenset()
 
-    def forget(self) -> None:
+    def forget_owner(self) -> None:
+        """The owner is gone (released, lost): nothing of its commands is kept."""
         self.last_valid_at = None
+        self.owner_command = None
         self.stopped_by_watchdog = False
         self.saturated = frozenset()
+
+    def forget(self) -> None:
+        self.forget_owner()
+        self.reflex = None
 
 
 def _beyond(name: str, value: float, limit: float, unit: str) -> str | None:

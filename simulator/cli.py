@@ -1,7 +1,7 @@
 """Command-line entry points of the simulator: ``ad sim`` and ``ad sim-snapshot``.
 
     ad sim --world visual_target --seed 0 --start paper --mode realtime \\
-           --camera-width 320 --camera-height 240 --camera-hz 30 --watchdog 0.2
+           --camera-width 320 --camera-height 240 --camera-hz 30 --watchdog 0.2 --reflex-timeout 0.15
     ad sim-snapshot --world visual_target --start paper --out docs/img
 
 ``add_sim_arguments`` adds the simulator's own flags; the zenoh options come from
@@ -20,7 +20,7 @@ from ad_arch.errors import ConfigError
 from ad_arch.zenoh_config import ZenohOptions
 from schemas.sim import SensorRates, SimMode
 from simulator.render import check_image_size
-from simulator.settings import DEFAULT_WATCHDOG_S, SimSettings
+from simulator.settings import DEFAULT_REFLEX_TIMEOUT_S, DEFAULT_WATCHDOG_S, SimSettings
 from simulator.snapshot import save_snapshots
 from simulator.world import SimConfig
 from simulator.worlds import WORLDS
@@ -48,6 +48,9 @@ def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--watchdog", type=float, default=DEFAULT_WATCHDOG_S, metavar="SECONDS",
                      help="stop an actuator after this long without a valid command "
                           "(wall time in realtime mode, sim time otherwise)")
+    run.add_argument("--reflex-timeout", type=float, default=DEFAULT_REFLEX_TIMEOUT_S, metavar="SECONDS",
+                     help="a reflex override (commands on actuators/<a>/reflex) ends this long after its last "
+                          "command; then the owner's commands apply again (same clock as --watchdog)")
     camera = parser.add_argument_group("camera")
     camera.add_argument("--camera-width", type=int, default=defaults.camera_width, help="image width in px")
     camera.add_argument("--camera-height", type=int, default=defaults.camera_height, help="image height in px")
@@ -70,7 +73,8 @@ def settings_from_args(args: argparse.Namespace) -> SimSettings:
     except ValueError as exc:
         raise ConfigError(f"rates must be >= 0 Hz: {exc}") from None
     return SimSettings(world=world, mode=SimMode(args.mode), rates=rates,
-                       watchdog_timeout=args.watchdog, start_paused=args.paused)
+                       watchdog_timeout=args.watchdog, reflex_timeout=args.reflex_timeout,
+                       start_paused=args.paused)
 
 
 def run_sim(args: argparse.Namespace) -> int:

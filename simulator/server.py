@@ -5,8 +5,11 @@ Keys (all from ``ad_arch.keys``):
     sensors/<name>                  camera, turret, wheels, odometry, ranges, bumper: each published
                                     at its rate of sim time, and its latest value answers ``get``
     actuators/<base|turret>/cmd     BaseVelocityCommand / TurretVelocityCommand, from the owner only
+    actuators/<base|turret>/reflex  the same commands from a reflex (any sender with a live token):
+                                    they override the owner's while they keep coming (see actuators.py)
     actuators/<base|turret>/claim   queryable: ActuatorClaim -> ClaimReply
-    actuators/<base|turret>/state   ActuatorState, at its rate and on every change; answers ``get``
+    actuators/<base|turret>/state   ActuatorState (owner, reflex in force, ...), at its rate and on
+                                    every change; answers ``get``
     sim/clock                       SimClock (sim time, real-time factor, paused); answers ``get``
     sim/truth                       GroundTruth, for evaluation only; answers ``get``
     sim/events/<name>               Event from source "sim" (payloads: schemas.sim.SIM_EVENT_PAYLOADS)
@@ -42,7 +45,7 @@ from typing import Any, Self
 
 import zenoh
 
-from ad_arch.errors import SimRequestRefused, SimulatorAlreadyRunning
+from ad_arch.errors import KeyLayoutError, SimRequestRefused, SimulatorAlreadyRunning
 from ad_arch.keys import KeyLayout
 from ad_arch.wire import decode_query_as, encoding_of, payload_bytes, reply, reply_error
 from ad_arch.zenoh_config import ZenohOptions, open_session
@@ -80,7 +83,7 @@ from schemas.sim import (
     WatchdogStop,
 )
 from simulator import messages
-from simulator.actuators import ACTUATORS, ActuatorChannel, ActuatorCommand
+from simulator.actuators import ACTUATORS, ActuatorChannel, ActuatorCommand, ReflexOverride
 from simulator.claims import ClaimBook, Released, decide_claim
 from simulator.pacing import LoopMeter, WallPacer
 from simulator.schedule import RateSchedule, steps_for
@@ -125,6 +128,14 @@ class _ValidCommand:
 
 
 @dataclass(frozen=True)
+class _ReflexCommand:
+    """A decoded command from a live reflex; its range is checked on applying."""
+
+    actuator: str
+    command: ActuatorCommand
+
+
+@dataclass(frozen=True)
 class _Rejection:
     payload: CommandRejected
 
@@ -146,7 +157,7 @@ class _ClaimChanged:
     detail: str = ""
 
 
-_InboxItem = _ValidCommand | _Rejection | _ServiceCall | _ClaimChanged
+_InboxItem = _ValidCommand | _ReflexCommand | _Rejection | _ServiceCall | _ClaimChanged
 
 
 class _Inbox:
@@ -285,6 +296,8 @@ class SimServer:
                 congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
             self._declared.append(session.declare_queryable(state_key, self._state_replier(actuator), complete=True))
             self._declared.append(session.declare_subscriber(keys.actuator(actuator, "cmd"), self._command_receiver(actuator)))
+            self._declared.append(session.declare_subscriber(keys.actuator(actuator, "reflex"),
+                                                             self._reflex_receiver(actuator)))
             self._declared.append(session.declare_queryable(
                 keys.actuator(actuator, "claim"), self._claim_receiver(actuator), complete=True))
         for service, request_type in SERVICES.items():
@@ -346,19 +359,23 @@ class SimServer:
         self._inbox.wait(_IDLE_WAIT_S)
         self._meter.waited(time.monotonic() - started)
         self._meter.sample(self.time)
+        self._enforce_reflexes()
         self._enforce_watchdog()
 
     def _iterate(self, *, paced: bool, limit: int | None = None) -> None:
-        """Step to the next due output, watchdog deadline or ``limit``; sample; publish."""
+        """Step to the next due output, reflex or watchdog deadline, or ``limit``; sample; publish."""
+        self._enforce_reflexes()
         self._enforce_watchdog()
         world = self.world
         current = self.episode_step
-        stops = [s for s in (self._schedule.next_due(), self._watchdog_deadline(), limit) if s is not None]
+        deadlines = (self._schedule.next_due(), self._reflex_deadline(), self._watchdog_deadline(), limit)
+        stops = [s for s in deadlines if s is not None]
         # With every output off and no limit, advance in chunks of 10 ms so that commands are seen.
         target = min(stops) if stops else current + steps_for(0.01, self.timestep)
         steps = max(1, target - current)
         world.step(steps)
         self._total_steps += steps
+        self._enforce_reflexes()
         self._enforce_watchdog()
         self._update_saturation()
         samples = self._sample(self._schedule.pop_due(self.episode_step))
@@ -372,6 +389,8 @@ class SimServer:
             try:
                 if isinstance(item, _ValidCommand):
                     self._apply_command(item)
+                elif isinstance(item, _ReflexCommand):
+                    self._apply_reflex(item)
                 elif isinstance(item, _Rejection):
                     self._emit("command_rejected", item.payload)
                 elif isinstance(item, _ServiceCall):
@@ -439,7 +458,8 @@ class SimServer:
         return ActuatorState(
             actuator=actuator, stamp=self.time, owner=holder.owner if holder else None,
             last_command_age=None if last is None else max(0.0, self._command_clock() - last),
-            stopped_by_watchdog=channel.stopped_by_watchdog, saturated=bool(channel.saturated))
+            stopped_by_watchdog=channel.stopped_by_watchdog, saturated=bool(channel.saturated),
+            reflex=channel.reflex.sender if channel.reflex is not None else None)
 
     def _state_replier(self, actuator: str) -> Callable[[zenoh.Query], None]:
         key = self.keys.actuator(actuator, "state")
@@ -483,6 +503,36 @@ class SimServer:
             self._inbox.put(_ValidCommand(actuator, decoded.command) if refusal is None else _Rejection(refusal))
         return on_sample
 
+    def _reflex_receiver(self, actuator: str) -> Callable[[zenoh.Sample], None]:
+        handler = ACTUATORS[actuator]
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            decoded = handler.decode(payload_bytes(sample.payload))
+            holder = self._claims.holder(actuator)
+            if decoded.command is None:
+                self._inbox.put(_Rejection(CommandRejected(
+                    actuator=actuator, sender=decoded.sender, holder=holder.owner if holder else None,
+                    cause=RejectionCause.INVALID,
+                    reason=f"reflex command: {decoded.problem}; {actuator} keeps the command in force")))
+                return
+            if not self._sender_is_live(decoded.sender):
+                self._inbox.put(_Rejection(CommandRejected(
+                    actuator=actuator, sender=decoded.sender, holder=holder.owner if holder else None,
+                    cause=RejectionCause.NOT_LIVE, reason=(
+                        f"reflex command from {decoded.sender or '(no sender)'!r}, which has no live token at "
+                        f"{self.keys.prefix}/alive/skills/<sender> or alive/clients/<sender>; a reflex names "
+                        "itself in `sender` and runs as a skill (ad_arch.reflex.Reflex does both)"))))
+                return
+            self._inbox.put(_ReflexCommand(actuator, decoded.command))
+        return on_sample
+
+    def _sender_is_live(self, sender: str) -> bool:
+        try:
+            candidates = (self.keys.alive_skill(sender), self.keys.alive_client(sender))
+        except KeyLayoutError:
+            return False
+        return any(self._claims.token_live(key) for key in candidates)
+
     def _range_refusal(self, item: _ValidCommand) -> CommandRejected | None:
         problem = self._channels[item.actuator].actuator.check_limits(self.world.limits, item.command)
         if problem is None:
@@ -494,25 +544,79 @@ class SimServer:
             reason=f"{problem}; {item.actuator} keeps its last valid command (see sim/ctl/info for the limits)")
 
     def _apply_command(self, item: _ValidCommand) -> None:
-        """Put a command from the owner in force, or publish why not (beyond the limits)."""
+        """Put a command from the owner in force (kept back while a reflex overrides it), or
+        publish why not (beyond the limits)."""
         rejection = self._range_refusal(item)
         if rejection is not None:
             self._emit("command_rejected", rejection)
             return
         channel = self._channels[item.actuator]
-        channel.actuator.apply(self.world, item.command)
+        channel.owner_command = item.command
         channel.last_valid_at = self._command_clock()
+        if channel.reflex is not None:
+            return
+        channel.actuator.apply(self.world, item.command)
         if channel.stopped_by_watchdog:
             channel.stopped_by_watchdog = False
             self._publish_states(item.actuator)
         self._update_saturation(item.actuator)
+
+    def _apply_reflex(self, item: _ReflexCommand) -> None:
+        """Put a reflex's command in force over the owner's, or publish why not (beyond the limits)."""
+        rejection = self._range_refusal(_ValidCommand(item.actuator, item.command))
+        if rejection is not None:
+            self._emit("command_rejected", rejection.model_copy(
+                update={"reason": f"reflex command: {rejection.reason}"}))
+            return
+        channel = self._channels[item.actuator]
+        before = channel.reflex
+        channel.reflex = ReflexOverride(item.command.sender, item.command, self._command_clock())
+        channel.actuator.apply(self.world, item.command)
+        channel.stopped_by_watchdog = False
+        if before is None or before.sender != item.command.sender:
+            log.info("%s: reflex override by %s", item.actuator, item.command.sender)
+            self._publish_states(item.actuator)
+        self._update_saturation(item.actuator)
+
+    def _reflex_deadline(self) -> int | None:
+        """The episode step at which a sim-time reflex override lapses, if one is in force."""
+        if self.settings.watchdog_clock != "sim":
+            return None
+        deadlines = [self._reflex_lapse_total(c.reflex) - self._episode_start
+                     for c in self._channels.values() if c.reflex is not None]
+        return min(deadlines) if deadlines else None
+
+    def _reflex_lapse_total(self, override: ReflexOverride) -> int:
+        return round(override.received_at / self.timestep) + steps_for(self.settings.reflex_timeout, self.timestep)
+
+    def _enforce_reflexes(self) -> None:
+        """End the overrides whose reflex went quiet: the owner's latest command applies again."""
+        for name, channel in self._channels.items():
+            override = channel.reflex
+            if override is None:
+                continue
+            if self.settings.watchdog_clock == "sim":
+                expired = self._total_steps >= self._reflex_lapse_total(override)
+            else:
+                expired = time.monotonic() - override.received_at >= self.settings.reflex_timeout
+            if not expired:
+                continue
+            channel.reflex = None
+            if channel.owner_command is not None and self._claims.holder(name) is not None:
+                # The watchdog, enforced next, stops it if the owner itself has gone quiet.
+                channel.actuator.apply(self.world, channel.owner_command)
+            else:
+                channel.actuator.stop(self.world)
+            log.info("%s: reflex override by %s ended", name, override.sender)
+            self._publish_states(name)
+            self._update_saturation(name)
 
     def _watchdog_deadline(self) -> int | None:
         """The episode step at which the sim-time watchdog stops something, if it will."""
         if self.settings.watchdog_clock != "sim":
             return None
         deadlines = [self._sim_deadline_total(c) - self._episode_start for c in self._channels.values()
-                     if c.last_valid_at is not None and c.actuator.is_moving(self.world)]
+                     if c.last_valid_at is not None and c.reflex is None and c.actuator.is_moving(self.world)]
         return min(deadlines) if deadlines else None
 
     def _sim_deadline_total(self, channel: ActuatorChannel) -> int:
@@ -522,7 +626,8 @@ class SimServer:
     def _enforce_watchdog(self) -> None:
         timeout = self.settings.watchdog_timeout
         for name, channel in self._channels.items():
-            if channel.last_valid_at is None or not channel.actuator.is_moving(self.world):
+            # A reflex in force answers to the reflex timeout, not to the owner's watchdog.
+            if channel.last_valid_at is None or channel.reflex is not None or not channel.actuator.is_moving(self.world):
                 continue
             if self.settings.watchdog_clock == "sim":
                 expired = self._total_steps >= self._sim_deadline_total(channel)
@@ -614,7 +719,9 @@ class SimServer:
         if item.released is not None and item.cause is not None:
             channel = self._channels[item.actuator]
             channel.actuator.stop(self.world)
-            channel.forget()
+            channel.forget_owner()
+            if channel.reflex is not None:
+                channel.actuator.apply(self.world, channel.reflex.command)
             self._emit("claim_released", ClaimReleased(actuator=item.actuator, owner=item.released.claim.owner,
                                                        cause=item.cause, detail=f"{item.detail}; {item.actuator} stopped"))
         self._publish_states(item.actuator)
@@ -766,5 +873,6 @@ class SimServer:
             episode_time=self.episode_step * self.timestep, timestep=self.timestep, rates=settings.rates,
             camera_width=world.config.camera_width, camera_height=world.config.camera_height,
             watchdog_timeout=settings.watchdog_timeout, watchdog_clock=settings.watchdog_clock,
+            reflex_timeout=settings.reflex_timeout,
             limits=messages.sim_limits(world), sensors=list(SENSORS), actuators=list(ACTUATORS),
             real_time_factor=self._meter.real_time_factor(), loop_busy_fraction=self._meter.busy_fraction())

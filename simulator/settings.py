@@ -12,6 +12,8 @@ from simulator.world import SimConfig
 
 DEFAULT_WATCHDOG_S = 0.2
 MAX_WATCHDOG_S = 60.0
+DEFAULT_REFLEX_TIMEOUT_S = 0.15
+MAX_REFLEX_TIMEOUT_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -22,6 +24,9 @@ class SimSettings:
     # Seconds without a valid command before a moving actuator is stopped: wall seconds in
     # realtime mode, simulated seconds in fast and lockstep modes.
     watchdog_timeout: float = DEFAULT_WATCHDOG_S
+    # Seconds a reflex override lasts after its last command, on the watchdog's clock: while
+    # reflex commands keep coming within it they win over the owner's.
+    reflex_timeout: float = DEFAULT_REFLEX_TIMEOUT_S
     start_paused: bool = False
 
     def __post_init__(self) -> None:
@@ -30,6 +35,11 @@ class SimSettings:
             raise ConfigError(
                 f"watchdog timeout {timeout!r} s: use a number of seconds in (0, {MAX_WATCHDOG_S:g}] "
                 f"(--watchdog; default {DEFAULT_WATCHDOG_S})")
+        reflex = self.reflex_timeout
+        if not isinstance(reflex, (int, float)) or not math.isfinite(reflex) or not 0.0 < reflex <= MAX_REFLEX_TIMEOUT_S:
+            raise ConfigError(
+                f"reflex timeout {reflex!r} s: use a number of seconds in (0, {MAX_REFLEX_TIMEOUT_S:g}] "
+                f"(--reflex-timeout; default {DEFAULT_REFLEX_TIMEOUT_S})")
         if self.start_paused and self.mode is SimMode.LOCKSTEP:
             raise ConfigError("--paused has no meaning in lockstep mode, which advances only through "
                               "sim/ctl/step; drop --paused or use --mode realtime/fast")

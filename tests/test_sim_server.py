@@ -514,3 +514,86 @@ def test_malformed_requests_get_error_replies_and_the_simulator_keeps_serving(sy
     docking = sim.reset(world="docking")
     assert docking.world == "docking" and docking.start == docking.starts[0]
     assert sim.reset(world="visual_target", start="paper").movable_objects == ["target"]
+
+
+# ------------------------------------------------------------------ reflex overrides
+
+
+def put_reflex(system: System, sender: str, v: float, omega: float = 0.0) -> None:
+    system.client.session.put(system.keys.actuator("base", "reflex"),
+                              encode(BaseVelocityCommand(v=v, omega=omega, sender=sender)))
+
+
+def advance(sim: SimRemote, seconds: float, base: tuple[float, float] | None = None) -> float:
+    """Step ``seconds``; the robot's forward displacement over them (truth; the approach start faces +x)."""
+    before = sim.latest("sim/truth", GroundTruth).robot.x
+    sim.step(duration=seconds, base=base)
+    return sim.latest("sim/truth", GroundTruth).robot.x - before
+
+
+def test_a_reflex_overrides_the_owner_while_it_lasts_then_the_owner_applies_again(system: System) -> None:
+    sim, _ = start_sim(system, "--start", "approach", "--mode", "lockstep", "--watchdog", "5.0",
+                       "--reflex-timeout", "1.0")
+    assert sim.info().reflex_timeout == 1.0
+    states = Samples(system.client.session, system.keys.actuator("base", "state"), ActuatorState)
+    reflex = system.client.requester.name  # any sender with a live token
+    with Client.connect(system.options) as owner_client:
+        owner = SimRemote.for_client(owner_client)
+
+        # Nobody holds the base: a reflex acts all the same, and the base stops when it lapses.
+        put_reflex(system, reflex, 0.3)
+        states.next(lambda s: s.reflex == reflex and s.owner is None, what="state with the reflex in force")
+        assert advance(sim, 0.9) > 0.1
+        sim.step(duration=0.2)
+        states.next(lambda s: s.reflex is None, what="state once the reflex lapsed")
+        sim.step(duration=0.5)
+        assert abs(advance(sim, 0.3)) < AT_REST
+
+        assert owner.claim("base").granted
+        assert advance(owner, 1.0, base=(0.4, 0.0)) > 0.2
+        put_reflex(system, reflex, -0.2)
+        overridden = states.next(lambda s: s.reflex == reflex, what="state with the reflex in force")
+        assert overridden.owner == owner.owner, "a reflex overrides the owner; it does not take the claim"
+        # The owner keeps commanding 0.4 m/s forward; the reflex's -0.2 m/s is what the base does.
+        owner.step(duration=0.5, base=(0.4, 0.0))
+        assert advance(owner, 0.4, base=(0.4, 0.0)) < -0.05
+        # The override lapses 1 s after the reflex's only command: the owner's command applies again.
+        owner.step(duration=0.3, base=(0.4, 0.0))
+        assert states.next(lambda s: s.reflex is None, what="state once the reflex lapsed").owner == owner.owner
+        assert advance(owner, 0.5, base=(0.4, 0.0)) > 0.1
+        assert sim.state("base").reflex is None
+
+
+def test_reflex_commands_are_checked_like_commands(system: System) -> None:
+    sim, _ = start_sim(system, "--start", "approach", "--mode", "lockstep")
+    events = sim_events(system)
+    reflex_key = system.keys.actuator("base", "reflex")
+    session, reflex = system.client.session, system.client.requester.name
+    session.put(reflex_key, msgpack.packb({"v": float("nan"), "omega": 0.0, "sender": reflex}))
+    invalid = next_event(events, "command_rejected").payload
+    assert isinstance(invalid, CommandRejected) and invalid.cause is RejectionCause.INVALID
+    assert "reflex command" in invalid.reason and "finite number" in invalid.reason
+    put_reflex(system, reflex, 5.0)
+    beyond = next_event(events, "command_rejected").payload
+    assert isinstance(beyond, CommandRejected) and beyond.cause is RejectionCause.OUT_OF_RANGE
+    assert "reflex command" in beyond.reason and "beyond its limit" in beyond.reason
+    for sender in ("ghost", "", "bad/name"):
+        put_reflex(system, sender, 0.1)
+        refused = next_event(events, "command_rejected").payload
+        assert isinstance(refused, CommandRejected) and refused.cause is RejectionCause.NOT_LIVE, refused
+        assert "no live token" in refused.reason
+    assert sim.state("base").reflex is None
+    before = sim.latest("sim/truth", GroundTruth)
+    sim.step(duration=0.3)
+    assert distance(sim.latest("sim/truth", GroundTruth), before) < AT_REST, "a refused reflex must not move the base"
+
+
+def test_the_reflex_timeout_counts_wall_time_in_realtime(system: System) -> None:
+    sim, _ = start_sim(system, "--start", "approach", "--mode", "realtime", "--reflex-timeout", "0.15")
+    states = Samples(system.client.session, system.keys.actuator("base", "state"), ActuatorState)
+    reflex = system.client.requester.name
+    put_reflex(system, reflex, 0.0, 0.5)
+    started = states.next(lambda s: s.reflex == reflex, what="state with the reflex in force")
+    ended = states.next(lambda s: s.reflex is None, what="state once the reflex lapsed")
+    # State stamps are sim time, which runs at the wall clock's pace in realtime mode.
+    assert 0.14 <= ended.stamp - started.stamp < 0.5
