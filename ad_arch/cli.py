@@ -16,6 +16,9 @@
     ad run NAME | --list            serve a registered skill in this process
     ad schemas export DIR           one JSON Schema per message
     ad certs DIR                    development CA, certificates and configs of the secure profile
+    ad train watch|orientation      learn a skill through the real pipeline (lockstep simulator)
+    ad figures --out DIR            the paper's Figs. 12-14 from real runs
+    ad approach-demo                the visual approach on an already running system
     ad up / down / ps / logs        run a compose.yaml's services as local processes
     ad demo protocol|fusion|sequence|reflex|approach   whole-system demonstrations
 """
@@ -319,6 +322,12 @@ def cmd_memory(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demo_approach(args: argparse.Namespace) -> int:
+    from .demo import run_main_demo
+
+    return run_main_demo(compose_file=args.file, out=args.out, timeout=args.timeout)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_protocol_demo
 
@@ -390,6 +399,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_launcher_arguments(sub)
     add_certs_arguments(sub)
+    from .figures import add_figures_arguments
+    from .training.cli import add_train_arguments
+    from .training.demo import add_approach_demo_arguments
+
+    add_train_arguments(sub)
+    add_figures_arguments(sub)
+    add_approach_demo_arguments(sub)
     demo = sub.add_parser("demo", help="demonstrations, each a whole system of real processes")
     demos = demo.add_subparsers(dest="demo", required=True)
     p = demos.add_parser("protocol", help="the skill protocol without a robot: router, ticker and tally")
@@ -398,6 +414,11 @@ def build_parser() -> argparse.ArgumentParser:
     from .composition_demo import add_demo_arguments
 
     add_demo_arguments(demos)
+    p = demos.add_parser("approach", help="the main job: compose.yaml's system, then the learned visual approach")
+    p.add_argument("-f", "--file", type=Path, default=Path("compose.yaml"), help="compose file (default compose.yaml)")
+    p.add_argument("--out", type=Path, default=Path("out/approach.png"), help="trajectory figure (Fig. 14)")
+    p.add_argument("--timeout", type=float, default=120.0, help="seconds before the approach gives up")
+    p.set_defaults(handler=cmd_demo_approach)
     return parser
 
 

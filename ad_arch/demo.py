@@ -8,6 +8,7 @@ until the final one.
 from __future__ import annotations
 
 import subprocess
+from pathlib import Path
 
 from schemas.control import SkillState
 
@@ -32,3 +33,21 @@ def run_protocol_demo(*, target: int = 10) -> int:
         handle.close()
     assert final is not None
     return 0 if final.state is SkillState.SUCCEEDED else 1
+
+
+APPROACH_SERVICES = ("router", "memory", "sim", "object_center", "watch", "orientation", "approach")
+
+
+def run_main_demo(*, compose_file: Path, out: Path, timeout: float) -> int:
+    """The main job: compose.yaml's system on the local launcher, then the visual approach."""
+    from .testing import ComposeSystem
+    from .training.demo import run_approach_demo
+
+    state = Path(".ad") / "demo-approach"
+    print(f"$ ad up -f {compose_file} {' '.join(APPROACH_SERVICES)}   (free port, robot namespace of its own)")
+    with ComposeSystem(compose_file, APPROACH_SERVICES, state_dir=state, robot="b21") as system:
+        print(f"up: {', '.join(APPROACH_SERVICES)} on {system.endpoint}, robot {system.robot!r}")
+        print(subprocess.run(ad_command("list"), env=system.env, capture_output=True, text=True).stdout)
+        result = run_approach_demo(system.client, out=out, timeout=timeout)
+    print("$ ad down")
+    return 0 if result.reached else 1

@@ -375,3 +375,52 @@ def test_state_with_mismatched_rows_is_rejected() -> None:
     fields["weights"] = []
     with pytest.raises(ValidationError, match="weights has 0 rows"):
         NetworkState.model_validate(fields)
+
+
+# --- delayed reinforcement and the state as a message --------------------------------------
+
+
+def test_with_a_reward_delay_the_action_before_last_is_reinforced() -> None:
+    network = StochasticRBFNetwork(small_params(n_outputs=1, reward_delay=1))
+    x = np.array([0.0, 0.0])
+    network.act(x)
+    network.act(x)
+    network.reinforce(0.5)  # the first action's, and the node's first reward: no update
+    assert network.pending == 1
+    network.end_cycle()
+    assert network.pending == 0
+    before = network.act(x, explore=False).recommended.copy()
+    network.end_cycle()
+    reinforced = network.act(x)
+    network.act(x)
+    network.reinforce(0.8)
+    after = network.act(x, explore=False).recommended
+    noise = reinforced.final - reinforced.recommended
+    np.testing.assert_allclose(after - before, 1.0 * (0.8 - 0.5) * 0.7 * noise / reinforced.sigma)
+
+
+def test_waiting_actions_are_bounded_and_a_node_allocated_meanwhile_is_inactive_for_them() -> None:
+    params = small_params(reward_delay=1)
+    network = StochasticRBFNetwork(params)
+    near, far = np.array([0.0, 0.0]), np.array([0.9, 0.9])
+    for _ in range(3):
+        network.act(near)
+    assert network.pending == 2  # reward_delay + 1; the oldest was forgotten
+    network.act(far)  # allocates a second node while an action of the first waits
+    assert network.size == 2
+    network.reinforce(0.4)
+    state = network.to_state()
+    assert state.node_rewards == [0.4, None] and state.node_experience[1] == 0.0
+
+
+def test_the_network_state_is_a_message_for_long_term_memory() -> None:
+    from schemas import decode_as, encode, schema_class
+    from schemas.memory import MemoryWrite
+
+    network = StochasticRBFNetwork(watch_network_params(1))
+    km.learn_cycles(network, watch_run(), 2)
+    state = network.to_state()
+    assert schema_class("ad.NetworkState") is NetworkState
+    assert decode_as(encode(state), NetworkState) == state
+    write = decode_as(encode(MemoryWrite(writer="watch", value=state)), MemoryWrite)
+    assert write.value == state and write.value_schema == "ad.NetworkState"

@@ -8,10 +8,12 @@ last time they were active (no value function is estimated).
 Units. Inputs must be normalised by the caller so that ``sigma_rbf`` means
 something: for watch, the target's pixel offset from the image centre divided
 by half the image width (both axes, so distances stay isotropic and inputs lie
-in [-1, 1]); for orientation, the body-turret angle divided by the turret's
-half range. Outputs, ``beta``, ``sigma_action_*`` and ``initial_weight_scale``
-are in the units of the action: rad/s for pan/tilt rates and for the body's
-angular velocity.
+in [-1, 1]); for orientation, the body-turret angle divided by pi/2 rad.
+Outputs, weights, ``beta``, ``sigma_action_*`` and ``initial_weight_scale`` are
+in the units of the action: rad/s for pan/tilt rates and for the body's angular
+velocity (``beta`` is rad/s per unit of reward change, the eligibility being
+dimensionless). ``reward_k`` is per squared unit of the error the caller passes
+to ``reward``.
 
 Readings of the printed equations
 ---------------------------------
@@ -49,6 +51,18 @@ and changes no weight. Node rewards persist across cycles: the first action of
 a cycle is compared with the first action of the previous cycle from the same
 start, which is exactly the comparison the paper describes.
 
+Delayed reinforcement. Eq. 10's reinforcement "after the action is performed"
+must see the action's effect. For watch the next observation does (the turret
+moves the image directly). For orientation it does not: the body's rotation
+moves the target in the image, watch turns the turret back at its next step,
+and only then does the turret angle, eq. 12's error, change; the observation
+after an action reflects the action before it. ``reward_delay`` (1 for
+orientation) makes ``reinforce`` credit the action that many steps older: up to
+``reward_delay + 1`` actions wait in order, the oldest is reinforced. Measured
+through the MuJoCo pipeline, without it orientation's greedy cycles took about
+twice the steps (median 35 against 16 at beta 3) and often settled off by
+0.05 rad.
+
 Exploration. ``sigma`` decreases per node "as the system learns a suitable
 action for each situation": every node accumulates experience (the sum of its
 normalised activations over the reinforcements it received while activated) and
@@ -71,7 +85,9 @@ from typing import Annotated, Self
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from schemas import Message
 
 FloatArray = NDArray[np.float64]
 
@@ -79,10 +95,8 @@ FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 
 
-class NetworkParams(BaseModel):
+class NetworkParams(Message):
     """Everything that configures a network; see the module docstring for units."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     n_inputs: Annotated[int, Field(ge=1)]
     n_outputs: Annotated[int, Field(ge=1)]
@@ -109,6 +123,9 @@ class NetworkParams(BaseModel):
     """k of eq. 10 for this skill, in 1 / (error unit)^2; used by callers."""
     reward_history_length: Annotated[int, Field(ge=1)] = 10_000
     """How many of the latest reinforcements ``reward_history`` keeps."""
+    reward_delay: Annotated[int, Field(ge=0, le=10)] = 0
+    """Actions taken after an action before its reinforcement arrives: 0 when an action's
+    effect shows in the next observation; see the module docstring."""
     seed: Annotated[int, Field(ge=0)]
 
     @model_validator(mode="after")
@@ -121,11 +138,9 @@ class NetworkParams(BaseModel):
         return self
 
 
-class GeneratorState(BaseModel):
+class GeneratorState(Message):
     """The PCG64 state of the network's generator; the 128-bit integers are hex
     strings because msgpack only packs 64-bit integers."""
-
-    model_config = ConfigDict(extra="forbid")
 
     state: Annotated[str, Field(pattern="^[0-9a-f]+$")]
     inc: Annotated[str, Field(pattern="^[0-9a-f]+$")]
@@ -133,14 +148,12 @@ class GeneratorState(BaseModel):
     uinteger: int
 
 
-class NetworkState(BaseModel):
-    """A network as plain lists, for long-term memory (msgpack-friendly).
+class NetworkState(Message):
+    """A network as plain lists, a message for long-term memory (``MemoryClient.store``).
 
     Per-node lists are in allocation order. A pending action (``act`` without
     its ``reinforce``) is not part of the state.
     """
-
-    model_config = ConfigDict(extra="forbid")
 
     params: NetworkParams
     centres: list[list[FiniteFloat]]
@@ -233,7 +246,7 @@ class StochasticRBFNetwork:
         self._node_has_reward: NDArray[np.bool_] = np.empty(0, dtype=bool)
         self._node_experience: FloatArray = np.empty(0)
         self._reward_history: deque[float] = deque(maxlen=params.reward_history_length)
-        self._pending: _PendingAction | None = None
+        self._pending: deque[_PendingAction] = deque(maxlen=params.reward_delay + 1)
         self._last_sigma = params.sigma_action_initial
 
     @property
@@ -250,6 +263,11 @@ class StochasticRBFNetwork:
         """The exploration standard deviation of the latest ``act``
         (``sigma_action_initial`` before the first one)."""
         return self._last_sigma
+
+    @property
+    def pending(self) -> int:
+        """Actions waiting for their reinforcement."""
+        return len(self._pending)
 
     @property
     def reward_history(self) -> tuple[float, ...]:
@@ -277,8 +295,9 @@ class StochasticRBFNetwork:
         Allocates a node centred on ``x`` when every activation is below
         ``a_min``, also when not exploring, because without it the
         normalisation of eq. 2 is undefined far from every node. With
-        ``explore=False`` the final action is the recommended one. An action
-        that was never reinforced is replaced by the next one.
+        ``explore=False`` the final action is the recommended one. Up to
+        ``reward_delay + 1`` actions wait for their reinforcement, oldest
+        first; beyond that the oldest, never reinforced, is forgotten.
         """
         x = self._checked_input(x)
         raw = self._raw_activations(x)
@@ -295,7 +314,7 @@ class StochasticRBFNetwork:
         recommended.flags.writeable = False
         final.flags.writeable = False
         action = Action(final=final, recommended=recommended, sigma=sigma)
-        self._pending = _PendingAction(action, raw, normalised)
+        self._pending.append(_PendingAction(action, raw, normalised))
         self._last_sigma = sigma
         return action
 
@@ -303,18 +322,21 @@ class StochasticRBFNetwork:
         """Learn from the reinforcement in [0, 1] of the latest ``act`` (eqs. 5-9)."""
         if not (math.isfinite(reinforcement) and 0.0 <= reinforcement <= 1.0):
             raise ValueError(f"reinforcement must be finite and in [0, 1], got {reinforcement!r}")
-        if self._pending is None:
+        if not self._pending:
             raise RuntimeError("reinforce() needs a preceding act(); each act() takes one reinforce()")
-        pending, self._pending = self._pending, None
+        pending = self._pending.popleft()
         action = pending.action
+        missing = self.size - pending.activations.size  # nodes allocated since that action: inactive for it
+        activations = np.pad(pending.activations, (0, missing))
+        normalised_activations = np.pad(pending.normalised_activations, (0, missing))
         # eq. 7
         eligibility = np.outer(
-            pending.normalised_activations, (action.final - action.recommended) / action.sigma
+            normalised_activations, (action.final - action.recommended) / action.sigma
         )
         # eq. 8
         self._traces = self._params.nu * self._traces + (1.0 - self._params.nu) * eligibility
         # eq. 9: see the module docstring for the reading of its condition
-        activated = pending.activations >= self._params.a_min
+        activated = activations >= self._params.a_min
         reward_change = np.zeros(self.size)
         compared = activated & self._node_has_reward
         reward_change[compared] = reinforcement - self._node_rewards[compared]
@@ -322,14 +344,14 @@ class StochasticRBFNetwork:
         self._node_has_reward[activated] = True
         # eqs. 5-6 without the printed normalisation: see the module docstring
         self._weights += self._params.beta * reward_change[:, np.newaxis] * self._traces
-        self._node_experience[activated] += pending.normalised_activations[activated]
+        self._node_experience[activated] += normalised_activations[activated]
         self._reward_history.append(reinforcement)
 
     def end_cycle(self) -> None:
         """Forget the traces and any pending action: the first action of the
         next cycle is not a consequence of the last ones of this cycle."""
         self._traces = np.zeros_like(self._traces)
-        self._pending = None
+        self._pending.clear()
 
     def to_state(self) -> NetworkState:
         generator_state = self._rng.bit_generator.state
@@ -415,47 +437,62 @@ class StochasticRBFNetwork:
 def watch_network_params(seed: int) -> NetworkParams:
     """Watch: normalised (x, y) pixel offset -> (pan, tilt) rate in rad/s.
 
-    The paper's nu, sigma_rbf and a_min. beta is 1.0 rad/s instead of 0.01:
-    in rad/s, 0.01 moves a weight by at most 0.01 rad/s per step while the
-    rates that centre the target are about 1 rad/s, so it learned nothing in
-    12 cycles on the stand-in. reward_k = 4 is per (half-width)^2 of pixel
-    error, i.e. 4 / 160^2 px^-2 on a 320-pixel-wide image: the reward still
-    changes noticeably at the start position (0.76, 0.26) and near the centre.
+    The paper's nu = 0.3, sigma_rbf = 0.2 and a_min = 0.2. Changed, measured through the
+    MuJoCo pipeline (bench/bench_learning.py):
+
+    - beta = 3.0 rad/s instead of 0.01: in rad/s, 0.01 moves a weight by at most about
+      0.01 rad/s a step while the rates that centre the target are about 1.5 rad/s (saturated
+      far from the centre); with 1.0 greedy cycles still took 6-10 steps after 12 cycles (the
+      P controller: 3), 3.0 learns by cycle 4 (median), 8 and more made the weights wander
+      (most seeds never settled).
+    - reward_k = 8 per (half width)^2, i.e. 8 / 160^2 px^-2 at 320 px: eq. 10 is flat at its
+      top, and with 4 the reward hardly changed within 20 px of the centre, so the target
+      settled 10-15 px off it; 12 and 16 left too little gradient at the paper's start.
+    - sigma_action_initial = 0.8 rad/s and sigma_decay_experience = 10: wide exploration
+      where the network is new, quickly narrowed where it is practised (the centre, where the
+      target must stay within 10 px).
     """
     return NetworkParams(
         n_inputs=2,
         n_outputs=2,
-        beta=1.0,
+        beta=3.0,
         nu=0.3,
         sigma_rbf=0.2,
         a_min=0.2,
-        sigma_action_initial=0.5,
+        sigma_action_initial=0.8,
         sigma_action_min=0.05,
-        sigma_decay_experience=20.0,
-        reward_k=4.0,
+        sigma_decay_experience=10.0,
+        reward_k=8.0,
+        reward_history_length=2000,
         seed=seed,
     )
 
 
 def orientation_network_params(seed: int) -> NetworkParams:
-    """Orientation: body-turret angle / turret half range -> body angular
-    velocity in rad/s.
+    """Orientation: body-turret angle / (pi/2 rad) -> body angular velocity in rad/s.
 
-    The paper's beta, nu, sigma_rbf and a_min. reward_k = 4 rad^-2 gives 0.47
-    at the start angle of -0.61 rad. The node sigma decays over 50 units of
-    experience rather than 20: the few nodes between the start and alignment
-    otherwise stop exploring before their weights reach the useful rates.
+    The paper's nu = 0.3, sigma_rbf = 0.1 and a_min = 0.2; reward_k = 4 rad^-2 (0.47 at the
+    start's -0.61 rad). Changed, measured through the MuJoCo pipeline:
+
+    - reward_delay = 1: the turret angle shows a body rotation one step late (module
+      docstring);
+    - beta = 2.0 rad/s instead of the paper's 1.0: learned by cycle 3 (median) against 6, and
+      3.0 let the weight of the start's node drift to the wrong sign in some seeds;
+    - sigma_decay_experience = 40: the few nodes between the start and alignment otherwise
+      stop exploring before their weights reach the useful rates.
     """
     return NetworkParams(
         n_inputs=1,
         n_outputs=1,
-        beta=1.0,
+        beta=2.0,
         nu=0.3,
         sigma_rbf=0.1,
         a_min=0.2,
         sigma_action_initial=0.5,
         sigma_action_min=0.05,
-        sigma_decay_experience=50.0,
+        sigma_decay_experience=40.0,
         reward_k=4.0,
+        reward_delay=1,
+        reward_history_length=2000,
         seed=seed,
     )

@@ -1,0 +1,167 @@
+"""``ad figures``: the paper's Figs. 12-14 from real runs of the pipeline.
+
+    ad figures --out docs/img              # processes, simulator in lockstep mode (about a minute)
+    ad figures --out docs/img --in-process # the same skill classes in this process
+
+Fig. 12 (``fig12_watch.png``): the target's trajectory in the image over the learning cycles of
+watch from the paper's start, and, after a few more cycles from random starts, greedy runs from
+the paper's start and from new starts. Fig. 13 (``fig13_orientation.png``): the body-turret angle
+against the learning steps of each orientation cycle. Fig. 14 (``fig14_approach.png``): the
+approach from the sim's ``approach`` start with the shipped weights, from odometry and from truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from ad_arch.learning.messages import NetworkSource
+from skills.approach import ApproachParams, goal_distance
+
+from .plotting import Axes, Figure, FigureGrid
+from .testing import System
+from .training.cycles import CycleOutcome, CycleResult, evaluate_watch, train_orientation, train_watch
+from .training.episodes import ApproachResult, run_approach
+from .training.harness import InProcessPipeline
+from .training.launch import ALL_SKILLS, start_training_system
+from .training.lockstep import LockstepPipeline
+from .training.pipeline import Pipeline
+
+IMAGE_SIZE = (320, 240)
+NEW_START_SEEDS = (500, 501, 502)  # the simulator's random start: three other positions in the image
+WATCH_PANELS = 7
+
+
+def _describe(result: CycleResult, goal: str = "centred") -> str:
+    if result.outcome is CycleOutcome.DONE:
+        return f"{goal} in {result.steps_to_reach} steps"
+    if result.outcome is CycleOutcome.LOST:
+        return f"lost after {result.steps} steps"
+    return f"not {goal} in {result.steps} steps"
+
+
+def _image_axes(axes: Axes, result: CycleResult, label: str | None = None) -> None:
+    xs = [p[0] for p in result.trace]
+    ys = [-p[1] for p in result.trace]  # image y points down; the plot's y up
+    if xs:
+        axes.line(xs, ys, label=label, marker="circle")
+        axes.scatter(xs[:1], ys[:1], marker="square", size=11, color=(0, 0, 0))
+
+
+def watch_figure(learning: Sequence[CycleResult], greedy: Sequence[CycleResult], path: Path) -> Path:
+    """Fig. 12: one panel per learning cycle (up to six), and one of greedy runs after training."""
+    width, height = IMAGE_SIZE
+    limits = dict(xlim=(-width / 2, width / 2), ylim=(-height / 2, height / 2))
+    panels = list(learning[:WATCH_PANELS])
+    cols = 4
+    rows = math.ceil((len(panels) + 1) / cols)
+    grid = FigureGrid(rows, cols, width=1600, height=440 * rows,
+                      title="Fig. 12: the target in the image while watch learns (x right, y up, px from the centre)")
+    for position, result in enumerate(panels):
+        axes = grid.axes(position // cols, position % cols, title=f"cycle {result.index}: {_describe(result)}",
+                         xlabel="x (px)", ylabel="y (px)", legend=False, **limits)
+        _image_axes(axes, result)
+        axes.scatter([0.0], [0.0], marker="cross", size=12, color=(120, 120, 120))
+    last = len(panels)
+    axes = grid.axes(last // cols, last % cols, title="after training: greedy, new starts", xlabel="x (px)",
+                     ylabel="y (px)", **limits)
+    for result in greedy:
+        name = "paper start" if result.start == "paper" else f"new start {result.seed}"
+        _image_axes(axes, result, label=f"{name}: {_describe(result)}")
+    axes.scatter([0.0], [0.0], marker="cross", size=12, color=(120, 120, 120))
+    return grid.save(path)
+
+
+def orientation_figure(learning: Sequence[CycleResult], path: Path) -> Path:
+    """Fig. 13: the body-turret angle against the learning steps, one line per cycle."""
+    figure = Figure("Fig. 13: orientation learning, robot angle per cycle", "learning steps",
+                    "body - turret angle (rad)", width=1000, height=620)
+    for result in learning:
+        angles = [p[0] for p in result.trace]
+        figure.line(list(range(len(angles))), angles, label=f"cycle {result.index}: {_describe(result, 'aligned')}")
+    figure.line([0.0, max((len(r.trace) for r in learning), default=1)], [0.0, 0.0], color=(150, 150, 150),
+                thickness=1)
+    return figure.save(path)
+
+
+def approach_figure(result: ApproachResult, path: Path) -> Path:
+    """Fig. 14: the approach in the world's X-Y, from odometry (in the start's frame) and from truth."""
+    x0, y0, theta0 = result.start_pose
+    cos, sin = math.cos(theta0), math.sin(theta0)
+    odometry = [(x0 + cos * x - sin * y, y0 + sin * x + cos * y) for x, y in result.odometry]
+    outcome = "reached" if result.reached else "not reached"
+    distance = f"{result.true_distance:.2f} m" if result.true_distance is not None else "unknown"
+    figure = Figure(f"Fig. 14: approach ({outcome}, ends {distance} from the target, {result.duration:.1f} s)",
+                    "X (m)", "Y (m)", width=900, height=700)
+    if result.truth:
+        figure.line([p[0] for p in result.truth], [p[1] for p in result.truth], label="truth", thickness=3)
+    if odometry:
+        figure.line([p[0] for p in odometry], [p[1] for p in odometry], label="odometry", thickness=2)
+    tx, ty, tz = result.target
+    if math.isfinite(tz):
+        goal = goal_distance(tz, ApproachParams())
+        angles = [2.0 * math.pi * k / 90 for k in range(91)]
+        figure.line([tx + goal * math.cos(a) for a in angles], [ty + goal * math.sin(a) for a in angles],
+                    label=f"goal distance {goal:.2f} m", color=(160, 160, 160), thickness=1)
+    figure.scatter([x0], [y0], marker="circle", size=14, color=(0, 0, 0), label="robot start")
+    figure.scatter([result.target[0]], [result.target[1]], marker="x", size=16, color=(200, 0, 0), label="target")
+    return figure.save(path)
+
+
+@contextmanager
+def _pipeline(in_process: bool, memory_dir: Path) -> Iterator[Pipeline]:
+    if in_process:
+        with InProcessPipeline(memory_dir=memory_dir) as pipeline:
+            yield pipeline
+        return
+    with System() as system:
+        start_training_system(system, memory_dir=memory_dir, skills=ALL_SKILLS)
+        pipeline = LockstepPipeline(system.client)
+        try:
+            yield pipeline
+        finally:
+            pipeline.close()
+
+
+def make_figures(out: Path, *, seed: int = 0, watch_cycles: int = 7, orientation_cycles: int = 6,
+                 new_start_cycles: int = 6, in_process: bool = False, log: Any = print) -> list[Path]:
+    """Train from scratch (watch, then orientation), run approach with the shipped weights, write the PNGs."""
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="ad-figures-memory-") as memory_dir, \
+            _pipeline(in_process, Path(memory_dir)) as pipeline:
+        log(f"watch: {watch_cycles} learning cycles from the paper's start")
+        learning = train_watch(pipeline, cycles=watch_cycles, seed=seed)
+        train_watch(pipeline, cycles=new_start_cycles, seed=seed + 1, start="random",
+                    network=NetworkSource.REMEMBERED)
+        greedy = [evaluate_watch(pipeline, seed=seed, start="paper")]
+        greedy += [evaluate_watch(pipeline, seed=new, start="random") for new in NEW_START_SEEDS]
+        log(f"orientation: {orientation_cycles} learning cycles from -0.61 rad")
+        turning = train_orientation(pipeline, cycles=orientation_cycles, seed=seed)
+        log("approach from the sim's approach start, shipped weights")
+        approach = run_approach(pipeline, ApproachParams(network=NetworkSource.SHIPPED), seed=seed, start="approach")
+    return [watch_figure(learning, greedy, out / "fig12_watch.png"),
+            orientation_figure(turning, out / "fig13_orientation.png"),
+            approach_figure(approach, out / "fig14_approach.png")]
+
+
+def add_figures_arguments(subparsers: Any) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser("figures", help="write the paper's Figs. 12-14 from real runs",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("docs/img"), help="directory for the PNGs (default docs/img)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--in-process", action="store_true", help="run the skill classes in this process")
+    parser.set_defaults(handler=run_figures)
+    return parser
+
+
+def run_figures(args: argparse.Namespace) -> int:
+    for path in make_figures(args.out, seed=args.seed, in_process=args.in_process,
+                             log=lambda text: print(text, file=sys.stderr)):
+        print(path)
+    return 0

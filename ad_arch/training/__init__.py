@@ -1,0 +1,47 @@
+"""Learning watch and orientation through the real pipeline, and running approach (Sec. 7 of the paper).
+
+- :mod:`.cycles`: the paper's learning cycles on any pipeline, and when a skill counts as learned;
+- :mod:`.lockstep`: the processes, driven step by step through the simulator's lockstep mode;
+- :mod:`.harness`: the same skill classes in this process against a SimWorld (for the benchmark);
+- :mod:`.episodes`: one approach, with its odometry and true trajectories;
+- :mod:`.cli`: ``ad train`` (``add_train_arguments``).
+"""
+
+from .cli import add_train_arguments, run_train
+from .cycles import (
+    ORIENTATION_RULE,
+    CycleOutcome,
+    CycleResult,
+    CycleRule,
+    evaluate_orientation,
+    evaluate_watch,
+    first_learned_cycle,
+    train_orientation,
+    train_watch,
+    watch_rule,
+)
+from .episodes import ApproachResult, run_approach
+from .harness import InProcessPipeline
+from .lockstep import LockstepPipeline
+from .pipeline import Pipeline, Tick
+
+__all__ = [
+    "ORIENTATION_RULE",
+    "ApproachResult",
+    "CycleOutcome",
+    "CycleResult",
+    "CycleRule",
+    "InProcessPipeline",
+    "LockstepPipeline",
+    "Pipeline",
+    "Tick",
+    "add_train_arguments",
+    "evaluate_orientation",
+    "evaluate_watch",
+    "first_learned_cycle",
+    "run_approach",
+    "run_train",
+    "train_orientation",
+    "train_watch",
+    "watch_rule",
+]

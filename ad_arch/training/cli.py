@@ -1,0 +1,148 @@
+"""``ad train watch|orientation``: learning cycles through the real pipeline, in the simulator's lockstep mode.
+
+    ad train watch --cycles 10 --seed 0                      # from the paper's start, a new network
+    ad train watch --cycles 30 --start random --network remembered --ship
+    ad train orientation --cycles 8 --seed 0                 # watch from memory (else shipped weights)
+
+By default it starts its own router, simulator (lockstep), long-term memory (``--memory-dir``,
+default .ad/memory, so a later ``ad up`` with that memory finds the weights) and skills, each a
+process; ``--attach`` drives a running system instead (its simulator must run in lockstep mode
+with the sensors at the control rate), and ``--in-process`` runs the same skill classes in this
+process (ad_arch.training.harness). Each cycle ends with the network stored in long-term memory
+(``skills/<skill>/network``); ``--ship`` also writes it to skills/weights/<skill>.msgpack.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from ad_arch.learning.messages import NetworkSource
+from ad_arch.learning.network import NetworkState
+from ad_arch.learning.skill import memory_key, save_weights, shipped_weights_path
+
+from ..client import Client
+from ..errors import ConfigError, MemoryError_
+from ..memory import MemoryClient
+from ..testing import System
+from ..zenoh_config import ZenohOptions, add_zenoh_arguments
+from .cycles import CycleResult, first_learned_cycle, train_orientation, train_watch
+from .harness import InProcessPipeline
+from .launch import start_training_system
+from .lockstep import LockstepPipeline
+from .pipeline import DEFAULT_CONTROL_HZ, Pipeline
+
+DEFAULT_STARTS = {"watch": "paper", "orientation": "orientation"}
+DEFAULT_MEMORY_DIR = Path(".ad/memory")
+BAR_WIDTH = 24
+
+
+class ProgressLine:
+    """One line on stderr, rewritten after each cycle."""
+
+    def __init__(self, skill: str, enabled: bool) -> None:
+        self.skill, self.enabled = skill, enabled
+
+    def __call__(self, result: CycleResult, cycles: int) -> None:
+        if not self.enabled:
+            return
+        filled = round(BAR_WIDTH * result.index / cycles)
+        reached = f"goal in {result.steps_to_goal} steps" if result.steps_to_goal is not None else result.outcome.value
+        sys.stderr.write(f"\r{self.skill} [{'#' * filled}{'.' * (BAR_WIDTH - filled)}] cycle {result.index}/{cycles}: "
+                         f"{reached:<18} nodes {result.network_size:<3}")
+        if result.index == cycles:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def add_train_arguments(subparsers: Any) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser("train", help="learn watch or orientation through the real pipeline",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("skill", choices=sorted(DEFAULT_STARTS), help="the skill to train")
+    parser.add_argument("--cycles", type=int, default=10, help="learning cycles (default 10)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of a new network and of random starts")
+    parser.add_argument("--start", default=None, help="simulator start (default: paper for watch, orientation "
+                        "for orientation; random for many positions)")
+    parser.add_argument("--network", choices=[s.value for s in NetworkSource], default=NetworkSource.NEW.value,
+                        help="network of the first cycle: new (default), remembered (continue), shipped")
+    parser.add_argument("--memory-dir", type=Path, default=DEFAULT_MEMORY_DIR,
+                        help=f"long-term memory of the system it starts (default {DEFAULT_MEMORY_DIR})")
+    parser.add_argument("--control-hz", type=float, default=DEFAULT_CONTROL_HZ, help="steps per second of sim time")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--attach", action="store_true", help="drive the running system (AD_ROBOT, zenoh options)")
+    where.add_argument("--in-process", action="store_true", help="the same skill classes in this process")
+    parser.add_argument("--ship", action="store_true", help="also write the network to skills/weights/<skill>.msgpack")
+    parser.add_argument("--json", action="store_true", help="one JSON line per cycle on stdout")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+    add_zenoh_arguments(parser)
+    parser.set_defaults(handler=run_train)
+    return parser
+
+
+@contextmanager
+def open_pipeline(args: argparse.Namespace) -> Iterator[tuple[Pipeline, Any]]:
+    """The pipeline the flags ask for, and a handle on its long-term memory (a MemoryClient or store)."""
+    if args.in_process:
+        args.memory_dir.mkdir(parents=True, exist_ok=True)
+        with InProcessPipeline(control_hz=args.control_hz, memory_dir=args.memory_dir) as pipeline:
+            yield pipeline, MemoryClient(pipeline.session, pipeline.keys, writer="ad-train")
+        return
+    if args.attach:
+        with Client.connect(ZenohOptions.from_args(args)) as client:
+            pipeline = LockstepPipeline(client, control_hz=args.control_hz)
+            try:
+                yield pipeline, MemoryClient(client.session, client.keys, writer="ad-train")
+            finally:
+                pipeline.close()
+        return
+    args.memory_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="ad-train-logs-") as logs, System(log_dir=Path(logs)) as system:
+        start_training_system(system, memory_dir=args.memory_dir.resolve(), control_hz=args.control_hz)
+        pipeline = LockstepPipeline(system.client, control_hz=args.control_hz)
+        try:
+            yield pipeline, MemoryClient(system.client.session, system.client.keys, writer="ad-train")
+        finally:
+            pipeline.close()
+
+
+def run_train(args: argparse.Namespace) -> int:
+    if args.cycles < 1:
+        raise ConfigError(f"--cycles {args.cycles}: train at least one cycle")
+    start = args.start or DEFAULT_STARTS[args.skill]
+    progress = ProgressLine(args.skill, enabled=not args.quiet)
+    trainer = train_watch if args.skill == "watch" else train_orientation
+    with open_pipeline(args) as (pipeline, memory):
+        results = trainer(pipeline, cycles=args.cycles, seed=args.seed, start=start,
+                          network=NetworkSource(args.network), progress=progress)
+        state = memory.load(memory_key(args.skill), NetworkState)
+    if state is None:
+        raise MemoryError_(f"the trained {args.skill} network is not in long-term memory ({memory_key(args.skill)})")
+    print_results(results, json_lines=args.json)
+    learned = first_learned_cycle(results)
+    where = "in-process memory" if args.in_process else ("the running system's memory" if args.attach else args.memory_dir)
+    print(f"{args.skill}: {'learned at cycle ' + str(learned) if learned else 'not learned yet (no 3 successes in a row)'}"
+          f"; {len(state.centres)} nodes; stored as {memory_key(args.skill)} in {where}", file=sys.stderr)
+    if args.ship:
+        path = save_weights(state, shipped_weights_path(args.skill))
+        print(f"shipped weights written to {path}", file=sys.stderr)
+    return 0
+
+
+def print_results(results: list[CycleResult], *, json_lines: bool) -> None:
+    if json_lines:
+        for r in results:
+            print(json.dumps({"skill": r.skill, "cycle": r.index, "start": r.start, "outcome": r.outcome.value,
+                              "steps": r.steps, "steps_to_goal": r.steps_to_goal, "success": r.success,
+                              "mean_reinforcement": r.mean_reinforcement, "nodes": r.network_size}))
+        return
+    print(f"{'cycle':>5}  {'start':<12} {'outcome':<8} {'steps':>5} {'to goal':>7} {'reward':>6} {'nodes':>5}")
+    for r in results:
+        reward = f"{r.mean_reinforcement:.3f}" if r.mean_reinforcement is not None else "-"
+        to_goal = str(r.steps_to_goal) if r.steps_to_goal is not None else "-"
+        print(f"{r.index:>5}  {r.start:<12} {r.outcome.value:<8} {r.steps:>5} {to_goal:>7} {reward:>6} {r.network_size:>5}")
