@@ -57,7 +57,7 @@ def _image_axes(axes: Axes, result: CycleResult, label: str | None = None) -> No
 def watch_figure(learning: Sequence[CycleResult], greedy: Sequence[CycleResult], path: Path) -> Path:
     """Fig. 12: one panel per learning cycle (up to six), and one of greedy runs after training."""
     width, height = IMAGE_SIZE
-    limits = dict(xlim=(-width / 2, width / 2), ylim=(-height / 2, height / 2))
+    xlim, ylim = (-width / 2, width / 2), (-height / 2, height / 2)
     panels = list(learning[:WATCH_PANELS])
     cols = 4
     rows = math.ceil((len(panels) + 1) / cols)
@@ -65,12 +65,12 @@ def watch_figure(learning: Sequence[CycleResult], greedy: Sequence[CycleResult],
                       title="Fig. 12: the target in the image while watch learns (x right, y up, px from the centre)")
     for position, result in enumerate(panels):
         axes = grid.axes(position // cols, position % cols, title=f"cycle {result.index}: {_describe(result)}",
-                         xlabel="x (px)", ylabel="y (px)", legend=False, **limits)
+                         xlabel="x (px)", ylabel="y (px)", xlim=xlim, ylim=ylim, legend=False)
         _image_axes(axes, result)
         axes.scatter([0.0], [0.0], marker="cross", size=12, color=(120, 120, 120))
     last = len(panels)
     axes = grid.axes(last // cols, last % cols, title="after training: greedy, new starts", xlabel="x (px)",
-                     ylabel="y (px)", **limits)
+                     ylabel="y (px)", xlim=xlim, ylim=ylim)
     for result in greedy:
         name = "paper start" if result.start == "paper" else f"new start {result.seed}"
         _image_axes(axes, result, label=f"{name}: {_describe(result)}")
@@ -95,22 +95,29 @@ def approach_figure(result: ApproachResult, path: Path) -> Path:
     x0, y0, theta0 = result.start_pose
     cos, sin = math.cos(theta0), math.sin(theta0)
     odometry = [(x0 + cos * x - sin * y, y0 + sin * x + cos * y) for x, y in result.odometry]
-    outcome = "reached" if result.reached else "not reached"
-    distance = f"{result.true_distance:.2f} m" if result.true_distance is not None else "unknown"
-    figure = Figure(f"Fig. 14: approach ({outcome}, ends {distance} from the target, {result.duration:.1f} s)",
-                    "X (m)", "Y (m)", width=900, height=700)
+    outcome = "reached" if result.reached else "failed"
+    distance = f"{result.true_distance:.2f} m" if result.true_distance is not None else "? m"
+    tx, ty, tz = result.target
+    goal = goal_distance(tz, ApproachParams()) if math.isfinite(tz) else None
+    circle = [(tx + goal * math.cos(a), ty + goal * math.sin(a))
+              for a in (2.0 * math.pi * k / 90 for k in range(91))] if goal is not None else []
+    points = [*result.truth, *odometry, (x0, y0), (tx, ty), *circle]
+    xs, ys = [p[0] for p in points if math.isfinite(p[0])], [p[1] for p in points if math.isfinite(p[1])]
+    # Equal scales on both axes (a square plot, equal spans), so the goal circle looks round.
+    span = max(max(xs) - min(xs), max(ys) - min(ys)) * 1.1
+    cx, cy = (max(xs) + min(xs)) / 2.0, (max(ys) + min(ys)) / 2.0
+    figure = Figure(f"Fig. 14: approach, {outcome} in {result.duration:.1f} s",
+                    "X (m)", "Y (m)", width=900, height=880, xlim=(cx - span / 2, cx + span / 2),
+                    ylim=(cy - span / 2, cy + span / 2))
     if result.truth:
         figure.line([p[0] for p in result.truth], [p[1] for p in result.truth], label="truth", thickness=3)
     if odometry:
         figure.line([p[0] for p in odometry], [p[1] for p in odometry], label="odometry", thickness=2)
-    tx, ty, tz = result.target
-    if math.isfinite(tz):
-        goal = goal_distance(tz, ApproachParams())
-        angles = [2.0 * math.pi * k / 90 for k in range(91)]
-        figure.line([tx + goal * math.cos(a) for a in angles], [ty + goal * math.sin(a) for a in angles],
-                    label=f"goal distance {goal:.2f} m", color=(160, 160, 160), thickness=1)
+    if circle:
+        figure.line([p[0] for p in circle], [p[1] for p in circle], label=f"goal {goal:.2f} m, ended {distance}",
+                    color=(160, 160, 160), thickness=1)
     figure.scatter([x0], [y0], marker="circle", size=14, color=(0, 0, 0), label="robot start")
-    figure.scatter([result.target[0]], [result.target[1]], marker="x", size=16, color=(200, 0, 0), label="target")
+    figure.scatter([tx], [ty], marker="x", size=16, color=(200, 0, 0), label="target")
     return figure.save(path)
 
 
@@ -122,11 +129,11 @@ def _pipeline(in_process: bool, memory_dir: Path) -> Iterator[Pipeline]:
         return
     with System() as system:
         start_training_system(system, memory_dir=memory_dir, skills=ALL_SKILLS)
-        pipeline = LockstepPipeline(system.client)
+        lockstep = LockstepPipeline(system.client)
         try:
-            yield pipeline
+            yield lockstep
         finally:
-            pipeline.close()
+            lockstep.close()
 
 
 def make_figures(out: Path, *, seed: int = 0, watch_cycles: int = 7, orientation_cycles: int = 6,
@@ -151,7 +158,7 @@ def make_figures(out: Path, *, seed: int = 0, watch_cycles: int = 7, orientation
 
 
 def add_figures_arguments(subparsers: Any) -> argparse.ArgumentParser:
-    parser = subparsers.add_parser("figures", help="write the paper's Figs. 12-14 from real runs",
+    parser: argparse.ArgumentParser = subparsers.add_parser("figures", help="write the paper's Figs. 12-14 from real runs",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("docs/img"), help="directory for the PNGs (default docs/img)")
     parser.add_argument("--seed", type=int, default=0)

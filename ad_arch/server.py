@@ -282,6 +282,9 @@ class SkillServer:
         gone = str(sample.key_expr).rsplit("/", 1)[-1]
         with self._listeners_lock:
             self._listeners.discard(gone)
+        if gone == self.holder and self.state is SkillState.ACTIVE and not self.skill_cls.always_active:
+            # Nobody is left to deactivate us or to read our reports: stop, as a deactivation would.
+            self.request_finish(Outcome(SkillState.IDLE, detail=f"activator {gone!r} was lost"))
 
     def _control_loop(self) -> None:
         while True:

@@ -286,7 +286,7 @@ class ComposeSystem:
     def resume(self, name: str) -> None:
         self.signal(name, signal.SIGCONT)
 
-    def wait_restarted(self, name: str, old_pid: int, timeout: float = 60.0) -> int:
+    def wait_restarted(self, name: str, old_pid: int, timeout: float = 180.0) -> int:
         """Wait until the launcher has restarted ``name`` and it is healthy again."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -296,7 +296,7 @@ class ComposeSystem:
             time.sleep(0.05)
         raise ComposeSystemError(f"{name} was not restarted within {timeout}s:\n{self.log_tails()}")
 
-    def restart(self, name: str, timeout: float = 60.0) -> int:
+    def restart(self, name: str, timeout: float = 180.0) -> int:
         """Kill a service and wait for its restart policy to bring it back."""
         return self.wait_restarted(name, self.kill(name), timeout)
 

@@ -39,40 +39,38 @@ import statistics
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from ad_arch.learning.messages import NetworkSource  # noqa: E402
-from ad_arch.learning.skill import memory_key  # noqa: E402
-from ad_arch.memory import MemoryClient  # noqa: E402
-from ad_arch.testing import System  # noqa: E402
-from ad_arch.training.baselines import (  # noqa: E402
+from ad_arch.learning.messages import NetworkSource
+from ad_arch.learning.skill import memory_key
+from ad_arch.memory import MemoryClient
+from ad_arch.testing import System
+from ad_arch.training.baselines import (
     ORIENTATION_GAINS,
     WATCH_GAINS,
     ProportionalOrientation,
     ProportionalParams,
     ProportionalWatch,
 )
-from ad_arch.training.cycles import (  # noqa: E402
-    ORIENTATION_RULE,
+from ad_arch.training.cycles import (
     CycleResult,
     evaluate_orientation,
     evaluate_watch,
     first_learned_cycle,
     train_orientation,
     train_watch,
-    watch_rule,
 )
-from ad_arch.training.episodes import ApproachResult, run_approach  # noqa: E402
-from ad_arch.training.harness import InProcessPipeline  # noqa: E402
-from ad_arch.training.launch import ALL_SKILLS, start_training_system  # noqa: E402
-from ad_arch.training.lockstep import LockstepPipeline  # noqa: E402
-from ad_arch.training.pipeline import Pipeline  # noqa: E402
-from skills.approach import ApproachParams, goal_distance  # noqa: E402
+from ad_arch.training.episodes import ApproachResult, run_approach
+from ad_arch.training.harness import InProcessPipeline
+from ad_arch.training.launch import ALL_SKILLS, start_training_system
+from ad_arch.training.lockstep import LockstepPipeline
+from ad_arch.training.pipeline import Pipeline
+from skills.approach import ApproachParams, goal_distance
 
 HELD_OUT_SEED = 90_000
 APPROACH_SEED = 70_000
@@ -212,11 +210,11 @@ def open_pipeline(in_process: bool) -> Iterator[tuple[Pipeline, MemoryClient]]:
         return
     with tempfile.TemporaryDirectory(prefix="bench-learning-") as memory_dir, System() as system:
         start_training_system(system, memory_dir=Path(memory_dir), skills=ALL_SKILLS)
-        pipeline = LockstepPipeline(system.client)
+        lockstep = LockstepPipeline(system.client)
         try:
-            yield pipeline, MemoryClient(system.client.session, system.client.keys, writer="bench")
+            yield lockstep, MemoryClient(system.client.session, system.client.keys, writer="bench")
         finally:
-            pipeline.close()
+            lockstep.close()
 
 
 def _fraction(values: Sequence[bool]) -> float:
@@ -270,8 +268,8 @@ def print_table(report: Report) -> None:
          f"by cycle {TARGETS['orientation_by']} in {orient_by:.0%}", f">= {TARGETS['fraction']:.0%}",
          orient_by >= TARGETS["fraction"]),
         ("orientation: greedy steps to align, -0.61 rad",
-         f"median {_median([s.orientation_steps for s in seeds]):g} "
-         f"(P gain {base.orientation_gain:g}: {base.orientation_steps})",
+         (f"median {_median([s.orientation_steps for s in seeds]):g} "
+          f"(P gain {base.orientation_gain:g}: {base.orientation_steps})"),
          f"ratio {orient_ratio:.2f}; <= 1.5x in {orient_ok:.0%}", "<= 1.5x", orient_ratio <= TARGETS["steps_ratio"]),
         ("orientation: network size (nodes)", f"median {_median([s.orientation_nodes for s in seeds]):g}",
          f"range {min(s.orientation_nodes for s in seeds)}-{max(s.orientation_nodes for s in seeds)}", "", None),

@@ -49,7 +49,7 @@ class ObjectCenter(Message):
     touches_border: bool = False
 
     @model_validator(mode="after")
-    def _fields_match_found(self) -> "ObjectCenter":
+    def _fields_match_found(self) -> ObjectCenter:
         blob = {"x": self.x, "y": self.y, "radius": self.radius, "area": self.area, "width": self.width,
                 "height": self.height}
         if self.found:

@@ -162,6 +162,9 @@ class Approach(ComplexSkill):
                                 body_turret_angle=angle, forward_speed=speed, lost_for=lost_for)
         return {"base": BaseVelocityCommand(v=speed, omega=0.0), "status": status}
 
+    def on_child_stopped(self, child: str, state: SkillState, detail: str) -> None:
+        self.fail(f"child {child!r} stopped during the approach: {state.value} {detail}".strip())
+
     def _judge(self, now: float, lost_for: float, bumper: BumperState | None) -> None:
         config = self.config
         if bumper is not None and bumper.pressed:

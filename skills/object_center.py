@@ -48,23 +48,25 @@ def find_blob(image: CameraImage, params: ObjectCenterParams) -> ObjectCenter:
     for low, high in HUE_BANDS[params.colour]:
         mask |= cv2.inRange(hsv, (low, params.min_saturation, params.min_value), (high, 255, 255))
     count, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    header = dict(stamp=image.stamp, frame=image.frame, image_width=image.width, image_height=image.height,
-                  colour=params.colour, tag=params.tag)
+    missing = ObjectCenter(stamp=image.stamp, frame=image.frame, image_width=image.width, image_height=image.height,
+                           colour=params.colour, tag=params.tag, found=False)
     if count <= 1:
-        return ObjectCenter(found=False, **header)
+        return missing
     largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     area = float(stats[largest, cv2.CC_STAT_AREA])
     if area < params.min_area:
-        return ObjectCenter(found=False, **header)
+        return missing
     left, top = stats[largest, cv2.CC_STAT_LEFT], stats[largest, cv2.CC_STAT_TOP]
     right = left + stats[largest, cv2.CC_STAT_WIDTH]
     bottom = top + stats[largest, cv2.CC_STAT_HEIGHT]
     cx, cy = centroids[largest]
     # Pixel index i has its centre at i + 0.5 - W/2 from the image centre.
-    return ObjectCenter(found=True, x=float(cx) + 0.5 - image.width / 2.0, y=float(cy) + 0.5 - image.height / 2.0,
-                        radius=math.sqrt(area / math.pi), area=area, width=int(right - left), height=int(bottom - top),
-                        touches_border=bool(left == 0 or top == 0 or right == image.width or bottom == image.height),
-                        **header)
+    return ObjectCenter(
+        stamp=image.stamp, frame=image.frame, image_width=image.width, image_height=image.height,
+        colour=params.colour, tag=params.tag, found=True,
+        x=float(cx) + 0.5 - image.width / 2.0, y=float(cy) + 0.5 - image.height / 2.0,
+        radius=math.sqrt(area / math.pi), area=area, width=int(right - left), height=int(bottom - top),
+        touches_border=bool(left == 0 or top == 0 or right == image.width or bottom == image.height))
 
 
 @register

@@ -22,7 +22,7 @@ from ad_arch.learning.skill import memory_key
 from ad_arch.memory import MemoryClient
 from ad_arch.testing import System
 from ad_arch.training import InProcessPipeline, LockstepPipeline, run_approach, train_watch
-from ad_arch.training.launch import ALL_SKILLS, start_memory, start_skills, start_simulator, start_training_system
+from ad_arch.training.launch import ALL_SKILLS, start_memory, start_simulator, start_skills, start_training_system
 from ad_arch.wire import decode_sample_as
 from schemas.control import SkillState
 from schemas.robot import GroundTruth, TurretState
@@ -138,7 +138,7 @@ def test_approach_reaches_the_target_with_the_shipped_weights(lockstep: tuple[Sy
 
 
 def test_approach_fails_with_the_reason_when_the_target_is_lost(lockstep: tuple[System, LockstepPipeline]) -> None:
-    system, pipeline = lockstep
+    _, pipeline = lockstep
     pipeline.reset(0, "approach")
     pipeline.activate("approach", SHIPPED.model_copy(update={"lost_timeout": 0.5}))
     pipeline.settle()

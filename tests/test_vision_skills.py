@@ -19,7 +19,7 @@ from pydantic import ValidationError
 
 from ad_arch.learning.messages import LearningStep, NetworkOrigin, NetworkSummary
 from ad_arch.testing import System
-from ad_arch.training.launch import start_skills, start_simulator
+from ad_arch.training.launch import start_simulator, start_skills
 from ad_arch.wire import decode_sample_as
 from schemas import Message
 from schemas.control import ActuatorMode, Event, SkillReport, SkillState
@@ -171,8 +171,8 @@ def test_watch_activates_object_center_claims_the_turret_and_centres_the_target(
     assert first.error == pytest.approx(math.hypot(*PAPER_PIXEL_320), abs=2.0) and first.reinforcement is None
     errors = [first.error]
     for _ in range(12):
-        stepped = sim.step(duration=0.1)
-        record = records.next(lambda r: r.stamp >= stepped.time - 1e-9)
+        after = sim.step(duration=0.1).time - 1e-9
+        record = records.next(lambda r, after=after: r.stamp >= after)
         assert record.observation is not None and record.error is not None
         errors.append(record.error)
     assert min(errors[:6]) < 10.0, errors  # centred within half a second

@@ -4,10 +4,12 @@
 - :mod:`.lockstep`: the processes, driven step by step through the simulator's lockstep mode;
 - :mod:`.harness`: the same skill classes in this process against a SimWorld (for the benchmark);
 - :mod:`.episodes`: one approach, with its odometry and true trajectories;
-- :mod:`.cli`: ``ad train`` (``add_train_arguments``).
+- :mod:`.cli`: ``ad train`` (``add_train_arguments``);
+- :mod:`.demo`: ``run_approach_demo`` on a running system (``ad approach-demo``).
 """
 
 from .cli import add_train_arguments, run_train
+from .demo import add_approach_demo_arguments, run_approach_demo
 from .cycles import (
     ORIENTATION_RULE,
     CycleOutcome,
@@ -35,11 +37,13 @@ __all__ = [
     "LockstepPipeline",
     "Pipeline",
     "Tick",
+    "add_approach_demo_arguments",
     "add_train_arguments",
     "evaluate_orientation",
     "evaluate_watch",
     "first_learned_cycle",
     "run_approach",
+    "run_approach_demo",
     "run_train",
     "train_orientation",
     "train_watch",

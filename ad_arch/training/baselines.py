@@ -17,6 +17,7 @@ import numpy as np
 from pydantic import Field
 
 from ad_arch.learning.messages import LearningStep
+from schemas import Message
 from schemas.control import Level, SkillKind
 from schemas.robot import BaseVelocityCommand, TurretState, TurretVelocityCommand
 from schemas.vision import ObjectCenter
@@ -46,7 +47,7 @@ class ProportionalWatch(Skill):
     params = ProportionalParams
     inputs = {"target": from_skill("object_center", "center", ObjectCenter, trigger=True)}
     actuators = {"turret": TurretVelocityCommand}
-    outputs: ClassVar[dict[str, type]] = {"learning": LearningStep}  # type: ignore[assignment]
+    outputs: ClassVar[dict[str, type[Message]]] = {"learning": LearningStep}
     trigger = "target"
     max_rate = 1.5
 
@@ -54,7 +55,7 @@ class ProportionalWatch(Skill):
         self.config = params
         self.activate("object_center", {})
 
-    def step(self, target: ObjectCenter | None) -> dict[str, object] | None:
+    def step(self, target: ObjectCenter | None) -> dict[str, Message] | None:
         if target is None:
             return None
         if not target.found or target.x is None or target.y is None:
@@ -75,14 +76,14 @@ class ProportionalOrientation(Skill):
     params = ProportionalParams
     inputs = {"turret": from_sensor("turret", TurretState, trigger=True)}
     actuators = {"base": BaseVelocityCommand}
-    outputs: ClassVar[dict[str, type]] = {"learning": LearningStep}  # type: ignore[assignment]
+    outputs: ClassVar[dict[str, type[Message]]] = {"learning": LearningStep}
     trigger = "turret"
     max_rate = 1.0
 
     def on_activate(self, params: ProportionalParams) -> None:
         self.config = params
 
-    def step(self, turret: TurretState | None) -> dict[str, object] | None:
+    def step(self, turret: TurretState | None) -> dict[str, Message] | None:
         if turret is None:
             return None
         omega = float(np.clip(self.config.gain * turret.pan, -self.max_rate, self.max_rate))

@@ -53,7 +53,7 @@ class ProgressLine:
         if not self.enabled:
             return
         filled = round(BAR_WIDTH * result.index / cycles)
-        reached = f"goal in {result.steps_to_goal} steps" if result.steps_to_goal is not None else result.outcome.value
+        reached = f"goal in {result.steps_to_reach} steps" if result.steps_to_reach is not None else result.outcome.value
         sys.stderr.write(f"\r{self.skill} [{'#' * filled}{'.' * (BAR_WIDTH - filled)}] cycle {result.index}/{cycles}: "
                          f"{reached:<18} nodes {result.network_size:<3}")
         if result.index == cycles:
@@ -62,7 +62,7 @@ class ProgressLine:
 
 
 def add_train_arguments(subparsers: Any) -> argparse.ArgumentParser:
-    parser = subparsers.add_parser("train", help="learn watch or orientation through the real pipeline",
+    parser: argparse.ArgumentParser = subparsers.add_parser("train", help="learn watch or orientation through the real pipeline",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("skill", choices=sorted(DEFAULT_STARTS), help="the skill to train")
     parser.add_argument("--cycles", type=int, default=10, help="learning cycles (default 10)")
@@ -95,20 +95,20 @@ def open_pipeline(args: argparse.Namespace) -> Iterator[tuple[Pipeline, Any]]:
         return
     if args.attach:
         with Client.connect(ZenohOptions.from_args(args)) as client:
-            pipeline = LockstepPipeline(client, control_hz=args.control_hz)
+            attached = LockstepPipeline(client, control_hz=args.control_hz)
             try:
-                yield pipeline, MemoryClient(client.session, client.keys, writer="ad-train")
+                yield attached, MemoryClient(client.session, client.keys, writer="ad-train")
             finally:
-                pipeline.close()
+                attached.close()
         return
     args.memory_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="ad-train-logs-") as logs, System(log_dir=Path(logs)) as system:
         start_training_system(system, memory_dir=args.memory_dir.resolve(), control_hz=args.control_hz)
-        pipeline = LockstepPipeline(system.client, control_hz=args.control_hz)
+        own = LockstepPipeline(system.client, control_hz=args.control_hz)
         try:
-            yield pipeline, MemoryClient(system.client.session, system.client.keys, writer="ad-train")
+            yield own, MemoryClient(system.client.session, system.client.keys, writer="ad-train")
         finally:
-            pipeline.close()
+            own.close()
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -138,11 +138,16 @@ def print_results(results: list[CycleResult], *, json_lines: bool) -> None:
     if json_lines:
         for r in results:
             print(json.dumps({"skill": r.skill, "cycle": r.index, "start": r.start, "outcome": r.outcome.value,
-                              "steps": r.steps, "steps_to_goal": r.steps_to_goal, "success": r.success,
+                              "steps": r.steps, "steps_to_reach": r.steps_to_reach,
+                              "steps_to_goal": r.steps_to_goal, "success": r.success,
                               "mean_reinforcement": r.mean_reinforcement, "nodes": r.network_size}))
         return
-    print(f"{'cycle':>5}  {'start':<12} {'outcome':<8} {'steps':>5} {'to goal':>7} {'reward':>6} {'nodes':>5}")
+    # reached: actions until first at the goal; for good: until it stayed there; ok: a success.
+    print(f"{'cycle':>5}  {'start':<12} {'outcome':<8} {'steps':>5} {'reached':>7} {'for good':>8} {'ok':>3} "
+          f"{'reward':>6} {'nodes':>5}")
     for r in results:
         reward = f"{r.mean_reinforcement:.3f}" if r.mean_reinforcement is not None else "-"
+        reached = str(r.steps_to_reach) if r.steps_to_reach is not None else "-"
         to_goal = str(r.steps_to_goal) if r.steps_to_goal is not None else "-"
-        print(f"{r.index:>5}  {r.start:<12} {r.outcome.value:<8} {r.steps:>5} {to_goal:>7} {reward:>6} {r.network_size:>5}")
+        print(f"{r.index:>5}  {r.start:<12} {r.outcome.value:<8} {r.steps:>5} {reached:>7} {to_goal:>8} "
+              f"{'yes' if r.success else 'no':>3} {reward:>6} {r.network_size:>5}")

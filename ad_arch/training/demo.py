@@ -27,6 +27,7 @@ from simulator.remote import SimRemote
 from skills.approach import ApproachParams, goal_distance
 
 from ..client import Client
+from ..errors import RequestTimeout
 from ..wire import decode_sample_as
 from ..zenoh_config import ZenohOptions, add_zenoh_arguments
 from .episodes import ApproachResult, run_approach, target_distance
@@ -69,7 +70,7 @@ def _watch_free_running(client: Client, sim: SimRemote, params: ApproachParams, 
         handle = client.activate("approach", params, timeout=5.0)
         try:
             report: SkillReport = handle.wait(timeout=timeout)
-        except Exception:
+        except RequestTimeout:
             report = handle.deactivate(reason="the demo timed out")
         handle.close()
     finally:
@@ -124,7 +125,7 @@ def run_approach_demo(client: Client | None = None, *, out: Path | None = DEFAUL
 
 
 def add_approach_demo_arguments(subparsers: Any) -> argparse.ArgumentParser:
-    parser = subparsers.add_parser("approach-demo", help="approach the target on the running system (Fig. 14)",
+    parser: argparse.ArgumentParser = subparsers.add_parser("approach-demo", help="approach the target on the running system (Fig. 14)",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=DEFAULT_FIGURE, help=f"the figure (default {DEFAULT_FIGURE})")
     parser.add_argument("--start", default="approach", help="simulator start (default approach)")

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 from schemas.control import SkillReport, SkillState
 from schemas.robot import GroundTruth
 
-from ..skill import Params
+from skills.approach import ApproachParams
+
 from .pipeline import Pipeline
 
 
@@ -42,7 +43,7 @@ def target_distance(truth: GroundTruth, target: str = "target") -> float | None:
     return None
 
 
-def run_approach(pipeline: Pipeline, params: Params, *, seed: int, start: str, max_duration: float = 90.0) -> ApproachResult:
+def run_approach(pipeline: Pipeline, params: ApproachParams, *, seed: int, start: str, max_duration: float = 90.0) -> ApproachResult:
     """Activate approach from ``start`` and step until it ends (or ``max_duration`` s, then deactivate)."""
     pipeline.reset(seed, start)
     pipeline.activate("approach", params)
@@ -74,5 +75,5 @@ def run_approach(pipeline: Pipeline, params: Params, *, seed: int, start: str, m
     return ApproachResult(
         start=start, seed=seed, report=report, duration=elapsed,
         true_distance=target_distance(last_truth) if last_truth is not None else None,
-        stop_distance=float(getattr(params, "stop_distance")), odometry=tuple(odometry), truth=tuple(truth),
+        stop_distance=params.stop_distance, odometry=tuple(odometry), truth=tuple(truth),
         target=target, start_pose=(robot.x, robot.y, robot.theta) if robot else (math.nan,) * 3)

@@ -5,13 +5,16 @@ each step advances the physics by one control period, samples the sensors at its
 messages the simulator server would publish, from ``simulator.messages``), steps every
 input-driven skill whose trigger got a new value (camera -> object_center -> watch;
 turret -> orientation), then every rate-driven skill once (a complex skill combines its
-children's commands with the framework's own ``Combiner``), and applies the commands for the
-next period. Long-term memory is the real memory server, on a zenoh session private to this
-process. Hooks get the framework services they use (``now``, ``report``, ``emit``, ``succeed``,
+children's commands with the framework's own ``Combiner``, also on each child command when its
+rule's timing says so), and applies the commands for the next period. As the server does, a
+skill just activated steps once on the latest value of its trigger (a sensor answers with its
+sample of the reset), and a rate-driven one at once. Long-term memory is the real memory
+server, on a zenoh session private to this process. Hooks get the framework services they use (``now``, ``report``, ``emit``, ``succeed``,
 ``fail``, ``activate``, ``deactivate``); asking for another skill's status or events is refused.
 
-Used by the benchmark, where 20 seeds through processes would take too long on two cores; the
-lockstep pipeline gives the same watch and orientation cycles (tests/test_approach.py checks).
+For the benchmark's speed and its proportional controllers (which are not registered skills):
+the lockstep pipeline gives the same watch and orientation cycles, bit for bit
+(tests/test_approach.py checks it).
 """
 
 from __future__ import annotations
@@ -141,8 +144,9 @@ class InProcessPipeline:
     (the benchmark's proportional controllers take the names watch and orientation).
     """
 
-    def __init__(self, config: SimConfig = SimConfig(), *, control_hz: float = DEFAULT_CONTROL_HZ,
+    def __init__(self, config: SimConfig | None = None, *, control_hz: float = DEFAULT_CONTROL_HZ,
                  memory_dir: Path | None = None, skills: Mapping[str, type[Skill]] | None = None) -> None:
+        config = config or SimConfig()
         self.world = SimWorld(config)
         self._physics_steps = steps_for(1.0 / control_hz, config.timestep)
         self._period = self._physics_steps * config.timestep
@@ -299,10 +303,10 @@ class InProcessPipeline:
             if type(entry.skill).rate_hz is not None and name in self._active:
                 self._step_skill(name, fresh)
         for name in list(self._active):
-            entry = self._active.get(name)
-            if entry is not None and entry.server.pending_finish is not None:
-                outcome = entry.server.pending_finish
-                entry.skill.on_deactivate()
+            finishing = self._active.get(name)
+            if finishing is not None and finishing.server.pending_finish is not None:
+                outcome = finishing.server.pending_finish
+                finishing.skill.on_deactivate()
                 self._finish(name, outcome)
         return self._tick(stamp)
 

@@ -23,8 +23,8 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import Any, Protocol, cast
 
 import zenoh
 
@@ -76,6 +76,15 @@ STREAMS: dict[str, type[Message]] = {
 }
 
 
+class _Stamped(Protocol):
+    stamp: float
+
+
+def _stamp(message: Message) -> float:
+    """The message's stamp, rounded to the microsecond: the key its instant is found by."""
+    return round(float(cast(_Stamped, message).stamp), 6)
+
+
 def lockstep_simulator_flags(control_hz: float = DEFAULT_CONTROL_HZ) -> list[str]:
     """Simulator flags for training: lockstep, the sensors the skills use at the control rate."""
     rate = f"{control_hz:g}"
@@ -117,7 +126,7 @@ class LockstepPipeline:
         self.recovered = 0  # samples lost on the way and taken from their data object
         self._expect_rate_driven = True
         self._commands: dict[str, list[Message]] = {actuator: [] for actuator, _, _ in COMMANDS.values()}
-        self._subscribers: list[zenoh.Subscriber] = [
+        self._subscribers: list[zenoh.Subscriber[None]] = [
             client.session.declare_subscriber(client.keys.resolve(ref), self._receiver(ref, schema))
             for ref, schema in STREAMS.items()]
         self._subscribers += [
@@ -135,7 +144,7 @@ class LockstepPipeline:
             except DecodeError:
                 return  # not ours to judge: the publisher logs what it sent
             with self._changed:
-                self._received[ref][round(float(getattr(message, "stamp")), 6)] = message
+                self._received[ref][_stamp(message)] = message
                 self._changed.notify_all()
         return on_sample
 
@@ -252,12 +261,12 @@ class LockstepPipeline:
                 value = self.client.get(ref, timeout=1.0)
             except ADError:
                 continue
-            if isinstance(value, STREAMS[ref]) and round(float(getattr(value, "stamp")), 6) == stamp:
+            if isinstance(value, STREAMS[ref]) and _stamp(value) == stamp:
                 log.warning("the %s sample of t=%.3f s was lost on the way; took it from the data object", ref,
                             self._now)
                 self.recovered += 1
                 with self._changed:
-                    self._received[ref][round(float(getattr(value, "stamp")), 6)] = value
+                    self._received[ref][stamp] = value
 
     def _running(self) -> list[str]:
         """Our activations still running whose outputs this step waits for."""
@@ -297,7 +306,7 @@ class LockstepPipeline:
         for skill in list(self._handles):
             try:
                 self.deactivate(skill)
-            except Exception:  # the system may be going down already; nothing else to release
-                pass
+            except ADError as exc:  # the system may be going down already; nothing else to release
+                log.warning("could not deactivate %s: %s", skill, exc)
         for subscriber in self._subscribers:
             subscriber.undeclare()

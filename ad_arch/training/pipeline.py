@@ -9,8 +9,9 @@ sensor is sampled at its end, and the step returns once every active skill has a
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 from ad_arch.learning.messages import LearningStep
 from schemas.control import SkillReport
