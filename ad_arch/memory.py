@@ -75,8 +75,9 @@ class MemoryStore:
                                   deleted=request.delete)
             target = self.directory / f"{path}{SUFFIX}"
             if request.delete:
-                target.unlink(missing_ok=True)
-                _fsync_dir(target.parent)
+                if target.exists():
+                    target.unlink()
+                    _fsync_dir(target.parent)
                 self._records.pop(path, None)
             else:
                 atomic_write(target, encode(record))

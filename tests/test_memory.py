@@ -94,3 +94,8 @@ def test_atomic_write_leaves_no_temporary_files(tmp_path):
     atomic_write(target, msgpack.packb({"a": 2}))
     assert msgpack.unpackb(target.read_bytes()) == {"a": 2}
     assert [p.name for p in target.parent.iterdir()] == ["record.msgpack"]
+
+
+def test_deleting_a_key_never_written_is_harmless(memory):
+    record = memory.delete("never/written/here")
+    assert record.deleted and memory.load("never/written/here", Count) is None
