@@ -19,6 +19,8 @@
     ad train watch|orientation      learn a skill through the real pipeline (lockstep simulator)
     ad figures --out DIR            the paper's Figs. 12-14 from real runs
     ad approach-demo                the visual approach on an already running system
+    ad teach docking                demonstrations and refinement trials with a teacher
+    ad refinement-figures fig11|table1   Kaiser & Dillmann's Fig. 11 and Table 1 analogues
     ad up / down / ps / logs        run a compose.yaml's services as local processes
     ad demo protocol|fusion|sequence|reflex|approach   whole-system demonstrations
 """
@@ -406,6 +408,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_arguments(sub)
     add_figures_arguments(sub)
     add_approach_demo_arguments(sub)
+    from .refinement.figures import add_refinement_figures_arguments
+    from .teaching import add_teach_arguments
+
+    add_teach_arguments(sub)
+    add_refinement_figures_arguments(sub)
     demo = sub.add_parser("demo", help="demonstrations, each a whole system of real processes")
     demos = demo.add_subparsers(dest="demo", required=True)
     p = demos.add_parser("protocol", help="the skill protocol without a robot: router, ticker and tally")

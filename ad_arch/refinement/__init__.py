@@ -11,6 +11,13 @@ Modules, one concept each:
 * :mod:`~ad_arch.refinement.coordination`: Q(C, s), Boltzmann selection, Fig. 11.
 * :mod:`~ad_arch.refinement.cloning`: cloning skills and the 6-step integration procedure.
 * :mod:`~ad_arch.refinement.point_robot`: a toy reaching task to exercise the procedure.
+* :mod:`~ad_arch.refinement.integration`: Q(C, s) over the contexts of a route, variants and
+  clones, and the 6-step procedure driven application by application.
+* :mod:`~ad_arch.refinement.persistence`: a refinable skill to and from its message form.
+* :mod:`~ad_arch.refinement.figures`: Table 1 and Fig. 11 as PNG, and ``ad refinement-figures``.
+
+The runtime side (skills that run these models, the teacher) is ``ad_arch.refined_skill`` and
+``ad_arch.teaching``.
 """
 
 from ad_arch.refinement.cloning import (
@@ -49,8 +56,10 @@ from ad_arch.refinement.skill_model import (
     Verdict,
 )
 from ad_arch.refinement.srv import (
+    Application,
     ApplicationReport,
     FinalStateLabel,
+    OnlineApplication,
     RefinementConfig,
     ScriptedTeacher,
     SRVUnit,
@@ -58,11 +67,13 @@ from ad_arch.refinement.srv import (
     TerminationCause,
     apply_and_refine,
     apply_skill,
+    refine_after_application,
 )
 from ad_arch.refinement.tdrbf import ClusteringConfig, Demonstration, StreamingNetwork, TimeDelayRBFNetwork
 
 __all__ = [
     "FIG11_TEMPERATURE",
+    "Application",
     "ApplicationReport",
     "AttributeRequirement",
     "ClusteringConfig",
@@ -77,6 +88,7 @@ __all__ = [
     "IntegrationAction",
     "IntegrationDecision",
     "LocalSkillModel",
+    "OnlineApplication",
     "Postconditions",
     "RefinableSkill",
     "RefinementConfig",
@@ -98,6 +110,7 @@ __all__ = [
     "clone_skill",
     "error_regions_from_demonstrations",
     "plan_integration",
+    "refine_after_application",
     "simple_q_update",
     "termination_regions_from_demonstrations",
     "watkins_q_update",

@@ -9,7 +9,8 @@ maximum reward:
 Fig. 9 prints sigma = gamma_r (r_max - r_hat). Gullapalli's rewards lie in [0, 1], where that is
 the same thing; with the paper's final reinforcement in [-1, 1] the division keeps gamma_r what
 its name says, the largest exploration width (reached when the critic predicts r_min). A
-prediction above r_max (an approximation artefact) means no exploration, not a negative sigma.
+prediction above r_max (an approximation artefact) means no exploration, not a negative sigma;
+one below r_min (the same artefact) means the largest width gamma_r, not more.
 The exploration width comes from the demonstration, per action component:
 
     gamma_r,k = max_{i != j} |u_k(i) - u_k(j)|.
@@ -49,6 +50,12 @@ network's output for that situation all the way to the target.
 New situations (steps 2 and 5): where every C_s activation is below delta_s a cluster is
 inserted with the teacher's suggested action or the nearest cluster's; where every r_s
 activation is, a cluster predicting 0 is inserted.
+
+The procedure is split where a running system splits it. :class:`OnlineApplication` is steps
+1-8, fed one situation at a time: the shape of a skill's ``step()``, so the skill process runs
+exactly this code. :func:`refine_after_application` is the teacher's feedback and steps 9-13,
+run once the application has ended (by whoever holds the teacher: a teaching session).
+:func:`apply_and_refine` drives both against an :class:`Environment`, in one process.
 """
 
 from __future__ import annotations
@@ -113,7 +120,7 @@ def srv_sigma(predicted_reward: float, rewards: RewardRange, exploration_width: 
     """Standard deviation of the exploration per action component (Fig. 9, normalised)."""
     if not np.isfinite(predicted_reward):
         raise ValueError(f"predicted_reward: must be finite, got {predicted_reward}")
-    confidence_gap = max(0.0, rewards.maximum - predicted_reward) / rewards.span
+    confidence_gap = min(1.0, max(0.0, rewards.maximum - predicted_reward) / rewards.span)
     return np.asarray(exploration_width * confidence_gap, dtype=np.float64)
 
 
@@ -381,21 +388,160 @@ def discount_from_overall_evaluation(overall: float, final: float, last_action: 
     return float(ratio ** (1.0 / last_action))
 
 
-@dataclass
-class _Episode:
-    states: list[FloatArray]
-    actions: list[FloatArray]
-    predicted: list[float]
-    cause: TerminationCause
-    control_inserted: int
-    evaluation_inserted: int
+AdviceSource = Callable[[FloatArray], "FloatArray | None"]
+"""Asked for an action when a new situation gets a cluster (step 2); None copies the nearest."""
 
-    def trace(self, action_dim: int) -> ApplicationTrace:
-        return ApplicationTrace(
-            states=np.stack(self.states),
-            actions=np.stack(self.actions) if self.actions else np.zeros((0, action_dim)),
-            predicted_rewards=np.asarray(self.predicted, dtype=np.float64),
+
+@dataclass(frozen=True, eq=False)
+class OnlineDecision:
+    """What one situation led to: an action to execute, or the end of the application."""
+
+    action: FloatArray | None
+    cause: TerminationCause | None
+    mean: FloatArray | None = None
+    sigma: FloatArray | None = None
+    predicted_reward: float | None = None
+    control_cluster_inserted: bool = False
+    evaluation_cluster_inserted: bool = False
+
+    @property
+    def finished(self) -> bool:
+        return self.cause is not None
+
+
+@dataclass(frozen=True, eq=False)
+class Application:
+    """The outcome of steps 1-8: why the application ended, what it did, what it inserted."""
+
+    cause: TerminationCause
+    trace: ApplicationTrace
+    control_clusters_inserted: int
+    evaluation_clusters_inserted: int
+
+    @property
+    def final_state(self) -> FloatArray:
+        return np.asarray(self.trace.states[-1], dtype=np.float64)
+
+
+class OnlineApplication:
+    """Steps 1-8 for one application, fed the situations x(0), x(1), ... as they are observed.
+
+    Each :meth:`decide` takes x(t). Once an action has been taken, x(t) is first checked against
+    e_s and then t_s (the result of the previous action); then against the action budget; then
+    the action for x(t) is computed: a new situation gets a C_s cluster (``adapt``) or ends the
+    application as unknown (step 3), r_s gets a cluster predicting 0 where it has none (step 5),
+    and the mean action is perturbed following Fig. 9 (``explore``). :meth:`abort` ends it from
+    outside (the teacher stopped the robot); :meth:`application` is the record for step 9 on.
+    """
+
+    def __init__(
+        self,
+        skill: RefinableSkill,
+        max_actions: int,
+        rewards: RewardRange,
+        adapt: bool,
+        explore: bool,
+        rng: np.random.Generator,
+    ) -> None:
+        if max_actions < 1:
+            raise ValueError(f"max_actions: must be >= 1, got {max_actions}")
+        self.skill = skill
+        self.max_actions = max_actions
+        self.rewards = rewards
+        self.adapt = adapt
+        self.explore = explore
+        self._rng = rng
+        self._states: list[FloatArray] = []
+        self._actions: list[FloatArray] = []
+        self._predicted: list[float] = []
+        self._control_inserted = 0
+        self._evaluation_inserted = 0
+        self._cause: TerminationCause | None = None
+
+    @property
+    def cause(self) -> TerminationCause | None:
+        return self._cause
+
+    @property
+    def actions_taken(self) -> int:
+        return len(self._actions)
+
+    def decide(self, state: npt.ArrayLike, advice: AdviceSource | None = None) -> OnlineDecision:
+        """The action for situation x(t), or the cause that ends the application here."""
+        if self._cause is not None:
+            raise ValueError(f"the application already ended ({self._cause.value}); start a new one")
+        skill = self.skill
+        x = as_vector(state, "state", skill.control.input_dimension)
+        self._states.append(x)
+        if self._actions:
+            if skill.error_regions(x) is not None:
+                return self._end(TerminationCause.ERROR_CRITERION)
+            if skill.termination_regions(x) is not None:
+                return self._end(TerminationCause.TERMINATION_CRITERION)
+        if len(self._actions) >= self.max_actions:
+            return self._end(TerminationCause.ACTION_LIMIT)
+        inserted_control = inserted_evaluation = False
+        if skill.control.is_new_situation(x):
+            if not self.adapt:
+                return self._end(TerminationCause.UNKNOWN_SITUATION)
+            skill.control.insert_cluster(x, advice(x) if advice is not None else None)
+            self._control_inserted += 1
+            inserted_control = True
+        t = len(self._states) - 1
+        history = np.stack(self._states)
+        mean = skill.control.output(skill.control.window(history, t))
+        if self.adapt and skill.evaluation.is_new_situation(x):
+            skill.evaluation.insert_cluster(x, np.zeros(1))
+            self._evaluation_inserted += 1
+            inserted_evaluation = True
+        predicted = float(skill.evaluation.output(skill.evaluation.window(history, t))[0])
+        sigma = np.zeros_like(mean)
+        action = mean
+        if self.explore:
+            sigma = srv_sigma(predicted, self.rewards, skill.exploration_width)
+            action = mean + sigma * self._rng.standard_normal(mean.shape[0])
+        self._actions.append(action)
+        self._predicted.append(predicted)
+        return OnlineDecision(action, None, mean, sigma, predicted, inserted_control, inserted_evaluation)
+
+    def executed(self, action: npt.ArrayLike) -> None:
+        """Record what was actually executed for the last decision (e.g. limited to the actuator's
+        range), so that C_s is moved towards what the robot did, not what it was asked."""
+        if not self._actions or len(self._actions) != len(self._states):
+            raise ValueError("executed: no action is waiting for its execution; call decide() first")
+        self._actions[-1] = as_vector(action, "action", self.skill.control.output_dimension)
+
+    def abort(self, final_state: npt.ArrayLike | None = None) -> None:
+        """End the application from outside (the teacher stopped the robot).
+
+        ``final_state`` is the situation the last action led to, if it was observed; without it
+        the last action leaves the trace and the last observed situation is the final state.
+        """
+        if self._cause is not None:
+            return
+        if final_state is not None:
+            self._states.append(as_vector(final_state, "final_state", self.skill.control.input_dimension))
+        elif self._actions and len(self._actions) == len(self._states):
+            self._actions.pop()
+            self._predicted.pop()
+        self._cause = TerminationCause.TEACHER_ABORT
+
+    def _end(self, cause: TerminationCause) -> OnlineDecision:
+        self._cause = cause
+        return OnlineDecision(None, cause)
+
+    def application(self) -> Application:
+        if self._cause is None:
+            raise ValueError("the application is still running; wait for decide() to end it, or abort() it")
+        if not self._states:
+            raise ValueError("the application ended before observing any situation; there is nothing to refine")
+        action_dim = self.skill.control.output_dimension
+        trace = ApplicationTrace(
+            states=np.stack(self._states),
+            actions=np.stack(self._actions) if self._actions else np.zeros((0, action_dim)),
+            predicted_rewards=np.asarray(self._predicted, dtype=np.float64),
         )
+        return Application(self._cause, trace, self._control_inserted, self._evaluation_inserted)
 
 
 def _run(
@@ -407,48 +553,27 @@ def _run(
     extend: bool,
     explore: bool,
     rng: np.random.Generator,
-) -> _Episode:
-    """Steps 1-8: act until a criterion fires, the teacher aborts or the budget is spent.
-
-    ``extend`` inserts clusters for new situations (step 2) instead of stopping (step 3);
-    ``explore`` perturbs the actions following Fig. 9 (step 6).
-    """
+) -> Application:
+    """Steps 1-8 against an environment: act until a criterion fires, the teacher aborts or the
+    budget is spent."""
     state_dim = skill.control.input_dimension
-    first = as_vector(environment.reset(), "environment.reset()", state_dim)
-    episode = _Episode([first], [], [], TerminationCause.ACTION_LIMIT, 0, 0)
-    for t in range(max_actions):
-        state = episode.states[t]
-        if skill.control.is_new_situation(state):
-            if not extend:
-                episode.cause = TerminationCause.UNKNOWN_SITUATION
-                break
-            advice = teacher.suggest_action(state) if teacher is not None else None
-            skill.control.insert_cluster(state, advice)
-            episode.control_inserted += 1
-        history = np.stack(episode.states)
-        mean = skill.control.output(skill.control.window(history, t))
-        if extend and skill.evaluation.is_new_situation(state):
-            skill.evaluation.insert_cluster(state, np.zeros(1))
-            episode.evaluation_inserted += 1
-        predicted = float(skill.evaluation.output(skill.evaluation.window(history, t))[0])
-        action = mean
-        if explore:
-            sigma = srv_sigma(predicted, rewards, skill.exploration_width)
-            action = mean + sigma * rng.standard_normal(mean.shape[0])
-        episode.actions.append(action)
-        episode.predicted.append(predicted)
-        following = as_vector(environment.step(action), "environment.step()", state_dim)
-        episode.states.append(following)
-        if skill.error_regions(following) is not None:
-            episode.cause = TerminationCause.ERROR_CRITERION
-            break
-        if skill.termination_regions(following) is not None:
-            episode.cause = TerminationCause.TERMINATION_CRITERION
-            break
-        if teacher is not None and teacher.aborts(following, t + 1):
-            episode.cause = TerminationCause.TEACHER_ABORT
-            break
-    return episode
+    online = OnlineApplication(skill, max_actions, rewards, extend, explore, rng)
+    advice = teacher.suggest_action if teacher is not None else None
+    state = as_vector(environment.reset(), "environment.reset()", state_dim)
+    while True:
+        decision = online.decide(state, advice)
+        if decision.finished:
+            return online.application()
+        assert decision.action is not None
+        state = as_vector(environment.step(decision.action), "environment.step()", state_dim)
+        if (
+            teacher is not None
+            and skill.error_regions(state) is None
+            and skill.termination_regions(state) is None
+            and teacher.aborts(state, online.actions_taken)
+        ):
+            online.abort(state)
+            return online.application()
 
 
 def apply_skill(
@@ -457,8 +582,8 @@ def apply_skill(
     """Apply the skill as it is: no exploration, no learning; stop at a new situation (step 3)."""
     if max_actions < 1:
         raise ValueError(f"max_actions: must be >= 1, got {max_actions}")
-    episode = _run(skill, environment, None, max_actions, RewardRange(), False, False, np.random.default_rng(0))
-    return episode.trace(skill.control.output_dimension), episode.cause
+    application = _run(skill, environment, None, max_actions, RewardRange(), False, False, np.random.default_rng(0))
+    return application.trace, application.cause
 
 
 @dataclass
@@ -538,6 +663,34 @@ def _refine_from_outcome(
     return _Credit(control_updates, final_reinforcement, discount)
 
 
+def refine_after_application(
+    skill: RefinableSkill, application: Application, teacher: Teacher, config: RefinementConfig
+) -> ApplicationReport:
+    """The teacher's feedback on an ended application, then steps 9-13."""
+    trace = application.trace
+    if trace.states.shape[1] != skill.control.input_dimension:
+        raise ValueError(
+            f"application: its situations have {trace.states.shape[1]} components but the skill takes "
+            f"{skill.control.input_dimension}; refine the skill the application was run with"
+        )
+    feedback = _apply_feedback_rules(skill, teacher, application.cause, application.final_state, config)
+    credit: _Credit | None = None
+    if feedback.update_control and trace.actions.shape[0] > 0:
+        credit = _refine_from_outcome(skill, trace, feedback.label is FinalStateLabel.GOAL, teacher, config)
+    return ApplicationReport(
+        cause=application.cause,
+        final_label=feedback.label,
+        trace=trace,
+        control_clusters_inserted=application.control_clusters_inserted,
+        evaluation_clusters_inserted=application.evaluation_clusters_inserted,
+        termination_edits=tuple(feedback.termination_edits),
+        error_edits=tuple(feedback.error_edits),
+        control_updates=0 if credit is None else credit.control_updates,
+        final_reinforcement=None if credit is None else credit.final_reinforcement,
+        discount=None if credit is None else credit.discount,
+    )
+
+
 def apply_and_refine(
     skill: RefinableSkill,
     environment: Environment,
@@ -546,7 +699,7 @@ def apply_and_refine(
     rng: np.random.Generator,
 ) -> ApplicationReport:
     """One application of the skill with exploration, feedback and refinement (steps 1-13)."""
-    episode = _run(
+    application = _run(
         skill,
         environment,
         teacher,
@@ -556,20 +709,4 @@ def apply_and_refine(
         config.exploration_enabled,
         rng,
     )
-    trace = episode.trace(skill.control.output_dimension)
-    feedback = _apply_feedback_rules(skill, teacher, episode.cause, trace.states[-1], config)
-    credit: _Credit | None = None
-    if feedback.update_control and trace.actions.shape[0] > 0:
-        credit = _refine_from_outcome(skill, trace, feedback.label is FinalStateLabel.GOAL, teacher, config)
-    return ApplicationReport(
-        cause=episode.cause,
-        final_label=feedback.label,
-        trace=trace,
-        control_clusters_inserted=episode.control_inserted,
-        evaluation_clusters_inserted=episode.evaluation_inserted,
-        termination_edits=tuple(feedback.termination_edits),
-        error_edits=tuple(feedback.error_edits),
-        control_updates=0 if credit is None else credit.control_updates,
-        final_reinforcement=None if credit is None else credit.final_reinforcement,
-        discount=None if credit is None else credit.discount,
-    )
+    return refine_after_application(skill, application, teacher, config)

@@ -13,6 +13,14 @@ and with ``d`` hidden-layer delays output ``j`` adds the current memberships and
 Distances are taken on inputs divided component-wise by ``input_scale`` so that sensors of
 different units count alike.
 
+Optionally (``normalised``) each lag's memberships are divided by their sum before the output
+layer, y_j(t) = sum_k sum_i w_{i,j,k} r_i(x(t - k)) / sum_l r_l(x(t - k)), the normalised RBF of
+Moody and Darken. The paper's plain sum lets the output sag towards 0 between clusters whose
+outputs differ, because the supervised clustering keeps their overlap small; with two
+demonstrations of docking the robot then slows and stops half-way (measured: no start
+reproduced its own demonstration). Normalised, the output between two clusters is a blend of
+theirs. Whether a situation is new is always decided on the raw memberships.
+
 Construction from demonstration data (:meth:`TimeDelayRBFNetwork.from_demonstrations`) follows
 the supervised clustering idea the paper cites ([3]): a sample joins a cluster only if it is
 close in the input space *and* its output is close to the cluster's output, and the overlap
@@ -63,6 +71,9 @@ class ClusteringConfig(BaseModel):
         gt=0.0, lt=1.0, description="activation allowed at the centre of a neighbour with the same output"
     )
     hidden_delays: int = Field(ge=0, description="d: number of past membership vectors the output layer adds")
+    normalised_output: bool = Field(
+        default=False, description="divide each lag's memberships by their sum (normalised RBF)"
+    )
     training_epochs: int = Field(ge=0, description="full-batch gradient-descent epochs for the output weights")
     training_step_fraction: float = Field(
         default=1.0,
@@ -138,6 +149,7 @@ class TimeDelayRBFNetwork:
         input_scale: (input_dim,) positive divisor applied to inputs before taking distances.
         insertion_threshold: delta_s.
         overlap_threshold: delta_t.
+        normalised: divide each lag's memberships by their sum before the output layer.
     """
 
     def __init__(
@@ -148,7 +160,9 @@ class TimeDelayRBFNetwork:
         input_scale: npt.ArrayLike,
         insertion_threshold: float,
         overlap_threshold: float,
+        normalised: bool = False,
     ) -> None:
+        self.normalised = bool(normalised)
         self._centres = as_matrix(centres, "centres")
         clusters, input_dim = self._centres.shape
         self._widths = as_vector(widths, "widths", clusters)
@@ -211,6 +225,7 @@ class TimeDelayRBFNetwork:
             scale,
             config.insertion_threshold,
             config.overlap_threshold,
+            config.normalised_output,
         )
         network.fit_weights(demonstrations, config.training_epochs, config.training_step_fraction)
         return network
@@ -291,7 +306,12 @@ class TimeDelayRBFNetwork:
             )
         features = np.zeros((self.hidden_delays + 1, self.cluster_count))
         for lag, state in enumerate(history):
-            features[lag] = self.activations(state)
+            memberships = self.activations(state)
+            if self.normalised:
+                total = float(memberships.sum())
+                # Far from every centre the memberships underflow to 0: nothing to normalise.
+                memberships = memberships / total if total > 0.0 else memberships
+            features[lag] = memberships
         return features
 
     def output(self, window: npt.ArrayLike) -> FloatArray:

@@ -1,0 +1,177 @@
+"""The figures of Kaiser & Dillmann 1997 reproduced here, as PNG files.
+
+    ad refinement-figures fig11  [--out docs/img/fig11_coordination.png] [--runs 100]
+    ad refinement-figures table1 [--out docs/img/table1_docking.png] [--seeds 5]
+
+(``ad figures`` already draws the AD paper's Figs. 12-14; :func:`write_refinement_figure` is the
+one call an ``ad figures fig11`` / ``ad figures table1`` would make.)
+
+Fig. 11 is :func:`ad_arch.refinement.coordination.write_fig11`. Table 1 runs the docking
+experiment in this process against a SimWorld (``ad_arch.teaching.WorldBackend``: the docking
+skill's own hooks, the scripted teacher, memory in a dictionary): two demonstrations, then four
+applications with refinement from different starts, repeated for several seeds of the
+exploration noise; the PNG shows the insertions per trial of the first seed and the success rate
+per trial over all seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ad_arch.plotting import FigureGrid
+from schemas.refinement import RefinementTrial
+
+DEFAULT_FIG11 = Path("docs/img/fig11_coordination.png")
+DEFAULT_TABLE1 = Path("docs/img/table1_docking.png")
+
+
+@dataclass(frozen=True)
+class Table1Result:
+    """Every seed's trials, the sensors selected from the demonstrations, and the model's size."""
+
+    trials: tuple[tuple[RefinementTrial, ...], ...]
+    selected_sonars: tuple[int, ...]
+    control_clusters: int
+    evaluation_clusters: int
+    demonstration_actions: tuple[int, ...]
+
+    @property
+    def trial_count(self) -> int:
+        return len(self.trials[0])
+
+    def rate(self, attribute: str) -> list[float]:
+        return [sum(bool(getattr(seed[t], attribute)) for seed in self.trials) / len(self.trials)
+                for t in range(self.trial_count)]
+
+    def mean(self, attribute: str) -> list[float]:
+        return [sum(float(getattr(seed[t], attribute)) for seed in self.trials) / len(self.trials)
+                for t in range(self.trial_count)]
+
+
+def run_table1(seeds: int = 5, world_seed: int = 0) -> Table1Result:
+    """The docking experiment of section 3.1.1, in this process (see the module docstring)."""
+    from simulator.world import SimConfig, SimWorld
+    from skills.docking import CONTROL_HZ, Docking, build_docking_model, docking_task
+
+    from ..teaching import TeachingSession, WorldBackend
+
+    if seeds < 1:
+        raise ValueError(f"seeds: run at least one, got {seeds}")
+    task = docking_task()
+    everything: list[tuple[RefinementTrial, ...]] = []
+    built = None
+    demonstrations: tuple[int, ...] = ()
+    with SimWorld(SimConfig(world=task.world, seed=world_seed)) as world:
+        for seed in range(seeds):
+            backend = WorldBackend(world, Docking, 1.0 / CONTROL_HZ, seed=world_seed)
+            session = TeachingSession(backend, "docking", task.judge, task.refinement, task.base_params)
+            demos = [session.demonstrate(start) for start in task.demonstration_starts]
+            model = build_docking_model(demos, task.learning, context=task.world)
+            backend.store.store(task.model_key, model.state)
+            if built is None:
+                built = model
+                demonstrations = tuple(len(d.actions) for d in demos)
+            for index, start in enumerate(task.trial_starts):
+                session.apply(start, seed=seed * 100 + index)
+            everything.append(tuple(t.row for t in session.trials))
+    assert built is not None
+    return Table1Result(tuple(everything), built.selection.selected, len(built.state.control.centres),
+                        len(built.state.evaluation.centres), demonstrations)
+
+
+def write_table1(result: Table1Result, path: str | Path = DEFAULT_TABLE1) -> Path:
+    trials = list(range(1, result.trial_count + 1))
+    labels = [f"T{t}" for t in trials]
+    first = result.trials[0]
+    grid = FigureGrid(1, 2, width=1300, height=520,
+                      title=f"Docking, Table 1 analogue ({len(result.trials)} seeds; "
+                            f"{len(result.selected_sonars)} of 24 sonars selected)")
+    left = grid.axes(0, 0, "Seed 0: inserted per trial", "trial", "count")
+    left.bar([t - 0.3 for t in trials], [r.control_clusters_inserted for r in first], label="C_s clusters", width=0.2)
+    left.bar([t - 0.1 for t in trials], [r.evaluation_clusters_inserted for r in first], label="r_s clusters",
+             width=0.2)
+    left.bar([t + 0.1 for t in trials], [r.termination_regions_added for r in first], label="t_s regions", width=0.2)
+    left.bar([t + 0.3 for t in trials], [int(r.success) for r in first], label="success", width=0.2)
+    left.set_xticks(trials, labels)
+    right = grid.axes(0, 1, "All seeds: mean insertions and success rate", "trial", "mean / rate")
+    right.line(trials, result.mean("control_clusters_inserted"), label="C_s clusters (mean)", marker="circle")
+    right.line(trials, result.mean("evaluation_clusters_inserted"), label="r_s clusters (mean)", marker="square")
+    right.line(trials, [10.0 * r for r in result.rate("success")], label="success rate x 10", marker="triangle")
+    right.line(trials, [10.0 * r for r in result.rate("goal_reached")], label="goal reached x 10", marker="diamond")
+    right.set_xticks(trials, labels)
+    return grid.save(path)
+
+
+def format_table1_result(result: Table1Result) -> str:
+    from ..teaching import format_table1
+
+    summary = (f"demonstrations: {list(result.demonstration_actions)} actions; sonars selected "
+               f"{len(result.selected_sonars)} of 24 {list(result.selected_sonars)}; "
+               f"C_s {result.control_clusters} clusters, r_s {result.evaluation_clusters} clusters")
+    lines = [
+        summary,
+        "seed 0:",
+        format_table1(result.trials[0]),
+        f"over {len(result.trials)} seeds:",
+        "  mean C_s inserted  " + " ".join(f"{v:5.1f}" for v in result.mean("control_clusters_inserted")),
+        "  mean r_s inserted  " + " ".join(f"{v:5.1f}" for v in result.mean("evaluation_clusters_inserted")),
+        "  mean t_s added     " + " ".join(f"{v:5.1f}" for v in result.mean("termination_regions_added")),
+        "  goal reached rate  " + " ".join(f"{v:5.2f}" for v in result.rate("goal_reached")),
+        "  success rate       " + " ".join(f"{v:5.2f}" for v in result.rate("success")),
+    ]
+    return "\n".join(lines)
+
+
+# ---- the command line ----------------------------------------------------------------------------
+
+
+def write_refinement_figure(figure: str, out: Path | None = None, runs: int = 100, seeds: int = 5) -> Path:
+    """Compute and write ``fig11`` or ``table1``, printing its numbers; return the PNG's path."""
+    from .coordination import write_fig11
+
+    if figure == "fig11":
+        if runs < 1:
+            raise ValueError(f"runs: must be >= 1, got {runs}")
+        result = write_fig11(out or DEFAULT_FIG11, runs=runs)
+        print(format_fig11(result.learning_rate_sweep, result.skill_count_sweep, result.temperature))
+        return result.path
+    if figure == "table1":
+        table = run_table1(seeds=seeds)
+        print(format_table1_result(table))
+        return write_table1(table, out or DEFAULT_TABLE1)
+    raise ValueError(f"figure: {figure!r} is not 'fig11' or 'table1'")
+
+
+def add_refinement_figures_arguments(subparsers: Any) -> argparse.ArgumentParser:
+    """``ad refinement-figures fig11|table1``; the lead wires it into ``ad_arch.cli`` (handler:
+    :func:`cmd_refinement_figures`)."""
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        "refinement-figures", help="reproduce Fig. 11 and Table 1 of Kaiser & Dillmann 1997 as PNG",
+        description="fig11: trials until P(s_opt) > 0.9 against alpha and the number of skills. table1: "
+                    "docking refinement per trial, in this process against a SimWorld.")
+    parser.add_argument("figure", choices=["fig11", "table1"])
+    parser.add_argument("--out", type=Path, default=None, help="PNG path (default docs/img/...)")
+    parser.add_argument("--runs", type=int, default=100, help="fig11: runs per point")
+    parser.add_argument("--seeds", type=int, default=5, help="table1: seeds of the exploration noise")
+    parser.set_defaults(handler=cmd_refinement_figures)
+    return parser
+
+
+def cmd_refinement_figures(args: argparse.Namespace) -> int:
+    path = write_refinement_figure(args.figure, args.out, runs=args.runs, seeds=args.seeds)
+    print(f"wrote {path}")
+    return 0
+
+
+def format_fig11(by_rate: Sequence[Any], by_count: Sequence[Any], temperature: float) -> str:
+    lines = [f"Fig. 11 (T = {temperature:g}): mean trials until P(s_opt | C) > 0.9"]
+    for n in sorted({p.skill_count for p in by_rate}):
+        points = [p for p in by_rate if p.skill_count == n]
+        lines.append(f"  {n} skills, alpha " + " ".join(f"{p.learning_rate:.1f}:{p.mean_trials:.0f}" for p in points)
+                     + ("" if all(p.unconverged_runs == 0 for p in points) else "  (some runs unconverged)"))
+    lines.append("  alpha = 1, skills " + " ".join(f"{p.skill_count}:{p.mean_trials:.0f}" for p in by_count))
+    return "\n".join(lines)

@@ -1,0 +1,188 @@
+"""Kaiser & Dillmann 1997 reproduced: Table 1, Fig. 11, and how fast the route coordination settles.
+
+    python bench/bench_refinement.py                  # all three
+    python bench/bench_refinement.py table1 --seeds 5
+    python bench/bench_refinement.py fig11 --runs 100
+    python bench/bench_refinement.py routes --loops 8 --seeds 3
+
+All three run in this process, for speed: Table 1 and the routes drive the skills' own hooks
+against a SimWorld (``ad_arch.refined_skill.WorldSkillRunner``) instead of the simulator and skill
+processes (the integration tests run those over zenoh); Fig. 11 is the simulated learner of the
+paper.
+
+routes: a tour of eight routes over the rooms world (each of the six doors once, the corridor
+corner both ways) is driven ``--loops`` times. First each candidate skill drives every tour alone
+(``--probe-loops``), which gives its mean evaluation per door; the best of them is s_opt. Then the
+coordination skill drives the tours, choosing by its Q values, and the bench prints, per door, the
+number of route executions after which P(s_opt | door) first exceeded 0.9 and whether it still
+did at the end, the 6-step decisions, and the Q values.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from ad_arch.refinement.coordination import write_fig11
+from ad_arch.refinement.figures import (
+    DEFAULT_FIG11,
+    DEFAULT_TABLE1,
+    format_fig11,
+    format_table1_result,
+    run_table1,
+    write_table1,
+)
+from ad_arch.refinement.integration import RouteCoordination
+
+TOUR = (
+    ("corridor_south", "room_2"),
+    ("room_2", "corridor_east"),
+    ("corridor_east", "room_3"),
+    ("room_3", "room_4"),
+    ("room_4", "room_1"),
+    ("room_1", "corridor_south"),
+    ("corridor_south", "corridor_east"),
+    ("corridor_east", "corridor_south"),
+)
+
+
+@dataclass
+class Settling:
+    context: str
+    best: str
+    first_settled: int | None
+    settled_at_end: bool
+    best_probability_at_end: float
+
+
+def _tours(coordination: RouteCoordination, loops: int, seed: int,
+           on_route: object | None = None) -> tuple[dict[tuple[str, str], list[float]], int]:
+    from simulator.world import SimConfig, SimWorld
+    from skills.coordinator import WorldRoutes
+
+    evaluations: dict[tuple[str, str], list[float]] = defaultdict(list)
+    executions = 0
+    rng = np.random.default_rng(seed)
+    with SimWorld(SimConfig(world="rooms", seed=0, start="corridor")) as world:
+        routes = WorldRoutes(world, coordination)
+        for _ in range(loops):
+            for start, goal in TOUR:
+                run = routes.run(start, goal, rng)
+                executions += 1
+                for leg, outcome in run.legs:
+                    first = outcome.attempts[0]
+                    evaluations[(leg.context, first.variant)].append(first.evaluation)
+                if callable(on_route):
+                    on_route(executions)
+    return evaluations, executions
+
+
+def probe_best(loops: int) -> dict[str, tuple[str, dict[str, float]]]:
+    """Each candidate alone: its mean evaluation per context, and the best candidate there."""
+    from skills.coordinator import make_coordination
+
+    means: dict[str, dict[str, float]] = defaultdict(dict)
+    template = make_coordination()
+    for candidate in template.base_variants["door_passing"]:
+        coordination = RouteCoordination(base_variants={"door_passing": [candidate], "turn": [candidate]},
+                                         adaptable_gains=template.adaptable_gains, integration=False)
+        evaluations, _ = _tours(coordination, loops, seed=0)
+        for (context, variant), values in evaluations.items():
+            means[context][variant] = float(np.mean(values))
+    return {context: (max(row, key=lambda n: row[n]), row) for context, row in means.items()}
+
+
+def settle(loops: int, seed: int, best: dict[str, str]) -> tuple[list[Settling], RouteCoordination, int]:
+    from skills.coordinator import make_coordination
+
+    coordination = make_coordination()
+    first: dict[str, int] = {}
+
+    def check(executions: int) -> None:
+        for context, kind in coordination._kinds.items():
+            if context not in best or context in first or context not in coordination.q:
+                continue
+            if coordination.probabilities(context, kind).get(best[context], 0.0) > 0.9:
+                first[context] = executions
+
+    _, executions = _tours(coordination, loops, seed, check)
+    rows = []
+    for context, kind in sorted(coordination._kinds.items()):
+        if context not in best:
+            continue
+        probability = coordination.probabilities(context, kind).get(best[context], 0.0)
+        rows.append(Settling(context, best[context], first.get(context), probability > 0.9, probability))
+    return rows, coordination, executions
+
+
+def routes(loops: int, probe_loops: int, seeds: int) -> None:
+    started = time.time()
+    probed = probe_best(probe_loops)
+    print(f"candidates alone ({probe_loops} tours each), mean evaluation per door:")
+    for context, (winner, row) in sorted(probed.items()):
+        cells = "  ".join(f"{name} {value:.2f}" for name, value in sorted(row.items()))
+        print(f"  {context:18s} {cells}   best: {winner}")
+    best = {context: winner for context, (winner, _) in probed.items()}
+    print(f"\ncoordination over {loops} tours ({loops * len(TOUR)} route executions) x {seeds} seeds; "
+          "route executions until P(s_opt | door) > 0.9 (end: still > 0.9 after the last route):")
+    per_context: dict[str, list[int | None]] = defaultdict(list)
+    at_end: dict[str, list[bool]] = defaultdict(list)
+    last: RouteCoordination | None = None
+    for seed in range(seeds):
+        rows, coordination, _ = settle(loops, seed, best)
+        last = coordination
+        for row in rows:
+            per_context[row.context].append(row.first_settled)
+            at_end[row.context].append(row.settled_at_end)
+        decisions = ", ".join(f"{d.context}: {d.step.value} {d.variant}" + (f" -> {d.new_variant}" if d.new_variant else "")
+                              for d in coordination.decisions) or "none"
+        print(f"  seed {seed}: decisions {decisions}")
+    for context in sorted(per_context):
+        values = per_context[context]
+        settled = [v for v in values if v is not None]
+        mean = f"{np.mean(settled):.1f}" if settled else "-"
+        print(f"  {context:18s} s_opt {best[context]:20s} settled after {values} (mean {mean}); "
+              f"still settled at the end in {sum(at_end[context])}/{len(values)}")
+    if last is not None:
+        print("\nQ values of the last seed:")
+        for context, row in sorted(last.q.items()):
+            print(f"  {context:18s} " + "  ".join(f"{n} {q:.2f}" for n, q in sorted(row.items())))
+    print(f"(routes: {time.time() - started:.1f} s)")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("part", nargs="?", choices=["all", "table1", "fig11", "routes"], default="all")
+    parser.add_argument("--seeds", type=int, default=None, help="table1: 5; routes: 3")
+    parser.add_argument("--runs", type=int, default=100, help="fig11: runs per point")
+    parser.add_argument("--loops", type=int, default=8, help="routes: tours with coordination")
+    parser.add_argument("--probe-loops", type=int, default=5, help="routes: tours per candidate alone")
+    parser.add_argument("--table1-png", type=Path, default=ROOT / DEFAULT_TABLE1)
+    parser.add_argument("--fig11-png", type=Path, default=ROOT / DEFAULT_FIG11)
+    args = parser.parse_args()
+    if args.part in ("all", "table1"):
+        started = time.time()
+        result = run_table1(seeds=args.seeds or 5)
+        print(format_table1_result(result))
+        print(f"wrote {write_table1(result, args.table1_png)} ({time.time() - started:.1f} s)\n")
+    if args.part in ("all", "fig11"):
+        started = time.time()
+        fig = write_fig11(args.fig11_png, runs=args.runs)
+        print(format_fig11(fig.learning_rate_sweep, fig.skill_count_sweep, fig.temperature))
+        print(f"wrote {fig.path} ({time.time() - started:.1f} s)\n")
+    if args.part in ("all", "routes"):
+        routes(args.loops, args.probe_loops, args.seeds or 3)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

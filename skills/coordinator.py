@@ -1,0 +1,323 @@
+"""coordinator: on one edge of a route, picks an elementary skill by its Q value and learns from how
+it went (K&D 1997, sections 3.2 and 4.1), keeping Q(C, s) and its clones in long-term memory.
+
+Deliberative; activated by the deliberative sequencer with one leg of a route (see
+``skills.route_planner``). On activation it loads its state from long-term memory
+(``skills/coordinator/state``: Q values, variants with their gains, clones, assignments, the
+6-step decisions), draws a variant for the leg's context from the Boltzmann distribution of its
+Q values (:class:`~ad_arch.refinement.integration.RouteCoordination`) and activates that skill
+with the leg. When the skill ends, the evaluation r (1.5 - t / t_ref within [0.1, 1] on success,
+0 on failure; t_ref is the leg's length at 0.3 m/s) updates Q(C, s) (simple rule, or Watkins' with the next
+leg's context), the 6-step procedure runs for C, and the state goes back to memory. A failed
+attempt is evaluated and then retried once with the best other candidate, from where the robot
+stopped; the coordinator fails if that fails too.
+
+Candidates per kind of edge: door passing and turns: ``door_pass_odometry`` and
+``door_pass_sonar``; docking: ``docking`` (the learned skill, applied as it is) and
+``door_pass_sonar`` (into the recess as through a door).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pydantic import Field
+
+from ad_arch import Level, Params, Skill, SkillKind, register
+from ad_arch.client import ActivationHandle
+from ad_arch.errors import ActivationRefused, ADError, MemoryError_, RemoteError, RequestTimeout
+from ad_arch.memory import MemoryClient
+from ad_arch.refined_skill import ModelStore
+from ad_arch.refinement.integration import RouteCoordination, Selection, Variant, edge_evaluation
+from schemas import Message
+from schemas.control import SkillState
+from schemas.refinement import CoordinationState, EdgeEvaluation, IntegrationRecord
+from schemas.robot import Pose2D
+
+from .door_passing import DoorPassOdometry, DoorPassSonar
+from .route_planner import Leg, leg_from_params
+
+STATE_KEY = "skills/coordinator/state"
+DOCKING_BUDGET = 300
+
+
+def make_coordination(rule: str = "simple", learning_rate: float = 0.3, sufficient: float = 0.6) -> RouteCoordination:
+    """The candidates of the rooms world and the gains a coordination may adapt (gamma_r each)."""
+    odometry = Variant("door_pass_odometry", "door_pass_odometry", "passage", DoorPassOdometry.default_gains.as_dict())
+    sonar = Variant("door_pass_sonar", "door_pass_sonar", "passage", DoorPassSonar.default_gains.as_dict())
+    docking = Variant("docking", "docking", "docking", {})
+    return RouteCoordination(
+        base_variants={"door_passing": [odometry, sonar], "turn": [odometry, sonar], "docking": [docking, sonar]},
+        adaptable_gains={
+            "door_pass_odometry": {"speed": 0.15, "door_speed": 0.2},
+            "door_pass_sonar": {"speed": 0.15, "door_speed": 0.1, "centring": 1.0},
+        },
+        rule=rule,
+        learning_rate=learning_rate,
+        sufficient=sufficient,
+    )
+
+
+def activation_for(leg: Leg, selection: Selection, origin: Pose2D) -> tuple[str, dict[str, Any], float]:
+    """The skill to activate for the leg, its parameters, and how long it may take (s)."""
+    skill = selection.variant.skill
+    budget = max(60.0, 4.0 * leg.reference_duration)
+    if skill == "docking":
+        assert leg.dock is not None
+        x, y, theta = leg.dock
+        params = {"odometry_origin": origin.model_dump(), "dock": Pose2D(x=x, y=y, theta=theta).model_dump(),
+                  "refine": False, "max_actions": DOCKING_BUDGET,
+                  "context": [f.model_dump() for f in leg.facts()], "context_name": leg.context}
+        return skill, params, budget
+    return skill, leg.passage_params(origin, selection.gains, int(budget * 10)), budget
+
+
+def evaluation_for(leg: Leg, selection: Selection, succeeded: bool, duration: float, detail: str) -> EdgeEvaluation:
+    return EdgeEvaluation(context=leg.context, variant=selection.variant.name, skill=selection.variant.skill,
+                          evaluation=edge_evaluation(succeeded, duration, leg.reference_duration),
+                          succeeded=succeeded, duration=duration, detail=detail)
+
+
+def fallback_for(coordination: RouteCoordination, leg: Leg, failed: str) -> Selection | None:
+    """The best other candidate by Q, to finish a leg a variant failed (at its own gains)."""
+    others = [v for v in coordination.candidates(leg.context, leg.kind) if v.name != failed]
+    if not others:
+        return None
+    row = coordination.q[leg.context]
+    best = max(others, key=lambda v: row.get(v.name, 0.0))
+    return Selection(best, dict(best.gains), coordination.probabilities(leg.context, leg.kind).get(best.name, 0.0))
+
+
+@dataclass
+class LegOutcome:
+    attempts: list[EdgeEvaluation] = field(default_factory=list)
+    decisions: list[IntegrationRecord] = field(default_factory=list)
+
+    @property
+    def succeeded(self) -> bool:
+        return bool(self.attempts) and self.attempts[-1].succeeded
+
+
+def conclude(coordination: RouteCoordination, leg: Leg, selection: Selection, evaluation: EdgeEvaluation,
+             next_context: str | None, outcome: LegOutcome) -> None:
+    """Record an attempt (Q update, adaptation) and run the 6-step procedure for its context."""
+    coordination.record(leg.context, selection, evaluation, next_context)
+    outcome.attempts.append(evaluation)
+    decision = coordination.integrate(leg.context, leg.kind)
+    if decision is not None:
+        outcome.decisions.append(decision)
+
+
+class CoordinatorParams(Params):
+    context: str = Field(min_length=1)
+    kind: str = Field(min_length=1)
+    origin: str = Field(min_length=1)
+    destination: str = Field(min_length=1)
+    waypoints: list[list[float]] = Field(min_length=1)
+    opening: list[float] | None = None
+    dock: list[float] | None = None
+    reference_duration: float = Field(gt=0.0)
+    next_context: str | None = None
+    odometry_origin: Pose2D
+    seed: int = Field(default=0, ge=0)
+    retry: bool = Field(default=True, description="after a failed attempt, finish the leg with the best other skill")
+    rule: str = Field(default="simple", pattern="^(simple|watkins)$")
+    memory_key: str = Field(default=STATE_KEY)
+
+
+@register
+class Coordinator(Skill):
+    name = "coordinator"
+    level = Level.DELIBERATIVE
+    kind = SkillKind.DELIBERATIVE
+    params = CoordinatorParams
+    outputs = {"evaluation": EdgeEvaluation, "state": CoordinationState}
+    rate_hz = 10.0
+
+    def __init__(self) -> None:
+        self.coordination: RouteCoordination | None = None
+        self.handle: ActivationHandle | None = None
+        self.selection: Selection | None = None
+        self.leg: Leg | None = None
+        self.outcome = LegOutcome()
+        self.model_store: ModelStore | None = None
+        self._published: list[Any] = []
+
+    def _memory(self) -> MemoryClient:
+        server = self._running()
+        assert server.session is not None
+        return MemoryClient(server.session, server.keys, self.name)
+
+    def on_activate(self, params: CoordinatorParams) -> None:
+        self.config = params
+        self.leg = leg_from_params(params)
+        self.rng = np.random.default_rng(params.seed)
+        self.coordination = make_coordination(rule=params.rule)
+        try:
+            stored = self._memory().load(params.memory_key, CoordinationState)
+        except (MemoryError_, RemoteError) as exc:
+            self.log.warning("coordination state not loaded (%s); starting from random Q values", exc)
+            stored = None
+        if stored is not None:
+            self.coordination.load_state(stored)
+        self.outcome = LegOutcome()
+        self.retried = False
+        self._start(self.coordination.select(self.leg.context, self.leg.kind, self.rng))
+
+    def _start(self, selection: Selection) -> None:
+        assert self.leg is not None
+        skill, params, budget = activation_for(self.leg, selection, self.config.odometry_origin)
+        self.selection = selection
+        self.started = self.now()
+        self.budget = budget
+        self.report(detail=f"{self.leg.context}: {selection.variant.name} (P = {selection.probability:.2f})")
+        self.handle = self.activate(skill, params, timeout=5.0)
+
+    def step(self) -> dict[str, Message] | None:
+        handle, leg, selection, coordination = self.handle, self.leg, self.selection, self.coordination
+        if handle is None or leg is None or selection is None or coordination is None:
+            return None
+        final = handle.final
+        if final is None:
+            if self.now() - self.started > self.budget:
+                self.deactivate(handle.skill)
+            return None
+        self.handle = None
+        duration = self.now() - self.started
+        evaluation = evaluation_for(leg, selection, final.state is SkillState.SUCCEEDED, duration, final.detail)
+        conclude(coordination, leg, selection, evaluation, self.config.next_context, self.outcome)
+        state = coordination.to_state()
+        try:
+            self._memory().store(self.config.memory_key, state)
+        except (MemoryError_, RemoteError, RequestTimeout) as exc:
+            self.log.warning("coordination state not stored (%s)", exc)
+        outputs: dict[str, Message] = {"evaluation": evaluation, "state": state}
+        if evaluation.succeeded:
+            self.succeed(detail=f"{leg.context} by {selection.variant.name}: r = {evaluation.evaluation:.2f}")
+            return outputs
+        fallback = fallback_for(coordination, leg, selection.variant.name) if self.config.retry else None
+        if fallback is None or self.retried:
+            self.fail(f"{leg.context}: {selection.variant.name} failed ({final.detail})")
+            return outputs
+        self.retried = True
+        try:
+            self._start(fallback)
+        except (ActivationRefused, ADError) as exc:
+            self.fail(f"{leg.context}: fallback {fallback.variant.name} could not start: {exc}")
+        return outputs
+
+    def on_child_stopped(self, child: str, state: SkillState, detail: str) -> None:
+        pass  # the child's final report is read in step()
+
+    def on_deactivate(self) -> None:
+        self.handle = None
+
+
+def origin_after_teleport(pose: Pose2D, odometry: tuple[float, float, float]) -> Pose2D:
+    """The odometry origin that puts the current odometry reading at ``pose`` on the map."""
+    ox, oy, ot = odometry
+    theta = pose.theta - ot
+    c, s = math.cos(theta), math.sin(theta)
+    return Pose2D(x=pose.x - (c * ox - s * oy), y=pose.y - (s * ox + c * oy), theta=theta)
+
+
+# ---- routes in this process (the benchmark) ----------------------------------------------------
+
+
+@dataclass
+class RouteRun:
+    """One route execution: every leg's attempts and decisions; rescues when no attempt succeeded."""
+
+    start: str
+    goal: str
+    legs: list[tuple[Leg, LegOutcome]]
+    rescued: int
+
+    @property
+    def completed(self) -> bool:
+        return self.rescued == 0 and all(outcome.succeeded for _, outcome in self.legs)
+
+
+class WorldRoutes:
+    """Routes over the rooms world in this process: the same coordination and skills as the
+    processes, with ``WorldSkillRunner`` in place of zenoh.
+
+    Each route starts with the robot's pose known (as after a localisation); within a route the
+    skills see odometry only. A leg that no candidate managed is finished by putting the robot at
+    the leg's end (a person carrying it there), so that a long run of routes can go on.
+    """
+
+    def __init__(self, world: Any, coordination: RouteCoordination, model_store: ModelStore | None = None,
+                 control_period: float = 0.1, localise_every_leg: bool = False) -> None:
+        self.localise_every_leg = localise_every_leg
+        from ad_arch.refined_skill import WorldSkillRunner
+
+        from .route_planner import rooms_graph
+
+        self.world = world
+        self.coordination = coordination
+        self.model_store = model_store
+        self.runner = WorldSkillRunner(world, control_period)
+        self.graph = rooms_graph()
+
+    def _origin(self) -> Pose2D:
+        truth = self.world.truth().robot
+        odometry = self.world.odometry()
+        return origin_after_teleport(Pose2D(x=truth.x, y=truth.y, theta=truth.theta),
+                                     (odometry.x, odometry.y, odometry.theta))
+
+    def _skill(self, name: str) -> Skill:
+        from .docking import Docking
+        from .door_passing import PASSAGE_SKILLS
+
+        if name == "docking":
+            skill = Docking()
+            skill.model_store = self.model_store
+            return skill
+        return PASSAGE_SKILLS[name]()
+
+    def run(self, start: str, goal: str, rng: np.random.Generator) -> RouteRun:
+        from .route_planner import plan_route, route_legs, with_reference_durations
+
+        plan = plan_route(self.graph, start, goal)
+        origin = self._origin()
+        here = self.world.truth().robot
+        legs = with_reference_durations(route_legs(self.graph, plan.places), (here.x, here.y))
+        done: list[tuple[Leg, LegOutcome]] = []
+        rescued = 0
+        for index, leg in enumerate(legs):
+            following = legs[index + 1].context if index + 1 < len(legs) else None
+            if self.localise_every_leg:
+                origin = self._origin()
+            outcome = LegOutcome()
+            selection: Selection | None = self.coordination.select(leg.context, leg.kind, rng)
+            for _ in range(2):
+                assert selection is not None
+                name, params, budget = activation_for(leg, selection, origin)
+                skill = self._skill(name)
+                result = self.runner.run(skill, skill.params.model_validate(params), max_duration=budget)
+                succeeded = result.outcome.state is SkillState.SUCCEEDED
+                evaluation = evaluation_for(leg, selection, succeeded, result.duration, result.outcome.detail)
+                conclude(self.coordination, leg, selection, evaluation, following, outcome)
+                if succeeded:
+                    break
+                selection = fallback_for(self.coordination, leg, selection.variant.name)
+                if selection is None:
+                    break
+            if not outcome.succeeded:
+                rescued += 1
+                self._carry_to_end(leg)
+                origin = self._origin()
+            done.append((leg, outcome))
+        return RouteRun(start, goal, done, rescued)
+
+    def _carry_to_end(self, leg: Leg) -> None:
+        (x0, y0), (x1, y1) = leg.waypoints[-2] if len(leg.waypoints) > 1 else leg.waypoints[-1], leg.waypoints[-1]
+        heading = math.atan2(y1 - y0, x1 - x0) if (x1, y1) != (x0, y0) else 0.0
+        if leg.dock is not None:
+            x1, y1, heading = leg.dock[0] - 0.05 * math.cos(leg.dock[2]), leg.dock[1] - 0.05 * math.sin(leg.dock[2]), leg.dock[2]
+        self.world.set_base_velocity(0.0, 0.0)
+        self.world.place_robot(x1, y1, heading)
