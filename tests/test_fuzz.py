@@ -430,7 +430,7 @@ def test_fuzzing_every_simulator_endpoint(system: System) -> None:
     while monitor.speed < 0.05:  # commands at 20 Hz, within the watchdog, until odometry shows them
         assert time.monotonic() < deadline, f"the owner's valid command was not followed (v={monitor.speed})"
         owner.command_base(0.1, 0.0)
-        time.sleep(0.05)
+        time.sleep(0.05)  # readiness-ok: the 20 Hz command rate
     monitor.close()
     # The owner's own non-finite and out-of-range commands were among those rejected.
     assert monitor.rejections.get(("invalid", owner.owner), 0) > 100, monitor.rejections

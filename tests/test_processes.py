@@ -22,7 +22,7 @@ def wait_until(condition: Callable[[], bool], timeout: float = 10.0, what: str =
     while not condition():
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout}s waiting for {what}")
-        time.sleep(0.01)
+        time.sleep(0.01)  # readiness-ok: polls a condition with a deadline
 
 
 def read_pid(path: Path) -> int:

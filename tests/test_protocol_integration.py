@@ -172,7 +172,7 @@ def test_cli_activate_wait_and_events(demo):
         deadline = time.monotonic() + 10
         while "user-" not in " ".join(demo.client.status("ticker").listeners):
             assert time.monotonic() < deadline, "ad events never registered"
-            time.sleep(0.02)
+            time.sleep(0.02)  # readiness-ok: polls the listener list with a deadline
         result = run_ad(demo, "activate", "tally", "target=5", "--wait", "--json")
         lines = [json.loads(line) for line in result.stdout.splitlines()]
         assert lines[-1]["state"] == "succeeded" and lines[-1]["final"]

@@ -50,7 +50,7 @@ def wait_for_log(process, text, timeout=20.0):
     while text not in process.log_tail(200):
         assert process.poll() is None, f"{process.name} exited with {process.returncode}:\n{process.log_tail()}"
         assert time.monotonic() < deadline, f"{text!r} not in {process.name}'s log:\n{process.log_tail()}"
-        time.sleep(0.02)
+        time.sleep(0.02)  # readiness-ok: polls the log with a deadline
 
 
 # ---------------------------------------------------------------------------- the profile's files
@@ -379,7 +379,7 @@ def test_simulator_and_memory_serve_their_roles_under_the_secure_profile(secure,
         while user.latest("sensors/odometry", Odometry).v < 0.05:
             assert time.monotonic() < deadline, "the owner's commands did not move the robot"
             driver.command_base(0.1, 0.0)
-            time.sleep(0.05)  # the command rate, within the watchdog
+            time.sleep(0.05)  # the command rate, within the watchdog (readiness-ok)
         assert user.state("base").owner == "approach"
 
         # A non-owner's commands never reach the simulator: had they, it would report the
