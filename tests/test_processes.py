@@ -38,7 +38,7 @@ def spawn_grandchild_script(pid_file: Path, *, ignore_sigterm: bool = False) -> 
         f"{ignore}"
         "child = subprocess.Popen(['sleep', '300']); "
         f"pathlib.Path({str(pid_file)!r}).write_text(str(child.pid)); "
-        "time.sleep(300)"
+        "signal.pause()"
     )
     return [PYTHON, "-c", code]
 
@@ -159,7 +159,7 @@ def test_process_group_stops_everything_and_dumps_tails_when_the_block_raises(
     with pytest.raises(RuntimeError, match="boom"), ProcessGroup(stop_timeout=2) as group:
         first = group.start(
             "first",
-            [PYTHON, "-c", "import time; print('first says hi', flush=True); time.sleep(300)"],
+            [PYTHON, "-c", "import signal; print('first says hi', flush=True); signal.pause()"],
             log_path=tmp_path / "first.log",
         )
         second = group.add(

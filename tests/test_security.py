@@ -379,7 +379,7 @@ def test_simulator_and_memory_serve_their_roles_under_the_secure_profile(secure,
         while user.latest("sensors/odometry", Odometry).v < 0.05:
             assert time.monotonic() < deadline, "the owner's commands did not move the robot"
             driver.command_base(0.1, 0.0)
-            time.sleep(0.05)  # the command rate, within the watchdog (readiness-ok)
+            time.sleep(0.05)  # readiness-ok: the command rate, within the watchdog
         assert user.state("base").owner == "approach"
 
         # A non-owner's commands never reach the simulator: had they, it would report the

@@ -5,10 +5,10 @@ services:
   db:
     image: example/db:latest
     command: >-
-      python -c "import pathlib, time;
+      python -c "import pathlib, signal, time;
       print('db booting', flush=True); time.sleep(0.4);
       pathlib.Path('${AD_TEST_DIR:?set by the test}', 'db.ready').write_text('ok');
-      print('db ready', flush=True); time.sleep(600)"
+      print('db ready', flush=True); signal.pause()"
     healthcheck:
       test: ["CMD", "python", "-c", "import os, sys; sys.exit(0 if os.path.exists(os.path.join(os.environ['AD_TEST_DIR'], 'db.ready')) else 1)"]
       interval: 100ms
@@ -21,7 +21,7 @@ services:
       - python
       - -c
       - |
-        import json, os, pathlib, time
+        import json, os, pathlib, signal
         work = pathlib.Path(os.environ["AD_TEST_DIR"])
         seen = {
             "db_ready_at_start": (work / "db.ready").exists(),
@@ -33,7 +33,7 @@ services:
         }
         (work / "api.json").write_text(json.dumps(seen))
         print("api serving", flush=True)
-        time.sleep(600)
+        signal.pause()
     environment:
       GREETING: ${GREETING:-hello}
       MODE: ${AD_TEST_MODE-default-mode}

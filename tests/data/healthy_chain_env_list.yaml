@@ -6,6 +6,6 @@ services:
       - FROM_LIST=${GREETING:-hello}-list
       - PASSED_THROUGH
   after:
-    command: python -c "import time; time.sleep(600)"
+    command: python -c "import signal; signal.pause()"
     depends_on:
       - worker

@@ -4,6 +4,6 @@ services:
   parent:
     command: sh -c 'sleep 600 & echo $$! > "$$AD_TEST_DIR/grandchild.pid"; echo parent up; wait'
   worker:
-    command: python -c "import time; print('worker up', flush=True); time.sleep(600)"
+    command: python -c "import signal; print('worker up', flush=True); signal.pause()"
     depends_on: [parent]
     stop_signal: SIGINT

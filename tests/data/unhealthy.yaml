@@ -3,13 +3,13 @@ name: unhealthy
 services:
   sensor:
     command: >-
-      python -c "import time; print('sensor: calibration file missing', flush=True); time.sleep(600)"
+      python -c "import signal; print('sensor: calibration file missing', flush=True); signal.pause()"
     healthcheck:
       test: ["CMD-SHELL", "echo probe says no; exit 1"]
       interval: 50ms
       retries: 2
   planner:
-    command: python -c "import time; time.sleep(600)"
+    command: python -c "import signal; signal.pause()"
     depends_on:
       sensor:
         condition: service_healthy
