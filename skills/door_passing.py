@@ -7,9 +7,13 @@ model of Kaiser & Dillmann 1997 made by hand:
 * x(t): the map pose from odometry (``odometry_origin`` is where the odometry started), the free
   space beside the robot on the left and on the right (from the sonars between 45 and 105 deg to
   each side, as a distance from the robot's flank), the shortest reading of the sonars from 30 to
-  105 deg to either side (its clearance), and the bumper (0 or 1).
-* C_s: pure pursuit of the waypoints (entry point, door centre, exit point); it turns on the spot
-  while the next waypoint is more than a radian off the heading.
+  105 deg to either side (its clearance), whether that sonar looks ahead of the flank (cosine of
+  its angle), and the bumper (0 or 1).
+* C_s: pure pursuit of the waypoints (entry point, door centre, exit point), from the first one the
+  robot has not passed yet; it turns on the spot while the next waypoint is more than a radian
+  off the heading. An application that starts where an earlier one stopped (bumper pressed, or
+  too close to a frame) first moves away from the nearest obstacle, straight back or forward,
+  until it has ``recovery_clearance`` of room (for at most ``recovery_steps`` actions).
   ``door_pass_odometry`` steers on the map pose alone and drives fast (0.6 m/s).
   ``door_pass_sonar`` drives at 0.3 m/s and, inside the opening, adds a turn towards the side with
   more free space (gain ``centring`` rad/s per metre of left-right difference), so odometry drift
@@ -59,7 +63,7 @@ LEFT_SONARS = (3, 4, 5, 6, 7)
 RIGHT_SONARS = (17, 18, 19, 20, 21)
 FLANK_SONARS = (2, 3, 4, 5, 6, 7, 17, 18, 19, 20, 21, 22)
 BASE_RADIUS = 0.26  # m: the sonars measure from the skin
-SITUATION = ("x", "y", "theta", "left", "right", "clearance", "bumper")
+SITUATION = ("x", "y", "theta", "left", "right", "clearance", "nearest_ahead", "bumper")
 
 
 def lateral_room(readings: list[float], sonars: tuple[int, ...]) -> float:
@@ -119,6 +123,9 @@ class PassageGains:
     switch_radius: float = 0.2
     min_clearance: float = 0.04
     opening_zone: float = 0.6
+    recovery_clearance: float = 0.12
+    recovery_steps: float = 40.0
+    passed_lateral: float = 0.4
 
     def updated(self, overrides: Mapping[str, float]) -> PassageGains:
         known = set(self.__dataclass_fields__)
@@ -126,10 +133,11 @@ class PassageGains:
         if unknown:
             raise ValueError(f"gains: unknown {unknown}; a passage skill has {sorted(known)}")
         values = {**{k: getattr(self, k) for k in known}, **overrides}
-        for name in ("speed", "door_speed", "max_turn", "goal_radius", "switch_radius", "opening_zone"):
+        for name in ("speed", "door_speed", "max_turn", "goal_radius", "switch_radius", "opening_zone",
+                     "recovery_clearance", "passed_lateral"):
             if values[name] <= 0.0:
                 raise ValueError(f"gains.{name}: must be > 0, got {values[name]}")
-        for name in ("turn", "centring", "centring_limit", "min_clearance"):
+        for name in ("turn", "centring", "centring_limit", "min_clearance", "recovery_steps"):
             if values[name] < 0.0:
                 raise ValueError(f"gains.{name}: must be >= 0, got {values[name]}")
         return PassageGains(**values)
@@ -140,10 +148,11 @@ class PassageGains:
 
 @dataclass
 class BackingOff:
-    """Shared by C_s and e_s: the application started against an obstacle and is backing away."""
+    """Shared by C_s and e_s: the application started against an obstacle and is moving away."""
 
     active: bool = False
     started: bool = False
+    steps: int = 0
 
 
 @dataclass
@@ -151,7 +160,8 @@ class PassageControl:
     """C_s of a passage: pure pursuit of the waypoints, with sonar centring in the opening.
 
     An application that starts with the bumper pressed or too close to something (where an
-    earlier attempt stopped) first backs away, straight, until there is room again.
+    earlier attempt stopped) first moves away from the nearest obstacle along its heading (back
+    if the obstacle is ahead of the flank, forward if behind) until there is room again.
     """
 
     waypoints: tuple[tuple[float, float], ...]
@@ -165,6 +175,7 @@ class PassageControl:
         self.index = 0
         self.backing.active = False
         self.backing.started = False
+        self.backing.steps = 0
 
     def _in_opening(self, x: float, y: float) -> bool:
         if self.opening is None:
@@ -175,16 +186,42 @@ class PassageControl:
         across = -s * (x - o.x) + c * (y - o.y)
         return abs(along) < self.gains.opening_zone and abs(across) < o.width
 
-    def __call__(self, state: Any) -> FloatArray:
-        x, y, theta, left, right, clearance, bumper = (float(v) for v in np.asarray(state)[:7])
+    def _first_not_passed(self, x: float, y: float) -> int:
+        """Skip the waypoints the robot is already beyond, along the path and close to it."""
+        index = 0
+        while index < len(self.waypoints) - 1:
+            (ax, ay), (bx, by) = self.waypoints[index], self.waypoints[index + 1]
+            dx, dy = bx - ax, by - ay
+            length = math.hypot(dx, dy)
+            if length == 0.0:
+                index += 1
+                continue
+            along = ((x - ax) * dx + (y - ay) * dy) / length
+            across = abs((x - ax) * dy - (y - ay) * dx) / length
+            if along <= 0.0 or across > self.gains.passed_lateral:
+                break
+            index += 1
+        return index
+
+    def _recovering(self, clearance: float, bumper: float) -> bool:
         g = self.gains
         if not self.backing.started:
             self.backing.started = True
             self.backing.active = bumper > 0.5 or clearance < g.min_clearance + 0.03
         if self.backing.active:
-            if bumper > 0.5 or clearance < g.min_clearance + 0.03:
-                return np.array([-0.1, 0.0])
-            self.backing.active = False
+            self.backing.steps += 1
+            room = bumper < 0.5 and clearance >= g.recovery_clearance
+            if room or self.backing.steps > g.recovery_steps:
+                self.backing.active = False
+        return self.backing.active
+
+    def __call__(self, state: Any) -> FloatArray:
+        x, y, theta, left, right, clearance, nearest_ahead, bumper = (float(v) for v in np.asarray(state)[:8])
+        g = self.gains
+        if not self.backing.started:
+            self.index = self._first_not_passed(x, y)
+        if self._recovering(clearance, bumper):
+            return np.array([-0.1 if nearest_ahead >= 0.0 else 0.1, 0.0])
         while self.index < len(self.waypoints) - 1:
             wx, wy = self.waypoints[self.index]
             if math.hypot(wx - x, wy - y) > g.switch_radius:
@@ -218,7 +255,7 @@ class PassageErrors:
         if self.backing.active:
             return None
         values = np.asarray(state)
-        if values[6] > 0.5:
+        if values[7] > 0.5:
             return "collision"
         if values[5] < self.min_clearance:
             return "too_close"
@@ -295,8 +332,9 @@ class PassageSkill(ModelledSkill):
             return None
         x, y, theta = map_pose(self.origin, odometry)
         readings = ranges.ranges
+        nearest = min(FLANK_SONARS, key=lambda i: readings[i])
         return np.array([x, y, theta, lateral_room(readings, LEFT_SONARS), lateral_room(readings, RIGHT_SONARS),
-                         min(readings[i] for i in FLANK_SONARS), 1.0 if bumper.pressed else 0.0])
+                         readings[nearest], math.cos(math.radians(15.0 * nearest)), 1.0 if bumper.pressed else 0.0])
 
     def command(self, action: FloatArray) -> Message:
         return BaseVelocityCommand(v=float(action[0]), omega=float(action[1]))

@@ -47,10 +47,10 @@ from schemas.refinement import (
 from schemas.robot import Pose2D
 from simulator.remote import SimRemote
 from simulator.world import SimConfig, SimWorld
-from skills.coordinator import STATE_KEY, WorldRoutes, make_coordination
+from skills.coordinator import STATE_KEY, WorldRoutes, activation_for, make_coordination, origin_after_teleport
 from skills.docking import CONTROL_HZ, Docking, build_docking_model, docking_context, docking_task
-from skills.door_passing import DoorPassOdometry, DoorPassSonar
-from skills.route_planner import plan_route, rooms_graph, route_legs
+from skills.door_passing import PASSAGE_SKILLS, DoorPassOdometry, DoorPassSonar
+from skills.route_planner import plan_route, rooms_graph, route_legs, with_reference_durations
 
 SIM = [sys.executable, "-m", "simulator", "--camera-hz", "0"]
 
@@ -321,6 +321,31 @@ def test_coordination_adapts_a_skill_that_is_poor_everywhere_and_applies_watkins
     assert edge_evaluation(True, 5.0, 10.0) == 1.0 and edge_evaluation(True, 10.0, 10.0) == 0.5
     with pytest.raises(ValueError, match="reference_duration"):
         edge_evaluation(True, 1.0, 0.0)
+
+
+@pytest.mark.parametrize("skill", ["door_pass_sonar", "door_pass_odometry"])
+def test_a_passage_that_starts_against_the_door_frame_moves_clear_and_completes(skill: str) -> None:
+    """Where a failed attempt left the robot: in the 1.2 m door, 3-8 cm from a frame, skewed. The
+    fallback starts there; it moves away from the frame, skips the waypoints it is already past,
+    and finishes the leg. (Before the recovery move, 9 of 48 such starts failed for the sonar skill.)"""
+    graph = rooms_graph()
+    plan = plan_route(graph, "room_2", "corridor_south")
+    variant = next(v for v in make_coordination().candidates("door_r2_corridor", "door_passing") if v.skill == skill)
+    door_x, door_y = 1.5, -3.0  # door_r2_corridor on the map
+    with SimWorld(SimConfig(world="rooms", seed=0, start="corridor")) as world:
+        runner = WorldSkillRunner(world, 1.0 / CONTROL_HZ)
+        for dx, dy, dtheta in ((-0.30, 0.0, 0.0), (0.30, 0.0, 0.0), (0.25, 0.0, 0.4), (0.30, -0.3, 0.4)):
+            x, y, theta = door_x + dx, door_y + dy, -math.pi / 2 + dtheta
+            world.place_robot(x, y, theta)
+            truth = world.truth().robot
+            assert math.hypot(truth.x - x, truth.y - y) < 1e-6, "the start pose must be free"
+            odometry = world.odometry()
+            origin = origin_after_teleport(Pose2D(x=x, y=y, theta=theta), (odometry.x, odometry.y, odometry.theta))
+            leg = with_reference_durations(route_legs(graph, plan.places), (x, y))[0]
+            name, params, budget = activation_for(leg, Selection(variant, dict(variant.gains), 1.0), origin)
+            passage = PASSAGE_SKILLS[name]()
+            result = runner.run(passage, passage.params.model_validate(params), max_duration=budget)
+            assert result.outcome.state is SkillState.SUCCEEDED, (dx, dy, dtheta, result.outcome.detail)
 
 
 def test_a_route_in_process_completes_and_learns_q_values() -> None:
