@@ -8,9 +8,9 @@ gets a plain map.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Annotated, Any, ClassVar
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, PlainSerializer, PlainValidator, SerializationInfo, WithJsonSchema
 
 
 class Message(BaseModel):
@@ -30,6 +30,30 @@ class Message(BaseModel):
         super().__pydantic_init_subclass__(**kwargs)
         if not cls.__pydantic_generic_metadata__["origin"]:
             register_schema(cls)
+
+
+def _binary(value: object) -> bytes | memoryview:
+    if isinstance(value, bytes):
+        return value
+    if isinstance(value, memoryview) and value.readonly and value.c_contiguous:
+        # A read-only view of received bytes (the codec's large binaries): kept, not copied.
+        return value.cast("B") if value.format != "B" or value.ndim != 1 else value
+    if isinstance(value, (bytearray, memoryview)):
+        return bytes(value)  # a frozen message must not change under its reader
+    raise ValueError(f"expected bytes, got {type(value).__name__}")
+
+
+def _dump_binary(value: bytes | memoryview, info: SerializationInfo) -> bytes | memoryview:
+    return bytes(value) if info.mode_is_json() else value
+
+
+Binary = Annotated[
+    bytes,
+    PlainValidator(_binary),
+    PlainSerializer(_dump_binary, return_type=Any),
+    WithJsonSchema({"type": "string", "format": "binary"}),
+]
+"""Bytes, or a read-only memoryview of a received payload that holds them (``bytes(x)`` copies)."""
 
 
 _REGISTRY: dict[str, type[Message]] = {}

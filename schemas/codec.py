@@ -1,7 +1,8 @@
 """The one codec: msgpack maps on the wire, validated by the message's pydantic model.
 
 ``bytes`` fields travel as msgpack ``bin`` (images are raw pixel buffers, never lists), enums
-as their values, nested messages as nested maps.
+as their values, nested messages as nested maps. Large binary fields are copied once on the way
+out and not at all on the way in (see :mod:`schemas.large_binary`).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from typing import TypeVar
 import msgpack
 
 from .base import Message, schema_class
+from .large_binary import is_large_binary, pack_with_large_binaries, unpack_with_large_binaries
 
 MSGPACK_MIME = "application/msgpack"
 
@@ -22,10 +24,16 @@ class DecodeError(ValueError):
 
 
 def encode(message: Message) -> bytes:
-    return msgpack.packb(message.model_dump(mode="python"), use_bin_type=True)
+    fields = message.model_dump(mode="python")
+    if any(is_large_binary(value) for value in fields.values()):
+        return pack_with_large_binaries(fields)
+    return msgpack.packb(fields, use_bin_type=True)
 
 
 def decode_map(payload: bytes) -> object:
+    fields = unpack_with_large_binaries(payload)
+    if fields is not None:
+        return fields
     try:
         return msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except (msgpack.UnpackException, ValueError, TypeError) as exc:

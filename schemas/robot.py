@@ -11,7 +11,7 @@ import enum
 import numpy as np
 from pydantic import Field, model_validator
 
-from .base import Message
+from .base import Binary, Message
 
 
 class PixelEncoding(str, enum.Enum):
@@ -32,7 +32,7 @@ class CameraImage(Message):
     width: int = Field(gt=0)
     height: int = Field(gt=0)
     encoding: PixelEncoding = PixelEncoding.RGB8
-    data: bytes
+    data: Binary
 
     @model_validator(mode="after")
     def _size_matches(self) -> "CameraImage":

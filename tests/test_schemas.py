@@ -57,6 +57,40 @@ def test_image_travels_as_raw_bytes_with_a_small_header():
     assert back.encoding is PixelEncoding.RGB8
 
 
+def test_a_large_image_is_a_standard_msgpack_map_and_decodes_without_copying_its_pixels():
+    pixels = np.random.default_rng(1).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    image = CameraImage.from_array(pixels, stamp=2.0, frame=9)
+    wire = encode(image)
+    generic = msgpack.unpackb(wire, raw=False)  # what a client with only msgpack sees
+    assert generic == {**image.model_dump(mode="python"), "encoding": "rgb8"}
+    assert msgpack.unpackb(msgpack.packb(generic, use_bin_type=True), raw=False) == generic
+    back = decode_as(wire, CameraImage)
+    assert isinstance(back.data, memoryview) and back.data.obj is not None and back.data.readonly
+    assert back == image and encode(back) == wire
+
+
+@pytest.mark.parametrize("damage", ["truncated", "trailing", "short_bin"])
+def test_a_damaged_large_payload_gets_the_generic_decoders_error(damage):
+    image = CameraImage.from_array(np.zeros((240, 320, 3), dtype=np.uint8), stamp=0.0)
+    wire = encode(image)
+    if damage == "truncated":
+        bad, match = wire[:-1], "not valid msgpack"
+    elif damage == "trailing":
+        bad, match = wire + b"\x00", "not valid msgpack"
+    else:
+        fields = image.model_dump(mode="python")
+        bad, match = msgpack.packb({**fields, "data": fields["data"][:20000]}, use_bin_type=True), "needs 230400"
+    with pytest.raises(DecodeError, match=match):
+        decode_as(bad, CameraImage)
+
+
+def test_a_writable_buffer_is_copied_into_a_frozen_message():
+    pixels = bytearray(320 * 240 * 3)
+    image = CameraImage(stamp=0.0, frame=0, width=320, height=240, data=memoryview(pixels))
+    pixels[0] = 255
+    assert isinstance(image.data, bytes) and image.data[0] == 0
+
+
 def test_image_size_must_match_header():
     with pytest.raises(ValidationError, match="needs 230400"):
         CameraImage(stamp=0.0, frame=0, width=320, height=240, data=b"\x00" * 10)
