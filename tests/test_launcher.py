@@ -410,6 +410,60 @@ def test_attached_up_streams_prefixed_logs_until_sigterm(launcher: Launcher) -> 
     assert not any(process_alive(pid) for pid in [*recorded_pids(state), grandchild])
 
 
+def test_up_ps_logs_down_with_an_override_file_layered_over_the_base(launcher: Launcher) -> None:
+    base = write_compose(
+        launcher.work_dir,
+        """
+services:
+  app:
+    command: python -c "print('base command')"
+    environment: [MODE=base, KEEP=kept]
+""",
+        "compose.yaml",
+    )
+    override = write_compose(
+        launcher.work_dir,
+        """
+services:
+  app:
+    command:
+      - python
+      - -c
+      - |
+        import json, os, pathlib, signal
+        seen = {key: os.environ.get(key) for key in ("MODE", "KEEP")}
+        (pathlib.Path(os.environ["AD_TEST_DIR"]) / "app.json").write_text(json.dumps(seen))
+        print("app up", flush=True)
+        signal.pause()
+    environment: {MODE: override}
+  extra:
+    command: python -c "import signal; print('extra up', flush=True); signal.pause()"
+    depends_on: [app]
+""",
+        "compose.override-test.yaml",
+    )
+    files = ["-f", str(base), "-f", str(override)]
+    launcher.brought_up.append(base)  # `ad down -f compose.yaml` finds the same project
+    result = launcher.run("up", "--detach", *files)
+    assert result.returncode == 0, result.stderr
+    wait_until(lambda: (launcher.work_dir / "app.json").exists(), what="app to write what it saw")
+    assert json.loads((launcher.work_dir / "app.json").read_text()) == {"MODE": "override", "KEEP": "kept"}
+
+    ps = launcher.run("ps", "--json", *files)
+    assert ps.returncode == 0, ps.stderr
+    state = json.loads(ps.stdout)
+    assert {s["name"]: s["status"] for s in state["services"]} == {"app": "running", "extra": "running"}
+    assert Path(state["compose_file"]) == base
+
+    wait_until(
+        lambda: "extra up" in launcher.run("logs", "--file", str(base), "--file", str(override)).stdout,
+        what="extra's output in `ad logs`",
+    )
+    down = launcher.run("down", *files)
+    assert down.returncode == 0, down.stderr
+    assert not any(process_alive(pid) for pid in recorded_pids(state))
+
+
 def test_ps_and_logs_on_a_project_that_never_ran(launcher: Launcher) -> None:
     compose_file = DATA / "long_running.yaml"
     assert "is not running" in launcher.run("ps", "-f", str(compose_file)).stdout

@@ -30,7 +30,7 @@ from typing import TextIO
 from ad_arch.launcher.compose import (
     LoadedCompose,
     active_profiles,
-    find_compose_file,
+    find_compose_files,
     load_compose,
     resolve_project_name,
     select_services,
@@ -94,14 +94,19 @@ def _add_project_arguments(parser: argparse.ArgumentParser, *, short_file_flag: 
         *file_flags,
         dest="file",
         type=Path,
+        action="append",
         default=None,
-        help="compose file (default: compose.yaml, compose.yml, docker-compose.yaml or docker-compose.yml here)",
+        metavar="FILE",
+        help="compose file; repeat to layer override files over the first, as in "
+        "`docker compose -f compose.yaml -f compose.secure.yaml` "
+        "(default: compose.yaml, compose.yml, docker-compose.yaml or docker-compose.yml here)",
     )
     parser.add_argument(
         "-p",
         "--project-name",
         default=None,
-        help="project name (default: COMPOSE_PROJECT_NAME, the file's 'name:', or the directory name)",
+        help="project name (default: COMPOSE_PROJECT_NAME, the last 'name:' in the files, "
+        "or the first file's directory name)",
     )
 
 
@@ -173,9 +178,10 @@ def add_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 
 def _state_dir_for(args: argparse.Namespace) -> tuple[str, ProjectStateDir]:
-    compose_file = find_compose_file(args.file)
-    project = resolve_project_name(compose_file, args.project_name)
-    return project, ProjectStateDir.for_project(compose_file.parent, project)
+    # As in Compose, the first file's directory holds the project (and its state).
+    compose_files = find_compose_files(args.file)
+    project = resolve_project_name(compose_files, args.project_name)
+    return project, ProjectStateDir.for_project(compose_files[0].parent, project)
 
 
 def _down_hint(project: str) -> str:

@@ -1,8 +1,11 @@
-"""Loading a compose file into the ``ComposeProject`` the launcher runs.
+"""Loading compose files into the ``ComposeProject`` the launcher runs.
 
-Steps, in Compose's order: read YAML, interpolate ``${VAR}`` from the
-environment and the project's ``.env``, validate against the Compose
-specification schema, then resolve what the local launcher honours. Every key
+Steps, in Compose's order: read each file's YAML and interpolate ``${VAR}``
+from the environment and the project's ``.env``, merge the files in order
+(``-f compose.yaml -f override.yaml``, rules in ``merge.py``), validate against
+the Compose specification schema, then resolve what the local launcher
+honours. As in Compose, the first file sets the project directory (relative
+paths, ``.env``), the default project name and the state directory. Every key
 it cannot honour is reported once in ``LoadedCompose.warnings``; keys whose
 absence would make the stack wrong rather than merely different (``include``,
 ``extends``) are errors.
@@ -23,10 +26,12 @@ from typing import Any
 from ad_arch.launcher.errors import (
     ComposeFileInvalid,
     ComposeFileNotFound,
+    ComposeInterpolationError,
     ServiceSelectionError,
     UnsupportedComposeFeature,
 )
 from ad_arch.launcher.interpolation import Interpolator, parse_env_file
+from ad_arch.launcher.merge import merge_compose_documents, volume_target
 from ad_arch.launcher.model import (
     DEFAULT_MAX_RESTARTS,
     DEFAULT_RESTART_DELAY_S,
@@ -38,6 +43,7 @@ from ad_arch.launcher.model import (
     RestartMode,
     RestartPolicy,
     ServiceConfig,
+    describe_compose_files,
 )
 from ad_arch.launcher.yaml_loading import read_compose_yaml
 
@@ -110,6 +116,18 @@ def find_compose_file(path: Path | None, directory: Path | None = None) -> Path:
     )
 
 
+ComposePaths = Path | str | Sequence[Path | str] | None
+
+
+def find_compose_files(paths: ComposePaths) -> tuple[Path, ...]:
+    """The compose files to merge, in order: each given path, or the default file when none is given."""
+    if paths is None or isinstance(paths, (str, os.PathLike)):
+        return (find_compose_file(None if paths is None else Path(paths)),)
+    if not paths:
+        return (find_compose_file(None),)
+    return tuple(find_compose_file(Path(path)) for path in paths)
+
+
 def interpolation_variables(project_dir: Path, environ: Mapping[str, str]) -> dict[str, str]:
     """Variables for ``${VAR}``: the project's ``.env`` file, overridden by the environment."""
     dotenv = project_dir / ".env"
@@ -132,30 +150,40 @@ def normalize_project_name(raw: str, *, strict: bool, source: str) -> str:
     return name
 
 
-def _project_name(compose_file: Path, override: str | None, environ: Mapping[str, str], name_in_file: Any) -> str:
+def _project_name(
+    compose_file: Path, override: str | None, environ: Mapping[str, str], name_in_file: Any, source: str
+) -> str:
     if override:
         return normalize_project_name(override, strict=True, source="--project-name")
     if environ.get("COMPOSE_PROJECT_NAME"):
         return normalize_project_name(environ["COMPOSE_PROJECT_NAME"], strict=True, source="COMPOSE_PROJECT_NAME")
     if isinstance(name_in_file, str) and name_in_file:
-        return normalize_project_name(name_in_file, strict=True, source=f"'name:' in {compose_file}")
+        return normalize_project_name(name_in_file, strict=True, source=f"'name:' in {source}")
     return normalize_project_name(compose_file.parent.name, strict=False, source="the directory name")
 
 
-def resolve_project_name(compose_file: Path, override: str | None, environ: Mapping[str, str] | None = None) -> str:
+def resolve_project_name(
+    compose_files: Path | Sequence[Path], override: str | None, environ: Mapping[str, str] | None = None
+) -> str:
     """Project name by Compose precedence: --project-name, COMPOSE_PROJECT_NAME, ``name:``, directory.
 
-    Reads only the ``name`` key, so commands like ``ad down`` still work on a
-    file that no longer validates.
+    ``name:`` is the last file's that sets one; the directory is the first
+    file's. Reads only the ``name`` key, so commands like ``ad down`` still
+    work on files that no longer validate.
     """
     environ = os.environ if environ is None else environ
+    files = (compose_files,) if isinstance(compose_files, Path) else tuple(compose_files)
     name_in_file: Any = None
+    source = describe_compose_files(files)
     if not override and not environ.get("COMPOSE_PROJECT_NAME"):
-        name_in_file = read_compose_yaml(compose_file).get("name")
+        for path in files:
+            name = read_compose_yaml(path).get("name")
+            if name is not None:
+                name_in_file, source = name, str(path)
         if isinstance(name_in_file, str):
-            variables = interpolation_variables(compose_file.parent, environ)
+            variables = interpolation_variables(files[0].parent, environ)
             name_in_file = Interpolator(variables).interpolate(name_in_file, "name")
-    return _project_name(compose_file, override, environ, name_in_file)
+    return _project_name(files[0], override, environ, name_in_file, source)
 
 
 def parse_duration(value: Any, where: str) -> float:
@@ -443,6 +471,8 @@ def _service(
                 continue
             if key == "network_mode" and raw[key] == "host":
                 continue  # local processes are on the host network: exactly what was asked
+            if key == "volumes" and all(_same_path_bind(entry) for entry in raw[key] or []):
+                continue  # the host's files at their own paths: what a local process sees anyway
             reporter.ignored(key, name)
     argv = _argv(raw.get("entrypoint")) + _argv(raw.get("command"))
     options: dict[str, Any] = {
@@ -463,7 +493,21 @@ def _service(
     return ServiceConfig(**options)
 
 
-def _check_dependencies(services: Mapping[str, ServiceConfig]) -> None:
+def _same_path_bind(entry: Any) -> bool:
+    """A bind mount of an absolute host path at the same path (its read-only flag cannot apply locally)."""
+    if isinstance(entry, Mapping):
+        source = entry.get("source")
+        return (
+            entry.get("type") == "bind"
+            and isinstance(source, str)
+            and source.startswith("/")
+            and source == entry.get("target")
+        )
+    parts = str(entry).split(":")
+    return len(parts) > 1 and parts[0].startswith("/") and parts[0] == volume_target(entry)
+
+
+def _check_dependencies(services: Mapping[str, ServiceConfig], source: str) -> None:
     for service in services.values():
         for dependency in service.depends_on:
             target = services.get(dependency.service)
@@ -471,7 +515,7 @@ def _check_dependencies(services: Mapping[str, ServiceConfig]) -> None:
                 if dependency.required:
                     raise ComposeFileInvalid(
                         f"services.{service.name}.depends_on names {dependency.service!r}, which is not "
-                        f"a service in this file; known services: {', '.join(services)}"
+                        f"a service in {source}; known services: {', '.join(services)}"
                     )
                 continue
             if dependency.condition is DependencyCondition.SERVICE_HEALTHY and target.healthcheck is None:
@@ -500,29 +544,46 @@ def _check_dependencies(services: Mapping[str, ServiceConfig]) -> None:
         visit(name, [])
 
 
+def _read_interpolated(compose_file: Path, interpolator: Interpolator) -> dict[str, Any]:
+    try:
+        document: dict[str, Any] = interpolator.interpolate_tree(read_compose_yaml(compose_file))
+    except ComposeInterpolationError as error:
+        raise ComposeInterpolationError(f"{compose_file}: {error}") from error
+    return document
+
+
+def _merged_document(compose_files: Sequence[Path], interpolator: Interpolator) -> dict[str, Any]:
+    """The files read, interpolated and merged in order; each merge step validated, naming its files."""
+    from ad_arch.launcher.validation import validate_compose_document
+
+    documents = [(str(path), _read_interpolated(path, interpolator)) for path in compose_files]
+    for count in range(1, len(documents) + 1):
+        # Validating each step blames the first file that breaks the merged result.
+        document = merge_compose_documents(documents[:count])
+        validate_compose_document(document, describe_compose_files(compose_files[:count]))
+    return document
+
+
 def load_compose(
-    path: Path | None = None,
+    paths: ComposePaths = None,
     *,
     project_name: str | None = None,
     environ: Mapping[str, str] | None = None,
 ) -> LoadedCompose:
-    """Read, interpolate, validate and resolve a compose file."""
-    from ad_arch.launcher.validation import validate_compose_document
-
+    """Read, interpolate, merge, validate and resolve compose files (one path, or several in order)."""
     environ = dict(os.environ if environ is None else environ)
-    compose_file = find_compose_file(path)
-    project_dir = compose_file.parent
-    raw_document = read_compose_yaml(compose_file)
+    compose_files = find_compose_files(paths)
+    source = describe_compose_files(compose_files)
+    project_dir = compose_files[0].parent
     variables = interpolation_variables(project_dir, environ)
     interpolator = Interpolator(variables)
-    document = interpolator.interpolate_tree(raw_document)
-    validate_compose_document(document, str(compose_file))
+    document = _merged_document(compose_files, interpolator)
 
     reporter = _Reporter()
     for key, hint in _UNSUPPORTED_TOP_LEVEL.items():
         if key in document:
             raise UnsupportedComposeFeature(
-                f"top-level '{key}' in {compose_file} is not supported by the local launcher; {hint}"
+                f"top-level '{key}' in {source} is not supported by the local launcher; {hint}"
             )
     for key in document:
         if key not in _IGNORED_TOP_LEVEL and not key.startswith("x-"):
@@ -532,15 +593,21 @@ def load_compose(
             )
     raw_services = document.get("services") or {}
     if not raw_services:
-        raise ComposeFileInvalid(f"{compose_file} defines no services; add some under 'services:'")
+        raise ComposeFileInvalid(f"{source} defines no services; add some under 'services:'")
     services = {name: _service(name, raw or {}, project_dir, variables, reporter) for name, raw in raw_services.items()}
-    _check_dependencies(services)
-    name = _project_name(compose_file, project_name, environ, document.get("name"))
+    _check_dependencies(services, source)
+    name = _project_name(compose_files[0], project_name, environ, document.get("name"), source)
     warnings = [
         f'the "{variable}" variable is not set; defaulting to a blank string'
         for variable in sorted(interpolator.unset_names)
     ] + reporter.warnings()
-    project = ComposeProject(name=name, compose_file=compose_file, project_dir=project_dir, services=services)
+    project = ComposeProject(
+        name=name,
+        compose_file=compose_files[0],
+        compose_files=compose_files,
+        project_dir=project_dir,
+        services=services,
+    )
     return LoadedCompose(project=project, warnings=warnings)
 
 
@@ -609,9 +676,11 @@ def select_services(
 
     without_command = [name for name in services if name in selected and not services[name].argv]
     if without_command:
+        layered = len(project.compose_files) > 1
+        where = f" (merged from {project.source}: a service an override file adds must be complete there)"
         raise UnsupportedComposeFeature(
             f"no command for {', '.join(without_command)}: the local launcher runs commands, "
-            "not container images; add 'command:' (and 'entrypoint:' if the image had one)"
+            "not container images; add 'command:' (and 'entrypoint:' if the image had one)" + (where if layered else "")
         )
 
     ordered: list[str] = []

@@ -9,10 +9,11 @@ exactly what ``ad up`` resolved, from the environment ``ad up`` saw.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from enum import StrEnum
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 # Compose leaves on-failure/always unbounded; a crash-looping robot process should
 # not restart forever unnoticed, so the launcher bounds it and says so.
@@ -23,6 +24,11 @@ DEFAULT_HEALTHCHECK_INTERVAL_S = 30.0
 DEFAULT_HEALTHCHECK_TIMEOUT_S = 30.0
 DEFAULT_HEALTHCHECK_RETRIES = 3
 DEFAULT_STOP_GRACE_PERIOD_S = 10.0
+
+
+def describe_compose_files(compose_files: Sequence[Path]) -> str:
+    """How messages name a project's files: 'compose.yaml', or 'compose.yaml + override.yaml' (full paths)."""
+    return " + ".join(str(path) for path in compose_files)
 
 
 class _Model(BaseModel):
@@ -95,9 +101,27 @@ class ServiceConfig(_Model):
 
 class ComposeProject(_Model):
     name: str
+    # The first file: it sets the project directory, default name and state directory.
     compose_file: Path
+    # Every file, merged in this order (``-f a.yaml -f b.yaml``); empty means just ``compose_file``.
+    compose_files: tuple[Path, ...] = ()
     project_dir: Path
     services: dict[str, ServiceConfig]
+
+    @model_validator(mode="after")
+    def _first_file_is_compose_file(self) -> ComposeProject:
+        if not self.compose_files:
+            object.__setattr__(self, "compose_files", (self.compose_file,))
+        elif self.compose_files[0] != self.compose_file:
+            raise ValueError(
+                f"compose_file {self.compose_file} must be the first of compose_files {self.compose_files}"
+            )
+        return self
+
+    @property
+    def source(self) -> str:
+        """The files as messages name them: 'a.yaml' or 'a.yaml + b.yaml'."""
+        return describe_compose_files(self.compose_files)
 
 
 class LaunchPlan(_Model):
