@@ -3,7 +3,9 @@
 #
 #   ad certs "$PWD/certs" --robot "${AD_ROBOT:-b21}"        # once: CA, certificates, per-service configs
 #   export AD_CERTS_DIR="$PWD/certs"
+#   ad up -f compose.yaml -f compose.secure.yaml          # local processes; or, with Docker:
 #   docker compose -f compose.yaml -f compose.secure.yaml up
+#   ad demo approach --secure                              # all of the above for the main job
 #   AD_ZENOH_CONFIG=$AD_CERTS_DIR/config/user.json5 AD_ZENOH_CONNECT=tls/127.0.0.1:7447 ad list
 #
 #   AD_CERTS_DIR  absolute path of the directory made by `ad certs` (required). A service sees only

@@ -327,7 +327,7 @@ def cmd_memory(args: argparse.Namespace) -> int:
 def cmd_demo_approach(args: argparse.Namespace) -> int:
     from .demo import run_main_demo
 
-    return run_main_demo(compose_file=args.file, out=args.out, timeout=args.timeout)
+    return run_main_demo(compose_file=args.file, out=args.out, timeout=args.timeout, secure=args.secure)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -425,6 +425,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-f", "--file", type=Path, default=Path("compose.yaml"), help="compose file (default compose.yaml)")
     p.add_argument("--out", type=Path, default=Path("out/approach.png"), help="trajectory figure (Fig. 14)")
     p.add_argument("--timeout", type=float, default=120.0, help="seconds before the approach gives up")
+    p.add_argument("--secure", action="store_true",
+                   help="with compose.secure.yaml over it: TLS, client certificates, passwords, access control")
     p.set_defaults(handler=cmd_demo_approach)
     return parser
 

@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import subprocess
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from schemas.control import SkillState
 
 from .cli import _print_report
 from .testing import System, ad_command
+
+if TYPE_CHECKING:
+    from .testing import ComposeSystem
 
 
 def run_protocol_demo(*, target: int = 10) -> int:
@@ -38,16 +42,36 @@ def run_protocol_demo(*, target: int = 10) -> int:
 APPROACH_SERVICES = ("router", "memory", "sim", "object_center", "watch", "orientation", "approach")
 
 
-def run_main_demo(*, compose_file: Path, out: Path, timeout: float) -> int:
-    """The main job: compose.yaml's system on the local launcher, then the visual approach."""
+def run_main_demo(*, compose_file: Path, out: Path, timeout: float, secure: bool = False) -> int:
+    """The main job: compose.yaml's system on the local launcher, then the visual approach.
+
+    ``secure`` layers compose.secure.yaml over it (TLS with client certificates, passwords and
+    access control), with a development CA and certificates made for this run.
+    """
     from .testing import ComposeSystem
     from .training.demo import run_approach_demo
 
     state = Path(".ad") / "demo-approach"
-    print(f"$ ad up -f {compose_file} {' '.join(APPROACH_SERVICES)}   (free port, robot namespace of its own)")
-    with ComposeSystem(compose_file, APPROACH_SERVICES, state_dir=state, robot="b21") as system:
+    if secure:
+        from .security.testing import secure_compose_system
+
+        secure_file = compose_file.parent / "compose.secure.yaml"
+        print(f"$ ad certs {state / 'certs'}; ad up -f {compose_file} -f {secure_file} {' '.join(APPROACH_SERVICES)}")
+        system = secure_compose_system(state, APPROACH_SERVICES, project_dir=compose_file.parent, robot="b21")
+    else:
+        print(f"$ ad up -f {compose_file} {' '.join(APPROACH_SERVICES)}   (free port, robot namespace of its own)")
+        system = ComposeSystem(compose_file, APPROACH_SERVICES, state_dir=state, robot="b21")
+    with system:
         print(f"up: {', '.join(APPROACH_SERVICES)} on {system.endpoint}, robot {system.robot!r}")
-        print(subprocess.run(ad_command("list"), env=system.env, capture_output=True, text=True).stdout)
+        print(subprocess.run(ad_command("list"), env=_client_env(system), capture_output=True, text=True).stdout)
         result = run_approach_demo(system.client, out=out, timeout=timeout)
     print("$ ad down")
     return 0 if result.reached else 1
+
+
+def _client_env(system: "ComposeSystem") -> dict[str, str]:
+    """The environment for an ``ad`` command as the test's own client (its config, if any)."""
+    env = dict(system.env)
+    if system.options.config_file:
+        env["AD_ZENOH_CONFIG"] = system.options.config_file
+    return env

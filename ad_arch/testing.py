@@ -180,23 +180,38 @@ class ComposeSystemError(ADError):
 
 
 class ComposeSystem:
-    def __init__(self, compose_file: str | Path, services: Sequence[str] = (), *, state_dir: Path,
-                 robot: str | None = None, env: Mapping[str, str] | None = None,
-                 up_timeout: float = 120.0) -> None:
-        self.compose_file = Path(compose_file).resolve()
+    """Services of compose files (later files override earlier ones, as with ``ad up -f a -f b``)
+    on the local launcher, on a free port and a robot namespace of their own.
+
+    ``protocol`` and ``client_config`` are for the test's own client: ``"tls"`` and a role's
+    zenoh config when the files turn on the secure profile.
+    """
+
+    def __init__(self, compose_files: str | Path | Sequence[str | Path], services: Sequence[str] = (), *,
+                 state_dir: Path, robot: str | None = None, env: Mapping[str, str] | None = None,
+                 up_timeout: float = 120.0, protocol: str = "tcp", client_config: Path | None = None) -> None:
+        files = [compose_files] if isinstance(compose_files, (str, Path)) else list(compose_files)
+        if not files:
+            raise ComposeSystemError("ComposeSystem needs at least one compose file")
+        self.compose_files = tuple(Path(f).resolve() for f in files)
+        self.compose_file = self.compose_files[0]
         self.services = list(services)
         self.state_dir = state_dir
         self.port = free_port()
         self.robot = robot or f"test-{uuid.uuid4().hex[:8]}"
         self.project = f"ad-{self.robot}"
         self.keys = KeyLayout(self.robot)
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.endpoint = f"{protocol}/127.0.0.1:{self.port}"
         self.up_timeout = up_timeout
         self.env = {**os.environ, "AD_ROUTER_PORT": str(self.port), "AD_ROBOT": self.robot,
                     "AD_STATE_DIR": str(state_dir / "launcher"), "AD_MEMORY_DIR": str(state_dir / "memory"),
                     "AD_ZENOH_CONNECT": self.endpoint, "AD_ZENOH_MODE": "client", **(env or {})}
-        self.options = ZenohOptions(mode="client", connect=(self.endpoint,), robot=self.robot)
+        self.options = ZenohOptions(mode="client", connect=(self.endpoint,), robot=self.robot,
+                                    config_file=str(client_config) if client_config else None)
         self._client: Client | None = None
+
+    def _file_arguments(self) -> list[str]:
+        return [arg for path in self.compose_files for arg in ("-f", str(path))]
 
     # lifecycle
     def __enter__(self) -> "ComposeSystem":
@@ -216,7 +231,7 @@ class ComposeSystem:
                               cwd=self.compose_file.parent)
 
     def up(self) -> None:
-        result = self._ad("up", "--detach", "-f", str(self.compose_file), "-p", self.project,
+        result = self._ad("up", "--detach", *self._file_arguments(), "-p", self.project,
                           "--wait-timeout", str(self.up_timeout), *self.services, timeout=self.up_timeout + 30)
         if result.returncode != 0:
             raise ComposeSystemError(f"`ad up` failed ({result.returncode}):\n{result.stdout}\n{result.stderr}")
@@ -227,7 +242,7 @@ class ComposeSystem:
         if self._client is not None:
             self._client.close()
             self._client = None
-        self._ad("down", "-f", str(self.compose_file), "-p", self.project, timeout=120)
+        self._ad("down", *self._file_arguments(), "-p", self.project, timeout=120)
 
     @property
     def client(self) -> Client:
@@ -237,7 +252,7 @@ class ComposeSystem:
 
     # introspection
     def state(self) -> ProjectState:
-        result = self._ad("ps", "-f", str(self.compose_file), "-p", self.project, "--json", timeout=30)
+        result = self._ad("ps", *self._file_arguments(), "-p", self.project, "--json", timeout=30)
         if result.returncode != 0:
             raise ComposeSystemError(f"`ad ps` failed: {result.stderr}")
         document = json.loads(result.stdout)

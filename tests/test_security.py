@@ -291,57 +291,45 @@ def test_check_control_payload_answers_an_oversized_request_with_an_error(system
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 
 
-def merge_compose(base, override):
-    """Compose's merge of an override file, for what compose.secure.yaml uses: maps merge, lists add up."""
-    if isinstance(base, dict) and isinstance(override, dict):
-        merged = dict(base)
-        for key, value in override.items():
-            merged[key] = merge_compose(base[key], value) if key in base and key != "command" else value
-        return merged
-    if isinstance(base, list) and isinstance(override, list):
-        return [*base, *override]
-    return override
-
-
-def secure_compose_file(tmp_path):
+def test_compose_secure_gives_every_service_its_role_and_tls(tmp_path):
     import yaml
 
-    base = yaml.safe_load((ROOT / "compose.yaml").read_text())
-    override = yaml.safe_load((ROOT / "compose.secure.yaml").read_text())
-    path = tmp_path / "compose.yaml"
-    path.write_text(yaml.safe_dump(merge_compose(base, override), sort_keys=False))
-    return base, override, path
-
-
-def test_compose_secure_gives_every_service_its_role_and_tls(tmp_path):
     from ad_arch.launcher.compose import load_compose
-    from ad_arch.launcher.validation import validate_compose_document
 
-    base, override, merged = secure_compose_file(tmp_path)
+    files = [ROOT / "compose.yaml", ROOT / "compose.secure.yaml"]
+    base, override = (yaml.safe_load(f.read_text()) for f in files)
     assert set(override["services"]) == set(base["services"])
-    files = write_profile(tmp_path / "certs", SecurityProfile(robot="b21"))
-    loaded = load_compose(merged, environ={"AD_CERTS_DIR": str(files.directory)})
-    validate_compose_document(__import__("yaml").safe_load(merged.read_text()), str(merged))
+    certs = write_profile(tmp_path / "certs", SecurityProfile(robot="b21"))
+    loaded = load_compose(files, environ={"AD_CERTS_DIR": str(certs.directory)})
     for name, service in loaded.project.services.items():
-        assert service.environment["AD_ZENOH_CONFIG"] == str(files.config(name)), name
+        assert service.environment["AD_ZENOH_CONFIG"] == str(certs.config(name)), name
         assert service.environment["AD_ZENOH_CONNECT"].startswith("tls/"), name
     assert "--listen tls/" in " ".join(loaded.project.services["router"].argv)
     with pytest.raises(ADError, match="AD_CERTS_DIR"):
-        load_compose(merged, environ={})
+        load_compose(files, environ={})
 
 
-def test_the_demo_runs_from_compose_under_the_secure_profile(tmp_path):
-    from ad_arch.testing import ComposeSystem
+def test_the_protocol_demo_runs_from_compose_under_the_secure_profile(tmp_path):
+    from ad_arch.security.testing import secure_compose_system
 
-    _, _, merged = secure_compose_file(tmp_path)
-    system = ComposeSystem(merged, ["ticker", "tally"], state_dir=tmp_path / "state")
-    files = write_profile(tmp_path / "certs", SecurityProfile(robot=system.robot, connect_timeout_ms=2000))
-    system.env["AD_CERTS_DIR"] = str(files.directory)
-    system.options = ZenohOptions(mode="client", connect=(f"tls/127.0.0.1:{system.port}",), robot=system.robot,
-                                  config_file=str(files.config("user")))
-    with system:
+    with secure_compose_system(tmp_path, ["ticker", "tally"], project_dir=ROOT) as system:
+        assert system.endpoint.startswith("tls/")
         final = system.client.activate("tally", {"target": 3}).wait(timeout=10)
         assert final.state is SkillState.SUCCEEDED
+
+
+@pytest.mark.scenario
+def test_the_approach_demo_runs_under_the_secure_profile(tmp_path):
+    """The main job (compose.yaml's seven services, then the learned visual approach) with
+    compose.secure.yaml over it: every link TLS with client certificates, passwords, the ACL."""
+    from ad_arch.demo import APPROACH_SERVICES
+    from ad_arch.security.testing import secure_compose_system
+    from ad_arch.training.demo import run_approach_demo
+
+    with secure_compose_system(tmp_path, APPROACH_SERVICES, project_dir=ROOT) as system:
+        result = run_approach_demo(system.client, out=tmp_path / "approach.png", timeout=120.0)
+    assert result.reached, result
+    assert (tmp_path / "approach.png").stat().st_size > 0
 
 
 def test_simulator_and_memory_serve_their_roles_under_the_secure_profile(secure, tmp_path):
