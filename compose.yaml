@@ -27,11 +27,15 @@ services:
     <<: *ad
     command: ad router --listen tcp/127.0.0.1:${AD_ROUTER_PORT:-7447}
     environment: *zenoh-env
+    # Probed every second while starting (and after each restart), then every 10 s: every
+    # probe is a process, and they would otherwise compete with the simulator for the CPU.
     healthcheck:
       test: ["CMD", "ad", "ping"]
-      interval: 1s
+      start_period: 120s
+      start_interval: 1s
+      interval: 10s
       timeout: 5s
-      retries: 30
+      retries: 3
 
   memory:
     <<: *ad
@@ -40,9 +44,11 @@ services:
     depends_on: *needs-router
     healthcheck: &alive-check
       test: ["CMD", "ad", "alive", "memory"]
-      interval: 1s
+      start_period: 120s
+      start_interval: 1s
+      interval: 10s
       timeout: 5s
-      retries: 30
+      retries: 3
 
   sim:
     <<: *ad

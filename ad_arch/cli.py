@@ -337,13 +337,32 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- parser
-def build_parser() -> argparse.ArgumentParser:
+# Commands whose arguments are defined next to heavy code (MuJoCo, OpenCV, the launcher, the
+# training): their modules are imported only when the command line asks for one of them, so
+# that `ad ping` and `ad alive`, which compose healthchecks run every second, start fast.
+LIGHT_COMMANDS = frozenset({"list", "get", "sub", "activate", "deactivate", "status", "events", "router", "ping",
+                            "alive", "memory", "run", "schemas"})
+HEAVY_COMMANDS = frozenset({"sim", "sim-snapshot", "up", "down", "ps", "logs", "certs", "train", "figures",
+                            "approach-demo", "teach", "refinement-figures", "demo"})
+
+
+def command_name(argv: Sequence[str]) -> str | None:
+    """The subcommand named on a command line (the first word that is not an option)."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``ad`` parser; with ``command``, the heavy commands other than that one are left out."""
     parser = argparse.ArgumentParser(prog="ad", description="AD architecture skill servers over zenoh")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    def command(name: str, handler: Handler, help: str, *, timeout: float | None = 2.0,
-                json_flag: bool = True) -> argparse.ArgumentParser:
+    def wanted(*names: str) -> bool:
+        # Everything for `ad --help` or a word that is no command (argparse lists the choices).
+        return command in names or command not in LIGHT_COMMANDS | HEAVY_COMMANDS
+
+    def command_parser(name: str, handler: Handler, help: str, *, timeout: float | None = 2.0,
+                       json_flag: bool = True) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help, description=help)
         add_zenoh_arguments(p)
         if timeout is not None:
@@ -353,42 +372,43 @@ def build_parser() -> argparse.ArgumentParser:
         p.set_defaults(handler=handler)
         return p
 
-    command("list", cmd_list, "list live skills")
-    p = command("get", cmd_get, "latest value of a data object, sensor or key")
+    command_parser("list", cmd_list, "list live skills")
+    p = command_parser("get", cmd_get, "latest value of a data object, sensor or key")
     p.add_argument("ref", help="SKILL/OBJECT, sensors/NAME or a full key")
-    p = command("sub", cmd_sub, "follow a data object, sensor or key", timeout=10.0)
+    p = command_parser("sub", cmd_sub, "follow a data object, sensor or key", timeout=10.0)
     p.add_argument("ref", help="SKILL/OBJECT, sensors/NAME or a key expression")
     p.add_argument("--count", type=int, default=None, help="exit after N samples (non-zero if fewer within --timeout)")
-    p = command("activate", cmd_activate, "activate a skill with parameters")
+    p = command_parser("activate", cmd_activate, "activate a skill with parameters")
     p.add_argument("skill")
     p.add_argument("params", nargs="*", metavar="key=value", help="values are JSON (5, true, \"x\") or plain text")
     p.add_argument("--params-json", default=None, help="parameters as one JSON object")
     p.add_argument("--wait", action="store_true", help="print reports until the final one; exit 1 if it failed")
     p.add_argument("--report-timeout", type=float, default=60.0, help="with --wait: longest silence between reports")
-    p = command("deactivate", cmd_deactivate, "deactivate a skill")
+    p = command_parser("deactivate", cmd_deactivate, "deactivate a skill")
     p.add_argument("skill")
-    p = command("status", cmd_status, "status of a skill")
+    p = command_parser("status", cmd_status, "status of a skill")
     p.add_argument("skill")
-    p = command("events", cmd_events, "follow a skill's events")
+    p = command_parser("events", cmd_events, "follow a skill's events")
     p.add_argument("skill")
     p.add_argument("--event", default="*", help="only this event")
     p.add_argument("--count", type=int, default=None, help="exit after N events")
     p.add_argument("--timeout-events", type=float, default=30.0, help="with --count: give up after this long")
-    command("router", cmd_router, "run an embedded zenoh router", timeout=None, json_flag=False)
-    command("ping", cmd_ping, "check that a zenoh router is reachable", timeout=None, json_flag=False)
-    p = command("alive", cmd_alive, "exit 0 if a liveliness token is present (healthchecks)", json_flag=False)
+    command_parser("router", cmd_router, "run an embedded zenoh router", timeout=None, json_flag=False)
+    command_parser("ping", cmd_ping, "check that a zenoh router is reachable", timeout=None, json_flag=False)
+    p = command_parser("alive", cmd_alive, "exit 0 if a liveliness token is present (healthchecks)", json_flag=False)
     p.add_argument("what", help="skills/NAME, sim, memory, clients/NAME")
-    from simulator.cli import add_sim_arguments, add_snapshot_arguments, run_sim, run_snapshot
+    if wanted("sim", "sim-snapshot"):
+        from simulator.cli import add_sim_arguments, add_snapshot_arguments, run_sim, run_snapshot
 
-    p = command("sim", run_sim, "run the MuJoCo simulator: the robot's sensor and actuator servers",
-                timeout=None, json_flag=False)
-    add_sim_arguments(p)
-    p = sub.add_parser("sim-snapshot", help="save a camera frame and a top-down view as PNG (no zenoh)")
-    add_snapshot_arguments(p)
-    p.set_defaults(handler=run_snapshot)
-    p = command("memory", cmd_memory, "serve the long-term memory from a directory", timeout=None, json_flag=False)
+        p = command_parser("sim", run_sim, "run the MuJoCo simulator: the robot's sensor and actuator servers",
+                           timeout=None, json_flag=False)
+        add_sim_arguments(p)
+        p = sub.add_parser("sim-snapshot", help="save a camera frame and a top-down view as PNG (no zenoh)")
+        add_snapshot_arguments(p)
+        p.set_defaults(handler=run_snapshot)
+    p = command_parser("memory", cmd_memory, "serve the long-term memory from a directory", timeout=None, json_flag=False)
     p.add_argument("--dir", default=".ad/memory", help="where records persist (default .ad/memory)")
-    p = command("run", cmd_run, "serve a registered skill", timeout=None, json_flag=False)
+    p = command_parser("run", cmd_run, "serve a registered skill", timeout=None, json_flag=False)
     p.add_argument("name", nargs="?")
     p.add_argument("--list", action="store_true", help="list registered skills")
     schemas_p = sub.add_parser("schemas", help="message schemas")
@@ -396,23 +416,40 @@ def build_parser() -> argparse.ArgumentParser:
     p = schemas_sub.add_parser("export", help="write one JSON Schema per message to DIR")
     p.add_argument("dir")
     p.set_defaults(handler=cmd_schemas_export)
-    from .launcher import add_arguments as add_launcher_arguments
-    from .security.cli import add_certs_arguments
+    if wanted("up", "down", "ps", "logs"):
+        from .launcher import add_arguments as add_launcher_arguments
 
-    add_launcher_arguments(sub)
-    add_certs_arguments(sub)
-    from .figures import add_figures_arguments
-    from .training.cli import add_train_arguments
-    from .training.demo import add_approach_demo_arguments
+        add_launcher_arguments(sub)
+    if wanted("certs"):
+        from .security.cli import add_certs_arguments
 
-    add_train_arguments(sub)
-    add_figures_arguments(sub)
-    add_approach_demo_arguments(sub)
-    from .refinement.figures import add_refinement_figures_arguments
-    from .teaching import add_teach_arguments
+        add_certs_arguments(sub)
+    if wanted("train"):
+        from .training.cli import add_train_arguments
 
-    add_teach_arguments(sub)
-    add_refinement_figures_arguments(sub)
+        add_train_arguments(sub)
+    if wanted("figures"):
+        from .figures import add_figures_arguments
+
+        add_figures_arguments(sub)
+    if wanted("approach-demo"):
+        from .training.demo import add_approach_demo_arguments
+
+        add_approach_demo_arguments(sub)
+    if wanted("teach"):
+        from .teaching import add_teach_arguments
+
+        add_teach_arguments(sub)
+    if wanted("refinement-figures"):
+        from .refinement.figures import add_refinement_figures_arguments
+
+        add_refinement_figures_arguments(sub)
+    if wanted("demo"):
+        _add_demo_commands(sub)
+    return parser
+
+
+def _add_demo_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     demo = sub.add_parser("demo", help="demonstrations, each a whole system of real processes")
     demos = demo.add_subparsers(dest="demo", required=True)
     p = demos.add_parser("protocol", help="the skill protocol without a robot: router, ticker and tally")
@@ -428,11 +465,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--secure", action="store_true",
                    help="with compose.secure.yaml over it: TLS, client certificates, passwords, access control")
     p.set_defaults(handler=cmd_demo_approach)
-    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    parser = build_parser(command_name(sys.argv[1:] if argv is None else argv))
     # key=value parameters may come before or after `ad activate`'s options.
     args, extra = parser.parse_known_args(argv)
     if extra:
