@@ -150,6 +150,8 @@ class SkillServer:
         self._event_publishers: dict[str, zenoh.Publisher] = {}
         self._report_pub: zenoh.Publisher | None = None
         self._threads: list[threading.Thread] = []
+        self._declared_outputs: dict[str, type[Message]] = {
+            **skill_cls.outputs, **skill_cls.actuators, **getattr(skill_cls, "overrides", {})}
 
     # ------------------------------------------------------------------ start / stop
     def start(self) -> None:
@@ -678,8 +680,7 @@ class SkillServer:
         return combined, selections
 
     def _validate_outputs(self, result: object) -> dict[str, Message]:
-        declared = {**self.skill_cls.outputs, **self.skill_cls.actuators,
-                    **getattr(self.skill_cls, "overrides", {})}
+        declared = self._declared_outputs
         if result is None:
             return {}
         if isinstance(result, Message):

@@ -5,7 +5,9 @@
 One-way latency is half the round trip of a ping from this process through an echo process and
 back, on loopback through an embedded router. Three paths, measured in the same run:
 
-- raw: eclipse-zenoh bytes, a subscriber that re-publishes the payload;
+- raw: eclipse-zenoh bytes, a subscriber that re-publishes the payload without reading it;
+- raw bytes: the same, but every end handles the data as Python bytes, as code that uses it
+  must (the sender makes bytes from the frame, the echo and the receiver read the payload);
 - ad_arch: a typed message published as a data object; the echo is a real skill process whose
   active object is triggered by the input, validates it, and returns it as its own data object;
 - dora (optional, `pip install -e '.[bench]'`): two dora Python nodes doing the same.
@@ -42,12 +44,15 @@ class PingPong:
     def __init__(self, session: zenoh.Session, ping_key: str, pong_key: str, decode=None) -> None:
         self.got = threading.Event()
         self.decode = decode
+        typed = decode is not None and decode != "bytes"
         self.pub = session.declare_publisher(ping_key, congestion_control=zenoh.CongestionControl.BLOCK,
-                                           **({"encoding": decode[1]} if decode else {}))
+                                           **({"encoding": decode[1]} if typed else {}))
         self.sub = session.declare_subscriber(pong_key, self._on_pong)
 
     def _on_pong(self, sample: zenoh.Sample) -> None:
-        if self.decode:
+        if self.decode == "bytes":
+            sample.payload.to_bytes()
+        elif self.decode:
             decode_sample_as(sample, self.decode[0])
         self.got.set()
 
@@ -91,8 +96,9 @@ def main() -> int:
         keys = KeyLayout(system.robot)
         echo = [sys.executable, str(HERE / "hop_echo.py")]
         common = ["--connect", system.endpoint, "--robot", system.robot]
-        raw = system.start("echo-raw", [*echo, "raw", *common])
-        system.wait_alive(f"bench/{system.robot}/alive/raw", raw)
+        for path in ("raw", "raw-bytes"):
+            proc = system.start(f"echo-{path}", [*echo, path, *common])
+            system.wait_alive(f"bench/{system.robot}/alive/{path.replace('-', '_')}", proc)
         for kind in ("small", "image"):
             proc = system.start(f"echo-{kind}", [*echo, kind, *common])
             system.wait_alive(keys.alive_skill(f"bench_echo_{kind}"), proc)
@@ -104,6 +110,11 @@ def main() -> int:
         results[("raw", "small")] = measure(raw_pp, lambda: small_bytes, args.n)
         results[("raw", "image")] = measure(raw_pp, lambda: frame_bytes, args.n // 4)
         raw_pp.close()
+        bytes_pp = PingPong(session, f"bench/{system.robot}/raw_bytes/ping", f"bench/{system.robot}/raw_bytes/pong",
+                            decode="bytes")
+        results[("raw bytes", "small")] = measure(bytes_pp, lambda: small_bytes, args.n)
+        results[("raw bytes", "image")] = measure(bytes_pp, lambda: image.tobytes(), args.n // 4)
+        bytes_pp.close()
 
         for kind, schema, make in (
             ("small", SmallSample, lambda: encode(small)),
@@ -129,10 +140,11 @@ def main() -> int:
     if dora:
         results.update(dora)
 
-    print(f"\n{'path':<9} {'size':<6} {'median us':>10} {'p99 us':>9} {'x raw':>7}")
+    print(f"\n{'path':<10} {'size':<6} {'median us':>10} {'p99 us':>9} {'x raw':>7} {'x raw bytes':>12}")
     for (path, size), (median, p99) in sorted(results.items(), key=lambda kv: (kv[0][1], kv[0][0])):
-        base = results[("raw", size)][0]
-        print(f"{path:<9} {size:<6} {median * 1e6:>10.1f} {p99 * 1e6:>9.1f} {median / base:>7.2f}")
+        base, base_bytes = results[("raw", size)][0], results[("raw bytes", size)][0]
+        print(f"{path:<10} {size:<6} {median * 1e6:>10.1f} {p99 * 1e6:>9.1f} {median / base:>7.2f} "
+              f"{median / base_bytes:>12.2f}")
     print("\ntargets: ad_arch <= 1.3x raw (small), <= 1.1x raw (image), faster than dora at both")
     print(f"activation round trip (activate -> first report): median {statistics.median(rtts) * 1e3:.2f} ms, "
           f"p99 {rtts[98] * 1e3:.2f} ms")

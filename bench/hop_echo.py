@@ -37,18 +37,22 @@ def echo_skill(schema: type, name: str) -> type[Skill]:
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("kind", choices=["raw", "small", "image"])
+    parser.add_argument("kind", choices=["raw", "raw-bytes", "small", "image"])
     parser.add_argument("--connect", required=True)
     parser.add_argument("--robot", required=True)
     args = parser.parse_args()
     options = ZenohOptions(mode="client", connect=(args.connect,), robot=args.robot)
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
-    if args.kind == "raw":
+    if args.kind in ("raw", "raw-bytes"):
+        # raw forwards the payload untouched; raw-bytes hands it to Python as bytes and publishes
+        # those, as any code that reads the data must.
+        path = args.kind.replace("-", "_")
         session = open_session(options)
-        pub = session.declare_publisher(f"bench/{args.robot}/raw/pong", congestion_control=zenoh.CongestionControl.BLOCK)
-        sub = session.declare_subscriber(f"bench/{args.robot}/raw/ping", lambda s: pub.put(s.payload))
-        token = session.liveliness().declare_token(f"bench/{args.robot}/alive/raw")
+        pub = session.declare_publisher(f"bench/{args.robot}/{path}/pong", congestion_control=zenoh.CongestionControl.BLOCK)
+        forward = (lambda s: pub.put(s.payload)) if args.kind == "raw" else (lambda s: pub.put(s.payload.to_bytes()))
+        sub = session.declare_subscriber(f"bench/{args.robot}/{path}/ping", forward)
+        token = session.liveliness().declare_token(f"bench/{args.robot}/alive/{path}")
         done.wait()
         token.undeclare(); sub.undeclare(); session.close()
         return 0

@@ -8,7 +8,7 @@ gets a plain map.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, ClassVar
+from typing import Annotated, Any, ClassVar, get_args
 
 from pydantic import BaseModel, ConfigDict, PlainSerializer, PlainValidator, SerializationInfo, WithJsonSchema
 
@@ -19,6 +19,8 @@ class Message(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     schema_name: ClassVar[str] = ""
+    # Whether any field may hold a large binary (bytes or Binary): the codec's fast path is checked only then.
+    has_binary_fields: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -29,6 +31,7 @@ class Message(BaseModel):
     def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
         super().__pydantic_init_subclass__(**kwargs)
         if not cls.__pydantic_generic_metadata__["origin"]:
+            cls.has_binary_fields = any(_may_hold_bytes(f.annotation) for f in cls.model_fields.values())
             register_schema(cls)
 
 
@@ -54,6 +57,12 @@ Binary = Annotated[
     WithJsonSchema({"type": "string", "format": "binary"}),
 ]
 """Bytes, or a read-only memoryview of a received payload that holds them (``bytes(x)`` copies)."""
+
+
+def _may_hold_bytes(annotation: Any) -> bool:
+    if annotation in (bytes, memoryview, Any):
+        return True
+    return any(_may_hold_bytes(arg) for arg in get_args(annotation))
 
 
 _REGISTRY: dict[str, type[Message]] = {}

@@ -10,9 +10,10 @@ from __future__ import annotations
 from typing import TypeVar
 
 import msgpack
+from pydantic import ValidationError
 
 from .base import Message, schema_class
-from .large_binary import is_large_binary, pack_with_large_binaries, unpack_with_large_binaries
+from .large_binary import LARGE_BINARY, is_large_binary, pack_with_large_binaries, unpack_with_large_binaries
 
 MSGPACK_MIME = "application/msgpack"
 
@@ -25,13 +26,13 @@ class DecodeError(ValueError):
 
 def encode(message: Message) -> bytes:
     fields = message.model_dump(mode="python")
-    if any(is_large_binary(value) for value in fields.values()):
+    if type(message).has_binary_fields and any(is_large_binary(value) for value in fields.values()):
         return pack_with_large_binaries(fields)
     return msgpack.packb(fields, use_bin_type=True)
 
 
 def decode_map(payload: bytes) -> object:
-    fields = unpack_with_large_binaries(payload)
+    fields = unpack_with_large_binaries(payload) if len(payload) >= LARGE_BINARY else None
     if fields is not None:
         return fields
     try:
@@ -50,8 +51,6 @@ def decode_as(payload: bytes, cls: type[M]) -> M:
         raise DecodeError(
             f"{cls.schema_name} payload must be a msgpack map, got {type(data).__name__}"
         )
-    from pydantic import ValidationError
-
     try:
         return cls.model_validate(data)
     except ValidationError as exc:
@@ -68,8 +67,6 @@ def decode_named(payload: bytes, schema_name: str) -> Message | object:
 
 def describe_validation_error(exc: object) -> str:
     """One line per bad field: ``field.path: message (got value)``."""
-    from pydantic import ValidationError
-
     if not isinstance(exc, ValidationError):
         return str(exc)
     parts = []
