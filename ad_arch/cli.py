@@ -28,6 +28,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import logging
 import signal
@@ -342,8 +343,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
 # that `ad ping` and `ad alive`, which compose healthchecks run every second, start fast.
 LIGHT_COMMANDS = frozenset({"list", "get", "sub", "activate", "deactivate", "status", "events", "router", "ping",
                             "alive", "memory", "run", "schemas"})
-HEAVY_COMMANDS = frozenset({"sim", "sim-snapshot", "up", "down", "ps", "logs", "certs", "train", "figures",
-                            "approach-demo", "teach", "refinement-figures", "demo"})
+HEAVY_ARGUMENTS: tuple[tuple[tuple[str, ...], str, str], ...] = (
+    (("up", "down", "ps", "logs"), "ad_arch.launcher", "add_arguments"),
+    (("certs",), "ad_arch.security.cli", "add_certs_arguments"),
+    (("train",), "ad_arch.training.cli", "add_train_arguments"),
+    (("figures",), "ad_arch.figures", "add_figures_arguments"),
+    (("approach-demo",), "ad_arch.training.demo", "add_approach_demo_arguments"),
+    (("teach",), "ad_arch.teaching", "add_teach_arguments"),
+    (("refinement-figures",), "ad_arch.refinement.figures", "add_refinement_figures_arguments"),
+)
+HEAVY_COMMANDS = frozenset({"sim", "sim-snapshot", "demo", *(n for names, _, _ in HEAVY_ARGUMENTS for n in names)})
 
 
 def command_name(argv: Sequence[str]) -> str | None:
@@ -416,34 +425,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p = schemas_sub.add_parser("export", help="write one JSON Schema per message to DIR")
     p.add_argument("dir")
     p.set_defaults(handler=cmd_schemas_export)
-    if wanted("up", "down", "ps", "logs"):
-        from .launcher import add_arguments as add_launcher_arguments
-
-        add_launcher_arguments(sub)
-    if wanted("certs"):
-        from .security.cli import add_certs_arguments
-
-        add_certs_arguments(sub)
-    if wanted("train"):
-        from .training.cli import add_train_arguments
-
-        add_train_arguments(sub)
-    if wanted("figures"):
-        from .figures import add_figures_arguments
-
-        add_figures_arguments(sub)
-    if wanted("approach-demo"):
-        from .training.demo import add_approach_demo_arguments
-
-        add_approach_demo_arguments(sub)
-    if wanted("teach"):
-        from .teaching import add_teach_arguments
-
-        add_teach_arguments(sub)
-    if wanted("refinement-figures"):
-        from .refinement.figures import add_refinement_figures_arguments
-
-        add_refinement_figures_arguments(sub)
+    for names, module, function in HEAVY_ARGUMENTS:
+        if wanted(*names):
+            getattr(importlib.import_module(module), function)(sub)
     if wanted("demo"):
         _add_demo_commands(sub)
     return parser
