@@ -28,7 +28,7 @@ from ad_arch.composition_demo import (
     set_scene,
     start_robot,
 )
-from ad_arch.errors import ActivationRefused, DemoFailed
+from ad_arch.errors import ActivationRefused, ADError, DemoFailed
 from ad_arch.memory import MemoryClient
 from ad_arch.processes import ManagedProcess
 from ad_arch.testing import System, ad_command
@@ -45,6 +45,7 @@ OPEN_START = (-2.0, -1.5, 0.0)  # facing east across the room
 FAR_EAST = (4.0, 0.0)  # 4 m ahead in the odometry frame of OPEN_START: a goal that takes ~10 s
 AT_REST_M = 0.003  # truth movement over 0.2 s that counts as stopped
 NAVIGATION = ("goto_goal", "avoid_obstacles", "turn_to_goal", "back_off", "navigate", "sequencer")
+PARENTS = ("navigate", "sequencer")
 
 
 @dataclass
@@ -60,17 +61,30 @@ class Robot:
         self.processes[skill].signal(sig)
 
     def ensure_running(self) -> None:
+        """Restart what a test killed, and then the complex skills too. In CI, a parent's first
+        activation of a child that had just come back once got no reply (cause not pinned down);
+        a parent started after its children has not hit that."""
         live = set(self.system.client.live_skills())
-        for skill in NAVIGATION:
+        restarted = False
+        for skill in NAVIGATION:  # children before the complex skills that use them
             process = self.processes.get(skill)
-            if skill in live and process is not None and process.poll() is None:
+            running = process is not None and process.poll() is None
+            if running and (skill in live or self._answers_status(skill)) and not (restarted and skill in PARENTS):
                 continue
+            restarted = True
             if process is not None:
                 process.signal(signal.SIGKILL)
                 process.wait(5.0)
                 self.system.wait_gone(self.system.keys.alive_skill(skill))
             self.restarts += 1
             self.processes[skill] = self.system.start_skill(skill, name=f"{skill}-{self.restarts}")
+
+    def _answers_status(self, skill: str) -> bool:
+        try:
+            self.system.client.status(skill)
+        except ADError:
+            return False
+        return True
 
     def idle_everything(self) -> None:
         for status in self.system.client.list_skills():
@@ -247,11 +261,12 @@ def test_a_child_that_crashes_while_commanding_is_dropped_within_the_timeout(sce
 
     # A hung child (alive, silent): its last command ages out within the rule's timeout.
     scene.kill("avoid_obstacles", signal.SIGSTOP)
-    hung = time.monotonic()
     mark = len(decisions)
     stale = decisions.wait_for(lambda d: used(d, "avoid_obstacles") is InputUse.STALE, after=mark,
                                what="a decision leaving the silent child out")
-    assert time.monotonic() - hung < timeout + 0.25
+    # The age the complex skill saw (its own clock): just past the timeout, at the first decision after it.
+    age = next(i.age for i in stale.inputs if i.child == "avoid_obstacles")
+    assert age is not None and timeout < age < timeout + 0.25, stale
     assert used(stale, "goto_goal") is InputUse.USED and stale.detail == ""
     # A crashed child (its token gone): dropped at once, and a child failure reported.
     scene.kill("avoid_obstacles", signal.SIGKILL)
@@ -288,10 +303,10 @@ def test_the_proxy_crashing_stops_the_robot(scene: Robot) -> None:
 
     # Hung (its token still alive): the simulator's watchdog stops the robot.
     scene.kill("navigate", signal.SIGSTOP)
-    hung = time.monotonic()
     stop = events.wait_for(lambda e: e.name == "watchdog_stop", what="watchdog_stop")
-    assert time.monotonic() - hung < watchdog + 0.3
     assert isinstance(stop.payload, WatchdogStop) and stop.payload.owner == "navigate"
+    # Measured by the simulator on its own clock, so a loaded test process cannot skew it.
+    assert stop.payload.last_command_age < watchdog + 0.1, stop.payload
     rest = settled(system, timeout=3.0)
     # Crashed (its token gone): the claim is dropped and the base stays stopped.
     scene.kill("navigate", signal.SIGKILL)
