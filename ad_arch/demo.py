@@ -9,15 +9,11 @@ from __future__ import annotations
 
 import subprocess
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from schemas.control import SkillState
 
 from .cli import _print_report
 from .testing import System, ad_command
-
-if TYPE_CHECKING:
-    from .testing import ComposeSystem
 
 
 def run_protocol_demo(*, target: int = 10) -> int:
@@ -63,15 +59,7 @@ def run_main_demo(*, compose_file: Path, out: Path, timeout: float, secure: bool
         system = ComposeSystem(compose_file, APPROACH_SERVICES, state_dir=state, robot="b21")
     with system:
         print(f"up: {', '.join(APPROACH_SERVICES)} on {system.endpoint}, robot {system.robot!r}")
-        print(subprocess.run(ad_command("list"), env=_client_env(system), capture_output=True, text=True).stdout)
+        print(subprocess.run(ad_command("list"), env=system.client_env(), capture_output=True, text=True).stdout)
         result = run_approach_demo(system.client, out=out, timeout=timeout)
     print("$ ad down")
     return 0 if result.reached else 1
-
-
-def _client_env(system: "ComposeSystem") -> dict[str, str]:
-    """The environment for an ``ad`` command as the test's own client (its config, if any)."""
-    env = dict(system.env)
-    if system.options.config_file:
-        env["AD_ZENOH_CONFIG"] = system.options.config_file
-    return env

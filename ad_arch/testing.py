@@ -210,6 +210,13 @@ class ComposeSystem:
                                     config_file=str(client_config) if client_config else None)
         self._client: Client | None = None
 
+    def client_env(self) -> dict[str, str]:
+        """The environment for an ``ad`` command run as this system's own client."""
+        env = dict(self.env)
+        if self.options.config_file:
+            env["AD_ZENOH_CONFIG"] = self.options.config_file
+        return env
+
     def _file_arguments(self) -> list[str]:
         return [arg for path in self.compose_files for arg in ("-f", str(path))]
 
