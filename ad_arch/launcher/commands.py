@@ -512,6 +512,9 @@ def _stop_supervisor(project: str, state_dir: ProjectStateDir, timeout: float | 
             f"the supervisor of project '{project}' (pid {pid}) still holds {state_dir.lock_file}; "
             f"kill it by hand (kill -9 {pid}) and run `ad down` again"
         )
+    # It lets go of the lock as its last act; `ad down` returns once it is gone, not just before.
+    if not _wait_for_exit(pid, _KILL_SETTLE_S):
+        _signal_process(pid, ticks, signal.SIGKILL)
     return lock
 
 
