@@ -1,16 +1,33 @@
-# db becomes ready (creates its ready file) a little after it starts; api
-# depends on db being healthy and records what it saw when it started.
+# db becomes ready (creates its ready file) only after its healthcheck has failed once: it
+# waits on a FIFO that a probe finding it not ready writes to. api depends on db being healthy
+# and records what it saw when it started.
 name: chain
 services:
   db:
     image: example/db:latest
     command: >-
-      python -c "import pathlib, signal, time;
-      print('db booting', flush=True); time.sleep(0.4);
-      pathlib.Path('${AD_TEST_DIR:?set by the test}', 'db.ready').write_text('ok');
-      print('db ready', flush=True); signal.pause()"
+      python -c "import os, pathlib, signal;
+      work = pathlib.Path('${AD_TEST_DIR:?set by the test}'); fifo = work / 'db.probed';
+      os.mkfifo(fifo); print('db booting', flush=True);
+      open(fifo).read(1); print('db ready', flush=True);
+      (work / 'db.ready').write_text('ok'); signal.pause()"
     healthcheck:
-      test: ["CMD", "python", "-c", "import os, sys; sys.exit(0 if os.path.exists(os.path.join(os.environ['AD_TEST_DIR'], 'db.ready')) else 1)"]
+      test:
+        - CMD
+        - python
+        - -c
+        - |
+          import os, sys
+          work = os.environ["AD_TEST_DIR"]
+          if os.path.exists(os.path.join(work, "db.ready")):
+              sys.exit(0)
+          try:  # db is waiting on its FIFO: tell it a probe has failed
+              fd = os.open(os.path.join(work, "db.probed"), os.O_WRONLY | os.O_NONBLOCK)
+              os.write(fd, b"x")
+              os.close(fd)
+          except OSError:
+              pass  # not booting yet
+          sys.exit(1)
       interval: 100ms
       timeout: 5s
       retries: 100
