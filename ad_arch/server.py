@@ -152,6 +152,8 @@ class SkillServer:
         self._threads: list[threading.Thread] = []
         self._declared_outputs: dict[str, type[Message]] = {
             **skill_cls.outputs, **skill_cls.actuators, **getattr(skill_cls, "overrides", {})}
+        self._single_output, self._single_output_schema = (
+            next(iter(self._declared_outputs.items())) if len(self._declared_outputs) == 1 else (None, None))
 
     # ------------------------------------------------------------------ start / stop
     def start(self) -> None:
@@ -679,10 +681,12 @@ class SkillServer:
             selections.append((combiner, selection))
         return combined, selections
 
-    def _validate_outputs(self, result: object) -> dict[str, Message]:
+    def _validate_outputs(self, result: object) -> Mapping[str, Message]:
         declared = self._declared_outputs
         if result is None:
             return {}
+        if type(result) is self._single_output_schema:  # the common case, without the checks below
+            return {self._single_output: result}  # type: ignore[dict-item]
         if isinstance(result, Message):
             if len(declared) != 1:
                 raise SkillContractError(

@@ -34,7 +34,7 @@ def schema_of(encoding: zenoh.Encoding | None) -> str | None:
 
 
 def decode_sample_as(sample: zenoh.Sample, cls: type[M]) -> M:
-    return decode_as(payload_bytes(sample.payload), cls)
+    return decode_as(sample.payload.to_bytes(), cls)  # a sample always has a payload, maybe empty
 
 
 def decode_any(payload: zenoh.ZBytes | None, encoding: zenoh.Encoding | None) -> Message | object:

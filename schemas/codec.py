@@ -7,6 +7,7 @@ out and not at all on the way in (see :mod:`schemas.large_binary`).
 
 from __future__ import annotations
 
+import threading
 from typing import TypeVar
 
 import msgpack
@@ -24,11 +25,27 @@ class DecodeError(ValueError):
     """A payload that is not valid msgpack, or does not validate against its schema."""
 
 
+# One packer per thread: ``msgpack.packb`` builds a packer (and its buffer) on every call, and a
+# data-object hop is short enough for that to show (bench/bench_hop.py).
+_packers = threading.local()
+
+
+def pack(value: object) -> bytes:
+    """``msgpack.packb(value, use_bin_type=True)``, with this thread's packer."""
+    try:
+        packer = _packers.packer
+    except AttributeError:
+        packer = _packers.packer = msgpack.Packer(use_bin_type=True)
+    return packer.pack(value)
+
+
 def encode(message: Message) -> bytes:
-    fields = message.model_dump(mode="python")
-    if type(message).has_binary_fields and any(is_large_binary(value) for value in fields.values()):
+    cls = type(message)
+    # The serializer directly: what model_dump(mode="python") calls, one frame less on every hop.
+    fields = cls.__pydantic_serializer__.to_python(message)
+    if cls.has_binary_fields and any(is_large_binary(value) for value in fields.values()):
         return pack_with_large_binaries(fields)
-    return msgpack.packb(fields, use_bin_type=True)
+    return pack(fields)
 
 
 def decode_map(payload: bytes) -> object:
@@ -47,12 +64,12 @@ def decode_map(payload: bytes) -> object:
 def decode_as(payload: bytes, cls: type[M]) -> M:
     """Decode and validate ``payload`` as ``cls``; raises DecodeError naming the bad fields."""
     data = decode_map(payload)
-    if not isinstance(data, dict):
+    if type(data) is not dict:
         raise DecodeError(
             f"{cls.schema_name} payload must be a msgpack map, got {type(data).__name__}"
         )
     try:
-        return cls.model_validate(data)
+        return cls.__pydantic_validator__.validate_python(data)  # model_validate, one frame less
     except ValidationError as exc:
         raise DecodeError(f"invalid {cls.schema_name}: {describe_validation_error(exc)}") from exc
 

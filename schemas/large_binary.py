@@ -30,12 +30,13 @@ def _nbytes(value: bytes | memoryview) -> int:
 def pack_with_large_binaries(fields: Mapping[str, Any]) -> bytes:
     small = [(k, v) for k, v in fields.items() if not is_large_binary(v)]
     large = [(k, v) for k, v in fields.items() if is_large_binary(v)]
-    parts: list[bytes | memoryview] = [msgpack.Packer().pack_map_header(len(fields))]
+    packer = msgpack.Packer(use_bin_type=True)
+    parts: list[bytes | memoryview] = [packer.pack_map_header(len(fields))]
     for key, value in small:
-        parts.append(msgpack.packb(key, use_bin_type=True))
-        parts.append(msgpack.packb(value, use_bin_type=True))
+        parts.append(packer.pack(key))
+        parts.append(packer.pack(value))
     for key, value in large:
-        parts.append(msgpack.packb(key, use_bin_type=True))
+        parts.append(packer.pack(key))
         parts.append(b"\xc6" + _nbytes(value).to_bytes(4, "big"))
         parts.append(value)
     return b"".join(parts)
