@@ -3,7 +3,8 @@
     python bench/bench_hop.py [--n 2000]
 
 One-way latency is half the round trip of a ping from this process through an echo process and
-back, on loopback through an embedded router. Three paths, measured in the same run:
+back, on loopback through an embedded router. Three paths, measured in the same run, one round
+trip on each in turn, so that they share the machine's ups and downs:
 
 - raw: eclipse-zenoh bytes, a subscriber that re-publishes the payload without reading it;
 - raw bytes: the same, but every end handles the data as Python bytes, as code that uses it
@@ -74,10 +75,20 @@ def stats(samples: list[float]) -> tuple[float, float]:
     return statistics.median(one_way), one_way[min(len(one_way) - 1, int(0.99 * len(one_way)))]
 
 
-def measure(pp: PingPong, factory, n: int, warmup: int = 200) -> tuple[float, float]:
-    for _ in range(warmup):
-        pp.once(factory)
-    return stats([pp.once(factory) for _ in range(n)])
+def measure_interleaved(paths: dict[str, tuple[PingPong, object]], n: int,
+                        warmup: int = 200) -> dict[str, tuple[float, float]]:
+    """Round trips on every path in turn (the order rotating), so that a machine that slows down
+    or speeds up during the run weighs on all paths alike and the ratios stay comparable."""
+    names = list(paths)
+    samples: dict[str, list[float]] = {name: [] for name in names}
+    for i in range(warmup + n):
+        for k in range(len(names)):
+            name = names[(i + k) % len(names)]
+            pp, factory = paths[name]
+            rtt = pp.once(factory)
+            if i >= warmup:
+                samples[name].append(rtt)
+    return {name: stats(values) for name, values in samples.items()}
 
 
 def main() -> int:
@@ -105,24 +116,22 @@ def main() -> int:
         session = system.client.session
 
         raw_pp = PingPong(session, f"bench/{system.robot}/raw/ping", f"bench/{system.robot}/raw/pong")
-        small_bytes = small_wire
-        frame_bytes = image.tobytes()
-        results[("raw", "small")] = measure(raw_pp, lambda: small_bytes, args.n)
-        results[("raw", "image")] = measure(raw_pp, lambda: frame_bytes, args.n // 4)
-        raw_pp.close()
         bytes_pp = PingPong(session, f"bench/{system.robot}/raw_bytes/ping", f"bench/{system.robot}/raw_bytes/pong",
                             decode="bytes")
-        results[("raw bytes", "small")] = measure(bytes_pp, lambda: small_bytes, args.n)
-        results[("raw bytes", "image")] = measure(bytes_pp, lambda: image.tobytes(), args.n // 4)
-        bytes_pp.close()
-
-        for kind, schema, make in (
-            ("small", SmallSample, lambda: encode(small)),
-            ("image", CameraImage, lambda: encode(CameraImage.from_array(image, stamp=0.0))),
-        ):
-            pp = PingPong(session, keys.data("bench_ping", kind), keys.data(f"bench_echo_{kind}", "pong"),
-                          decode=(schema, encoding_of(schema)))
-            results[("ad_arch", kind)] = measure(pp, make, args.n if kind == "small" else args.n // 4)
+        typed_pp = {kind: PingPong(session, keys.data("bench_ping", kind), keys.data(f"bench_echo_{kind}", "pong"),
+                                   decode=(schema, encoding_of(schema)))
+                    for kind, schema in (("small", SmallSample), ("image", CameraImage))}
+        frame_bytes = image.tobytes()
+        paths = {
+            "small": {"raw": (raw_pp, lambda: small_wire), "raw bytes": (bytes_pp, lambda: small_wire),
+                      "ad_arch": (typed_pp["small"], lambda: encode(small))},
+            "image": {"raw": (raw_pp, lambda: frame_bytes), "raw bytes": (bytes_pp, lambda: image.tobytes()),
+                      "ad_arch": (typed_pp["image"], lambda: encode(CameraImage.from_array(image, stamp=0.0)))},
+        }
+        for size, by_path in paths.items():
+            results.update({(path, size): value
+                            for path, value in measure_interleaved(by_path, args.n if size == "small" else args.n // 4).items()})
+        for pp in (raw_pp, bytes_pp, *typed_pp.values()):
             pp.close()
 
         system.start_skill("ticker")
