@@ -62,8 +62,11 @@ def _client(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 def _show(value: object, as_json: bool) -> str:
     if isinstance(value, BaseModel):
         data: Any = value.model_dump(mode="json")
-        if not as_json and isinstance(value, Message) and "data" in data and isinstance(getattr(value, "data", None), bytes):
-            data["data"] = f"<{len(getattr(value, 'data'))} bytes>"
+        if not as_json and isinstance(value, Message):
+            for name in type(value).binary_fields:  # pixels are no use on a terminal
+                raw = getattr(value, name)
+                if isinstance(raw, (bytes, memoryview)):
+                    data[name] = f"<{memoryview(raw).nbytes} bytes>"
     elif isinstance(value, bytes):
         data = f"<{len(value)} bytes>"
     else:

@@ -105,7 +105,8 @@ class SkillServer:
         # Lifecycle lock: activation, steps, finishing. Never taken in a zenoh callback.
         self._lock = threading.RLock()
         # Small locks, safe in callbacks: the active object's wake-ups, reports, events, listeners.
-        self._wake = threading.Condition(threading.Lock())
+        self._wake_lock = threading.Lock()
+        self._wake = threading.Condition(self._wake_lock)  # the hot paths take _wake_lock itself: C, no frames
         self._report_lock = threading.Lock()
         # Combining and sending a complex skill's actuator commands (steps and child commands).
         self._send_lock = threading.Lock()
@@ -451,12 +452,13 @@ class SkillServer:
 
     def _input_receiver(self, name: str, key: str, schema: type[Message]) -> Callable[[zenoh.Sample], None]:
         trigger = self.skill_cls.trigger == name
+        step_on_delivery = self.skill_cls.step_on_delivery
 
         def on_sample(sample: zenoh.Sample) -> None:
             if not self._store_input(name, key, schema, sample):
                 return
             if trigger and self._ready:
-                if self.skill_cls.step_on_delivery and self._lock.acquire(blocking=False):
+                if step_on_delivery and self._lock.acquire(blocking=False):
                     try:
                         self._delivery.active = True
                         self._step_locked(self._generation)
@@ -477,7 +479,7 @@ class SkillServer:
             self.emit("input_rejected", InputRejected(input=name, key=str(sample.key_expr), reason=str(exc)))
             return False
         latest = self._latest[name]
-        with self._wake:
+        with self._wake_lock:
             latest.value, latest.count = value, latest.count + 1
         return True
 
@@ -608,7 +610,7 @@ class SkillServer:
                 or self._pending_finish):
             return
         trigger = self.skill_cls.trigger
-        with self._wake:
+        with self._wake_lock:
             values = {name: latest.value for name, latest in self._latest.items()}
             if trigger is not None:
                 self._stepped_count = self._latest[trigger].count

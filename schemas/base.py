@@ -8,9 +8,10 @@ gets a plain map.
 
 from __future__ import annotations
 
+import base64
 from typing import Annotated, Any, ClassVar, get_args
 
-from pydantic import BaseModel, ConfigDict, PlainSerializer, PlainValidator, SerializationInfo, WithJsonSchema
+from pydantic import BaseModel, ConfigDict, PlainSerializer, PlainValidator, WithJsonSchema
 
 
 class Message(BaseModel):
@@ -19,8 +20,9 @@ class Message(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     schema_name: ClassVar[str] = ""
-    # Whether any field may hold a large binary (bytes or Binary): the codec's fast path is checked only then.
-    has_binary_fields: ClassVar[bool] = False
+    # The fields that may hold a large binary (bytes or Binary): only these are checked for the
+    # codec's large-binary layout.
+    binary_fields: ClassVar[tuple[str, ...]] = ()
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -31,7 +33,7 @@ class Message(BaseModel):
     def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
         super().__pydantic_init_subclass__(**kwargs)
         if not cls.__pydantic_generic_metadata__["origin"]:
-            cls.has_binary_fields = any(_may_hold_bytes(f.annotation) for f in cls.model_fields.values())
+            cls.binary_fields = tuple(name for name, f in cls.model_fields.items() if _may_hold_bytes(f.annotation))
             register_schema(cls)
 
 
@@ -46,14 +48,16 @@ def _binary(value: object) -> bytes | memoryview:
     raise ValueError(f"expected bytes, got {type(value).__name__}")
 
 
-def _dump_binary(value: bytes | memoryview, info: SerializationInfo) -> bytes | memoryview:
-    return bytes(value) if info.mode_is_json() else value
+def _dump_binary_json(value: bytes | memoryview) -> str:
+    return base64.b64encode(value).decode("ascii")
 
 
 Binary = Annotated[
     bytes,
     PlainValidator(_binary),
-    PlainSerializer(_dump_binary, return_type=Any),
+    # Python mode hands the value (bytes or view) to the codec as it is, with no call per message;
+    # JSON (`ad get --json`) shows it as base64.
+    PlainSerializer(_dump_binary_json, return_type=str, when_used="json"),
     WithJsonSchema({"type": "string", "format": "binary"}),
 ]
 """Bytes, or a read-only memoryview of a received payload that holds them (``bytes(x)`` copies)."""

@@ -43,8 +43,9 @@ def encode(message: Message) -> bytes:
     cls = type(message)
     # The serializer directly: what model_dump(mode="python") calls, one frame less on every hop.
     fields = cls.__pydantic_serializer__.to_python(message)
-    if cls.has_binary_fields and any(is_large_binary(value) for value in fields.values()):
-        return pack_with_large_binaries(fields)
+    for name in cls.binary_fields:
+        if is_large_binary(fields.get(name)):
+            return pack_with_large_binaries(fields)
     return pack(fields)
 
 

@@ -28,18 +28,15 @@ def _nbytes(value: bytes | memoryview) -> int:
 
 
 def pack_with_large_binaries(fields: Mapping[str, Any]) -> bytes:
-    small = [(k, v) for k, v in fields.items() if not is_large_binary(v)]
-    large = [(k, v) for k, v in fields.items() if is_large_binary(v)]
     packer = msgpack.Packer(use_bin_type=True)
-    parts: list[bytes | memoryview] = [packer.pack_map_header(len(fields))]
-    for key, value in small:
-        parts.append(packer.pack(key))
-        parts.append(packer.pack(value))
-    for key, value in large:
-        parts.append(packer.pack(key))
-        parts.append(b"\xc6" + _nbytes(value).to_bytes(4, "big"))
-        parts.append(value)
-    return b"".join(parts)
+    head: list[bytes | memoryview] = [packer.pack_map_header(len(fields))]
+    tail: list[bytes | memoryview] = []
+    for key, value in fields.items():
+        if is_large_binary(value):
+            tail += (packer.pack(key), b"\xc6" + _nbytes(value).to_bytes(4, "big"), value)
+        else:
+            head += (packer.pack(key), packer.pack(value))
+    return b"".join(head + tail)
 
 
 def _map_header(view: memoryview) -> tuple[int, int] | None:

@@ -1,3 +1,4 @@
+import base64
 import math
 
 import msgpack
@@ -82,6 +83,15 @@ def test_a_damaged_large_payload_gets_the_generic_decoders_error(damage):
         bad, match = msgpack.packb({**fields, "data": fields["data"][:20000]}, use_bin_type=True), "needs 230400"
     with pytest.raises(DecodeError, match=match):
         decode_as(bad, CameraImage)
+
+
+def test_an_image_in_json_carries_its_pixels_as_base64_received_or_not():
+    pixels = np.arange(12, dtype=np.uint8).reshape(2, 2, 3) + 200  # not valid UTF-8
+    image = CameraImage.from_array(pixels, stamp=0.0)
+    received = decode_as(encode(CameraImage.from_array(np.zeros((240, 320, 3), np.uint8), stamp=0.0)), CameraImage)
+    assert base64.b64decode(image.model_dump(mode="json")["data"]) == pixels.tobytes()
+    assert isinstance(received.data, memoryview)
+    assert base64.b64decode(received.model_dump(mode="json")["data"]) == bytes(230400)
 
 
 def test_a_writable_buffer_is_copied_into_a_frozen_message():
