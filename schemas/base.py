@@ -20,8 +20,7 @@ class Message(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     schema_name: ClassVar[str] = ""
-    # The fields that may hold a large binary (bytes or Binary): only these are checked for the
-    # codec's large-binary layout.
+    # The fields that may hold bytes (bytes or Binary), which a terminal shows as their size.
     binary_fields: ClassVar[tuple[str, ...]] = ()
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
@@ -41,7 +40,7 @@ def _binary(value: object) -> bytes | memoryview:
     if isinstance(value, bytes):
         return value
     if isinstance(value, memoryview) and value.readonly and value.c_contiguous:
-        # A read-only view of received bytes (the codec's large binaries): kept, not copied.
+        # A read-only view (of bytes, say): it cannot change under its reader, so it is kept, not copied.
         return value.cast("B") if value.format != "B" or value.ndim != 1 else value
     if isinstance(value, (bytearray, memoryview)):
         return bytes(value)  # a frozen message must not change under its reader
@@ -55,12 +54,12 @@ def _dump_binary_json(value: bytes | memoryview) -> str:
 Binary = Annotated[
     bytes,
     PlainValidator(_binary),
-    # Python mode hands the value (bytes or view) to the codec as it is, with no call per message;
+    # Python mode hands the value (bytes or a view) to the codec as it is, with no call per message;
     # JSON (`ad get --json`) shows it as base64.
     PlainSerializer(_dump_binary_json, return_type=str, when_used="json"),
     WithJsonSchema({"type": "string", "format": "binary"}),
 ]
-"""Bytes, or a read-only memoryview of a received payload that holds them (``bytes(x)`` copies)."""
+"""Bytes, or a read-only memoryview that holds them (kept as it is; ``bytes(x)`` copies)."""
 
 
 def _may_hold_bytes(annotation: Any) -> bool:

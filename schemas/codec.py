@@ -1,8 +1,12 @@
 """The one codec: msgpack maps on the wire, validated by the message's pydantic model.
 
 ``bytes`` fields travel as msgpack ``bin`` (images are raw pixel buffers, never lists), enums
-as their values, nested messages as nested maps. Large binary fields are copied once on the way
-out and not at all on the way in (see :mod:`schemas.large_binary`).
+as their values, nested messages as nested maps.
+
+Both directions are msgpack's own C code on the whole map. A zero-copy path for camera frames
+(the pixels left in the payload, decoded as a memoryview, packed last with one copy) was tried
+and measured slower in a real hop than the copy it saved: on a hop the Python that parses
+around the pixels costs more than copying 230 KB (see bench/bench_hop.py).
 """
 
 from __future__ import annotations
@@ -14,7 +18,6 @@ import msgpack
 from pydantic import ValidationError
 
 from .base import Message, schema_class
-from .large_binary import LARGE_BINARY, is_large_binary, pack_with_large_binaries, unpack_with_large_binaries
 
 MSGPACK_MIME = "application/msgpack"
 
@@ -40,19 +43,11 @@ def pack(value: object) -> bytes:
 
 
 def encode(message: Message) -> bytes:
-    cls = type(message)
     # The serializer directly: what model_dump(mode="python") calls, one frame less on every hop.
-    fields = cls.__pydantic_serializer__.to_python(message)
-    for name in cls.binary_fields:
-        if is_large_binary(fields.get(name)):
-            return pack_with_large_binaries(fields)
-    return pack(fields)
+    return pack(type(message).__pydantic_serializer__.to_python(message))
 
 
 def decode_map(payload: bytes) -> object:
-    fields = unpack_with_large_binaries(payload) if len(payload) >= LARGE_BINARY else None
-    if fields is not None:
-        return fields
     try:
         return msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except (msgpack.UnpackException, ValueError, TypeError) as exc:

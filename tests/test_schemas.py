@@ -58,16 +58,22 @@ def test_image_travels_as_raw_bytes_with_a_small_header():
     assert back.encoding is PixelEncoding.RGB8
 
 
-def test_a_large_image_is_a_standard_msgpack_map_and_decodes_without_copying_its_pixels():
+def test_a_large_image_is_a_standard_msgpack_map():
     pixels = np.random.default_rng(1).integers(0, 255, (240, 320, 3), dtype=np.uint8)
     image = CameraImage.from_array(pixels, stamp=2.0, frame=9)
     wire = encode(image)
     generic = msgpack.unpackb(wire, raw=False)  # what a client with only msgpack sees
     assert generic == {**image.model_dump(mode="python"), "encoding": "rgb8"}
-    assert msgpack.unpackb(msgpack.packb(generic, use_bin_type=True), raw=False) == generic
     back = decode_as(wire, CameraImage)
-    assert isinstance(back.data, memoryview) and back.data.obj is not None and back.data.readonly
     assert back == image and encode(back) == wire
+
+
+def test_a_read_only_view_is_kept_and_encodes_like_bytes():
+    pixels = bytes(range(256)) * 900
+    view = memoryview(pixels)[: 320 * 240 * 3]
+    image = CameraImage(stamp=0.0, frame=0, width=320, height=240, data=view)
+    assert image.data is view
+    assert encode(image) == encode(CameraImage(stamp=0.0, frame=0, width=320, height=240, data=bytes(view)))
 
 
 @pytest.mark.parametrize("damage", ["truncated", "trailing", "short_bin"])
@@ -85,13 +91,12 @@ def test_a_damaged_large_payload_gets_the_generic_decoders_error(damage):
         decode_as(bad, CameraImage)
 
 
-def test_an_image_in_json_carries_its_pixels_as_base64_received_or_not():
+def test_an_image_in_json_carries_its_pixels_as_base64():
     pixels = np.arange(12, dtype=np.uint8).reshape(2, 2, 3) + 200  # not valid UTF-8
     image = CameraImage.from_array(pixels, stamp=0.0)
-    received = decode_as(encode(CameraImage.from_array(np.zeros((240, 320, 3), np.uint8), stamp=0.0)), CameraImage)
+    viewed = CameraImage(stamp=0.0, frame=0, width=2, height=2, data=memoryview(pixels.tobytes()))
     assert base64.b64decode(image.model_dump(mode="json")["data"]) == pixels.tobytes()
-    assert isinstance(received.data, memoryview)
-    assert base64.b64decode(received.model_dump(mode="json")["data"]) == bytes(230400)
+    assert base64.b64decode(viewed.model_dump(mode="json")["data"]) == pixels.tobytes()
 
 
 def test_a_writable_buffer_is_copied_into_a_frozen_message():
