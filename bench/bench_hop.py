@@ -20,6 +20,7 @@ the first report).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import sys
 import threading
@@ -35,6 +36,7 @@ import zenoh
 from ad_arch.keys import KeyLayout
 from ad_arch.testing import System, ad_command
 from ad_arch.wire import decode_sample_as, encode, encoding_of
+from ad_arch.zenoh_config import ZenohOptions, open_session
 from hop_messages import SmallSample
 from schemas.robot import CameraImage
 
@@ -70,6 +72,22 @@ class PingPong:
         self.pub.undeclare()
 
 
+@contextlib.contextmanager
+def peer_session(options: ZenohOptions, *, peers: int, timeout: float = 10.0):
+    """A peer session, returned once it has direct links to ``peers`` other peers (the echoes)."""
+    session = open_session(options)
+    try:
+        deadline = time.monotonic() + timeout
+        while len(list(session.info.peers_zid())) < peers:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"only {len(list(session.info.peers_zid()))} of {peers} echo peers linked "
+                                   f"within {timeout:g} s")
+            time.sleep(0.01)
+        yield session
+    finally:
+        session.close()
+
+
 def stats(samples: list[float]) -> tuple[float, float]:
     one_way = sorted(s / 2 for s in samples)
     return statistics.median(one_way), one_way[min(len(one_way) - 1, int(0.99 * len(one_way)))]
@@ -94,6 +112,10 @@ def measure_interleaved(paths: dict[str, tuple[PingPong, object]], n: int,
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--n", type=int, default=2000, help="round trips per measurement")
+    parser.add_argument("--mode", choices=["client", "peer"], default="client",
+                        help="zenoh mode of every process but the router: client (the default deployment, "
+                             "each hop through the router) or peer (direct links between processes, found "
+                             "through the router)")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     image = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
@@ -103,17 +125,18 @@ def main() -> int:
     print(f"payloads: small {len(small_wire)} B, image {len(frame_wire)} B")
 
     results: dict[tuple[str, str], tuple[float, float]] = {}
-    with System() as system:
+    with System() as system, contextlib.ExitStack() as stack:
         keys = KeyLayout(system.robot)
         echo = [sys.executable, str(HERE / "hop_echo.py")]
-        common = ["--connect", system.endpoint, "--robot", system.robot]
+        common = ["--connect", system.endpoint, "--robot", system.robot, "--mode", args.mode]
         for path in ("raw", "raw-bytes"):
             proc = system.start(f"echo-{path}", [*echo, path, *common])
             system.wait_alive(f"bench/{system.robot}/alive/{path.replace('-', '_')}", proc)
         for kind in ("small", "image"):
             proc = system.start(f"echo-{kind}", [*echo, kind, *common])
             system.wait_alive(keys.alive_skill(f"bench_echo_{kind}"), proc)
-        session = system.client.session
+        session = system.client.session if args.mode == "client" else stack.enter_context(
+            peer_session(ZenohOptions(mode="peer", connect=(system.endpoint,), robot=system.robot), peers=4))
 
         raw_pp = PingPong(session, f"bench/{system.robot}/raw/ping", f"bench/{system.robot}/raw/pong")
         bytes_pp = PingPong(session, f"bench/{system.robot}/raw_bytes/ping", f"bench/{system.robot}/raw_bytes/pong",
@@ -149,7 +172,8 @@ def main() -> int:
     if dora:
         results.update(dora)
 
-    print(f"\n{'path':<10} {'size':<6} {'median us':>10} {'p99 us':>9} {'x raw':>7} {'x raw bytes':>12}")
+    print(f"\nzenoh mode: {args.mode}")
+    print(f"{'path':<10} {'size':<6} {'median us':>10} {'p99 us':>9} {'x raw':>7} {'x raw bytes':>12}")
     for (path, size), (median, p99) in sorted(results.items(), key=lambda kv: (kv[0][1], kv[0][0])):
         base, base_bytes = results[("raw", size)][0], results[("raw bytes", size)][0]
         print(f"{path:<10} {size:<6} {median * 1e6:>10.1f} {p99 * 1e6:>9.1f} {median / base:>7.2f} "

@@ -40,8 +40,9 @@ def main() -> int:
     parser.add_argument("kind", choices=["raw", "raw-bytes", "small", "image"])
     parser.add_argument("--connect", required=True)
     parser.add_argument("--robot", required=True)
+    parser.add_argument("--mode", choices=["client", "peer"], default="client")
     args = parser.parse_args()
-    options = ZenohOptions(mode="client", connect=(args.connect,), robot=args.robot)
+    options = ZenohOptions(mode=args.mode, connect=(args.connect,), robot=args.robot)
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     if args.kind in ("raw", "raw-bytes"):
