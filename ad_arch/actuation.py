@@ -77,9 +77,10 @@ class ActuatorLink:
             f"no actuator server answers for {self.actuator!r} on robot {self.keys.robot!r}; start the robot's "
             f"servers (`ad sim`) or check AD_ROBOT ({ACCESS_DENIED_HINT})")
 
-    def send(self, command: Message) -> None:
+    def send(self, wire: bytes) -> None:
+        """Send an encoded command (the caller also publishes the same bytes as its data object)."""
         if self.mode is ActuatorMode.DIRECT:
-            self._cmd.put(encode(command))
+            self._cmd.put(wire)
 
     def release(self) -> None:
         """Stop the actuator and give the claim back (only if we hold it)."""

@@ -643,12 +643,13 @@ class SkillServer:
             reflex = self._reflex_pubs.get(out)
             if link is not None or reflex is not None:
                 message = message.model_copy(update={"sender": self.name})
+            wire = encode(message)
             if link is not None:
-                link.send(message)
+                link.send(wire)
             if reflex is not None:
-                reflex.put(encode(message))
+                reflex.put(wire)
             self._outputs_latest[out] = message
-            self._publishers[out].put(encode(message))
+            self._publishers[out].put(wire)
 
     def _send_combined(self, combiner: Combiner) -> None:
         """A child's command goes out at once, combined with the latest of the others (a zenoh callback)."""
