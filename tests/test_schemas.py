@@ -133,3 +133,11 @@ def test_decode_by_name_and_unknown_name():
 def test_requester_without_level_is_a_user():
     assert Requester(name="me").is_user
     assert "ad.ActivationRequest" in registered_schemas()
+
+
+def test_a_value_msgpack_cannot_pack_leaves_the_threads_packer_clean():
+    from schemas.codec import pack
+
+    with pytest.raises(TypeError):
+        pack({"seq": 1, "when": object()})
+    assert msgpack.unpackb(pack({"seq": 2})) == {"seq": 2}
