@@ -31,3 +31,19 @@ def test_healthcheck_commands_import_neither_mujoco_nor_opencv_nor_the_launcher(
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_ad_get_shows_a_camera_frame_as_its_size_or_in_json_as_base64():
+    import base64
+    import json
+
+    import numpy as np
+
+    from ad_arch.cli import _show
+    from schemas import decode_as, encode
+    from schemas.robot import CameraImage
+
+    pixels = np.full((240, 320, 3), 200, dtype=np.uint8)  # 0xc8: not valid UTF-8
+    frame = decode_as(encode(CameraImage.from_array(pixels, stamp=1.0)), CameraImage)
+    assert json.loads(_show(frame, as_json=False))["data"] == "<230400 bytes>"
+    assert base64.b64decode(json.loads(_show(frame, as_json=True))["data"]) == pixels.tobytes()
