@@ -118,6 +118,20 @@ def process_group_alive(pgid: int) -> bool:
     return False
 
 
+# A shell that starts a program in the background (`ad up &`, a script without job control) makes
+# it ignore SIGINT and SIGQUIT, and children inherit that; a service must still stop on them.
+_RESETTABLE_SIGNALS = (signal_module.SIGINT, signal_module.SIGQUIT)
+
+
+def _default_signal_dispositions() -> None:
+    for sig in _RESETTABLE_SIGNALS:
+        signal_module.signal(sig, signal_module.SIG_DFL)
+
+
+def _inherited_ignored_signals() -> bool:
+    return any(signal_module.getsignal(sig) is signal_module.SIG_IGN for sig in _RESETTABLE_SIGNALS)
+
+
 def _signal_group(pgid: int, sig: int) -> None:
     with suppress(ProcessLookupError, PermissionError):
         os.killpg(pgid, sig)
@@ -209,6 +223,9 @@ class ManagedProcess:
                     cwd=self.cwd,
                     start_new_session=True,
                     close_fds=True,
+                    # Only when this process was started with them ignored (the rare case: a
+                    # pre-exec function runs Python in the forked child).
+                    preexec_fn=_default_signal_dispositions if _inherited_ignored_signals() else None,
                 )
             except FileNotFoundError as error:
                 raise ProcessStartError(

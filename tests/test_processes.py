@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -143,6 +144,21 @@ def test_wait_returns_none_while_running_and_signal_reaches_the_group(tmp_path: 
         assert process.wait(timeout=10) == -signal.SIGINT
     finally:
         process.stop()
+
+
+def test_sigint_stops_a_child_even_when_the_launching_process_ignores_it(tmp_path: Path) -> None:
+    # As after `ad up &` from a shell without job control: SIGINT ignored, and inherited.
+    code = (
+        "import signal, sys\n"
+        "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+        "from pathlib import Path\n"
+        "from ad_arch.processes import ManagedProcess\n"
+        "p = ManagedProcess('sleeper', ['sleep', '300'], log_path=Path(sys.argv[1]))\n"
+        "p.start(); p.signal(signal.SIGINT); print(p.wait(timeout=10)); p.stop()\n"
+    )
+    result = subprocess.run([PYTHON, "-c", code, str(tmp_path / "sleeper.log")], capture_output=True, text=True,
+                            timeout=60)
+    assert result.stdout.strip() == str(-signal.SIGINT), result.stderr
 
 
 def test_a_missing_program_is_a_clear_error(tmp_path: Path) -> None:
