@@ -9,6 +9,8 @@ trip on each in turn, so that they share the machine's ups and downs:
 - raw: eclipse-zenoh bytes, a subscriber that re-publishes the payload without reading it;
 - raw bytes: the same, but every end handles the data as Python bytes, as code that uses it
   must (the sender makes bytes from the frame, the echo and the receiver read the payload);
+- raw typed: the same, but every end encodes and decodes (and validates) the typed message with
+  ad_arch's codec, without the skill server: the cost of typed messages alone;
 - ad_arch: a typed message published as a data object; the echo is a real skill process whose
   active object is triggered by the input, validates it, and returns it as its own data object;
 - dora (optional, `pip install -e '.[bench]'`): two dora Python nodes doing the same.
@@ -129,14 +131,14 @@ def main() -> int:
         keys = KeyLayout(system.robot)
         echo = [sys.executable, str(HERE / "hop_echo.py")]
         common = ["--connect", system.endpoint, "--robot", system.robot, "--mode", args.mode]
-        for path in ("raw", "raw-bytes"):
+        for path in ("raw", "raw-bytes", "raw-typed"):
             proc = system.start(f"echo-{path}", [*echo, path, *common])
             system.wait_alive(f"bench/{system.robot}/alive/{path.replace('-', '_')}", proc)
         for kind in ("small", "image"):
             proc = system.start(f"echo-{kind}", [*echo, kind, *common])
             system.wait_alive(keys.alive_skill(f"bench_echo_{kind}"), proc)
         session = system.client.session if args.mode == "client" else stack.enter_context(
-            peer_session(ZenohOptions(mode="peer", connect=(system.endpoint,), robot=system.robot), peers=4))
+            peer_session(ZenohOptions(mode="peer", connect=(system.endpoint,), robot=system.robot), peers=5))
 
         raw_pp = PingPong(session, f"bench/{system.robot}/raw/ping", f"bench/{system.robot}/raw/pong")
         bytes_pp = PingPong(session, f"bench/{system.robot}/raw_bytes/ping", f"bench/{system.robot}/raw_bytes/pong",
@@ -144,17 +146,22 @@ def main() -> int:
         typed_pp = {kind: PingPong(session, keys.data("bench_ping", kind), keys.data(f"bench_echo_{kind}", "pong"),
                                    decode=(schema, encoding_of(schema)))
                     for kind, schema in (("small", SmallSample), ("image", CameraImage))}
+        codec_pp = {kind: PingPong(session, f"bench/{system.robot}/raw_typed/{kind}/ping",
+                                   f"bench/{system.robot}/raw_typed/{kind}/pong", decode=(schema, encoding_of(schema)))
+                    for kind, schema in (("small", SmallSample), ("image", CameraImage))}
         frame_bytes = image.tobytes()
+        make_frame = lambda: encode(CameraImage.from_array(image, stamp=0.0))  # noqa: E731
         paths = {
             "small": {"raw": (raw_pp, lambda: small_wire), "raw bytes": (bytes_pp, lambda: small_wire),
+                      "raw typed": (codec_pp["small"], lambda: encode(small)),
                       "ad_arch": (typed_pp["small"], lambda: encode(small))},
             "image": {"raw": (raw_pp, lambda: frame_bytes), "raw bytes": (bytes_pp, lambda: image.tobytes()),
-                      "ad_arch": (typed_pp["image"], lambda: encode(CameraImage.from_array(image, stamp=0.0)))},
+                      "raw typed": (codec_pp["image"], make_frame), "ad_arch": (typed_pp["image"], make_frame)},
         }
         for size, by_path in paths.items():
             results.update({(path, size): value
                             for path, value in measure_interleaved(by_path, args.n if size == "small" else args.n // 4).items()})
-        for pp in (raw_pp, bytes_pp, *typed_pp.values()):
+        for pp in (raw_pp, bytes_pp, *codec_pp.values(), *typed_pp.values()):
             pp.close()
 
         system.start_skill("ticker")

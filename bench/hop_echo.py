@@ -14,6 +14,7 @@ import zenoh
 
 from ad_arch import Level, Skill, SkillKind, from_skill
 from ad_arch.server import SkillServer
+from ad_arch.wire import decode_sample_as, encode, encoding_of
 from ad_arch.zenoh_config import ZenohOptions, open_session
 from hop_messages import SmallSample
 from schemas.robot import CameraImage
@@ -37,7 +38,7 @@ def echo_skill(schema: type, name: str) -> type[Skill]:
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("kind", choices=["raw", "raw-bytes", "small", "image"])
+    parser.add_argument("kind", choices=["raw", "raw-bytes", "raw-typed", "small", "image"])
     parser.add_argument("--connect", required=True)
     parser.add_argument("--robot", required=True)
     parser.add_argument("--mode", choices=["client", "peer"], default="client")
@@ -56,6 +57,23 @@ def main() -> int:
         token = session.liveliness().declare_token(f"bench/{args.robot}/alive/{path}")
         done.wait()
         token.undeclare(); sub.undeclare(); session.close()
+        return 0
+    if args.kind == "raw-typed":
+        # The codec alone, without the skill server: decode and validate, encode, publish.
+        session = open_session(options)
+        entities = []
+        for kind, schema in (("small", SmallSample), ("image", CameraImage)):
+            pub = session.declare_publisher(f"bench/{args.robot}/raw_typed/{kind}/pong", encoding=encoding_of(schema),
+                                            congestion_control=zenoh.CongestionControl.BLOCK)
+            entities += [pub, session.declare_subscriber(
+                f"bench/{args.robot}/raw_typed/{kind}/ping",
+                lambda s, pub=pub, schema=schema: pub.put(encode(decode_sample_as(s, schema))))]
+        token = session.liveliness().declare_token(f"bench/{args.robot}/alive/raw_typed")
+        done.wait()
+        token.undeclare()
+        for entity in reversed(entities):
+            entity.undeclare()
+        session.close()
         return 0
     schema = SmallSample if args.kind == "small" else CameraImage
     server = SkillServer(echo_skill(schema, args.kind), options)
