@@ -16,13 +16,15 @@ trip on each in turn, so that they share the machine's ups and downs:
 - dora (optional, `pip install -e '.[bench]'`): two dora Python nodes doing the same.
 
 Sizes: a ~200 B message and a 320x240 RGB image. Then: activation round trip (activate, then
-the first report).
+the first report), and the crash report: a skill killed with SIGKILL while active, until its
+activator holds the failed final report.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import signal
 import statistics
 import sys
 import threading
@@ -34,12 +36,13 @@ sys.path.insert(0, str(HERE))
 
 import numpy as np
 import zenoh
+from hop_messages import SmallSample
 
 from ad_arch.keys import KeyLayout
-from ad_arch.testing import System, ad_command
+from ad_arch.testing import System
 from ad_arch.wire import decode_sample_as, encode, encoding_of
 from ad_arch.zenoh_config import ZenohOptions, open_session
-from hop_messages import SmallSample
+from schemas.control import SkillState
 from schemas.robot import CameraImage
 
 
@@ -114,6 +117,7 @@ def measure_interleaved(paths: dict[str, tuple[PingPong, object]], n: int,
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--n", type=int, default=2000, help="round trips per measurement")
+    parser.add_argument("--kills", type=int, default=10, help="skills killed to time the activator's failed report")
     parser.add_argument("--mode", choices=["client", "peer"], default="client",
                         help="zenoh mode of every process but the router: client (the default deployment, "
                              "each hop through the router) or peer (direct links between processes, found "
@@ -150,7 +154,8 @@ def main() -> int:
                                    f"bench/{system.robot}/raw_typed/{kind}/pong", decode=(schema, encoding_of(schema)))
                     for kind, schema in (("small", SmallSample), ("image", CameraImage))}
         frame_bytes = image.tobytes()
-        make_frame = lambda: encode(CameraImage.from_array(image, stamp=0.0))  # noqa: E731
+        def make_frame() -> bytes:
+            return encode(CameraImage.from_array(image, stamp=0.0))
         paths = {
             "small": {"raw": (raw_pp, lambda: small_wire), "raw bytes": (bytes_pp, lambda: small_wire),
                       "raw typed": (codec_pp["small"], lambda: encode(small)),
@@ -175,6 +180,20 @@ def main() -> int:
             handle.close()
         rtts.sort()
 
+        crash_reports = []
+        for trial in range(args.kills):
+            process = system.start_skill("tally", name=f"tally-{trial}")
+            handle = system.client.activate("tally", {"target": 1_000_000})
+            handle.next_report(timeout=5)
+            killed_at = time.perf_counter()
+            process.signal(signal.SIGKILL)
+            final = handle.wait(timeout=5)
+            crash_reports.append(time.perf_counter() - killed_at)
+            if final.state is not SkillState.FAILED:
+                raise RuntimeError(f"a killed skill's activator got {final.state.value}, not failed: {final.detail}")
+            handle.close()
+            system.wait_gone(keys.alive_skill("tally"))
+
     dora = dora_hop(args.n)
     if dora:
         results.update(dora)
@@ -188,6 +207,9 @@ def main() -> int:
     print("\ntargets: ad_arch <= 1.3x raw (small), <= 1.1x raw (image), faster than dora at both")
     print(f"activation round trip (activate -> first report): median {statistics.median(rtts) * 1e3:.2f} ms, "
           f"p99 {rtts[98] * 1e3:.2f} ms")
+    print(f"crash report (SIGKILL of an active skill -> its activator's failed report, {len(crash_reports)} kills): "
+          f"median {statistics.median(crash_reports) * 1e3:.1f} ms, max {max(crash_reports) * 1e3:.1f} ms "
+          "(target 100 ms)")
     if not dora:
         print("dora: not installed (pip install -e '.[bench]') — skipped")
     return 0

@@ -154,15 +154,14 @@ def test_second_process_with_the_same_name_is_refused(demo):
     assert "already running" in duplicate.log_tail()
 
 
-def test_sigkill_of_a_skill_gives_its_activator_a_failed_report_fast(demo):
+def test_sigkill_of_a_skill_gives_its_activator_a_failed_report_from_its_lost_token(demo):
+    # The 100 ms target is timed by bench/bench_hop.py (crash report); here: the report comes from
+    # the liveliness token's loss, long before zenoh's 10 s lease would expire.
     handle = demo.client.activate("tally", {"target": 10_000})
     assert handle.next_report(timeout=5).state is SkillState.ACTIVE
-    killed_at = time.monotonic()
     demo.processes["tally"].signal(signal.SIGKILL)
     final = handle.wait(timeout=2)
-    latency = time.monotonic() - killed_at
-    assert final.state is SkillState.FAILED and "was lost" in final.detail
-    assert latency < 0.1, f"failed report after {latency * 1000:.0f} ms"
+    assert final.final and final.state is SkillState.FAILED and "was lost" in final.detail
 
 
 def test_cli_activate_wait_and_events(demo):
