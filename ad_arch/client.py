@@ -177,7 +177,7 @@ class Client:
             except DecodeError:
                 pass  # only an Event is ever published under events/; anything else is not ours
         sub = self.session.declare_subscriber(key, on_sample)
-        self._one(skill, self.keys.ctl(skill, "listeners"),
+        self._one(skill, self.keys.ctl(skill, "listeners", self.requester.name),
                   EventRegistration(listener=self.requester.name, subscribe=True), Ack, timeout)
         return EventSubscription(self, skill, sub)
 
@@ -193,7 +193,8 @@ class Client:
                                     chain=list(chain or []))
         handle = ActivationHandle(self, skill, request.activation_id, on_final)
         try:
-            answer = self._one(skill, self.keys.ctl(skill, "activate"), request, ActivationReply, timeout)
+            answer = self._one(skill, self.keys.ctl(skill, "activate", self.requester.name), request,
+                               ActivationReply, timeout)
         except BaseException:
             handle.close()
             raise
@@ -204,7 +205,7 @@ class Client:
         return handle
 
     def deactivate(self, skill: str, *, timeout: float = 2.0, reason: str = "") -> SkillReport:
-        return self._one(skill, self.keys.ctl(skill, "deactivate"),
+        return self._one(skill, self.keys.ctl(skill, "deactivate", self.requester.name),
                          DeactivationRequest(requester=self.requester, reason=reason), SkillReport, timeout)
 
 
@@ -215,7 +216,7 @@ class EventSubscription:
     def close(self) -> None:
         self._sub.undeclare()
         try:
-            self._client.query(self._client.keys.ctl(self._skill, "listeners"),
+            self._client.query(self._client.keys.ctl(self._skill, "listeners", self._client.requester.name),
                                EventRegistration(listener=self._client.requester.name, subscribe=False),
                                Ack, timeout=1.0)
         except RemoteError:

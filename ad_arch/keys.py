@@ -3,10 +3,10 @@
     ad/<robot>/skills/<skill>/data/<object>     data object: publication + latest-value queryable
     ad/<robot>/skills/<skill>/events/<event>    events of the skill's event manager
     ad/<robot>/skills/<skill>/report            state reports while active, and the final one
-    ad/<robot>/skills/<skill>/ctl/activate      queryable: ActivationRequest -> ActivationReply
-    ad/<robot>/skills/<skill>/ctl/deactivate    queryable: DeactivationRequest -> SkillReport
-    ad/<robot>/skills/<skill>/ctl/status        queryable: -> SkillStatus
-    ad/<robot>/skills/<skill>/ctl/listeners     queryable: EventRegistration -> Ack
+    ad/<robot>/skills/<skill>/ctl/activate/<caller>     queryable: ActivationRequest -> ActivationReply
+    ad/<robot>/skills/<skill>/ctl/deactivate/<caller>   queryable: DeactivationRequest -> SkillReport
+    ad/<robot>/skills/<skill>/ctl/status                queryable: -> SkillStatus
+    ad/<robot>/skills/<skill>/ctl/listeners/<caller>    queryable: EventRegistration -> Ack
     ad/<robot>/alive/skills/<skill>             liveliness token of a running skill
     ad/<robot>/alive/clients/<client>           liveliness token of a user or script
     ad/<robot>/alive/sim                        liveliness token of the sensor/actuator server
@@ -21,7 +21,10 @@
     ad/<robot>/sim/ctl/<service>                pause, step, reset, move_object, ...
     ad/<robot>/memory/<...>                     long-term memory
 
-The robot namespace lets several robots share one zenoh network.
+The robot namespace lets several robots share one zenoh network. A request that acts for a
+requester (activate, deactivate, register a listener) carries the requester's name in its key
+too, and the server refuses one whose payload names someone else: the router's access rules
+(secure profile) then bind the name to the caller's certificate, as they can see keys only.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from .errors import KeyLayoutError
 ROOT = "ad"
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 CONTROL_OPS = ("activate", "deactivate", "status", "listeners")
+CALLER_OPS = ("activate", "deactivate", "listeners")  # their keys end with the caller's name
 
 
 def check_name(name: str, what: str) -> str:
@@ -73,10 +77,28 @@ class KeyLayout:
     def report(self, skill: str) -> str:
         return f"{self.skill(skill)}/report"
 
-    def ctl(self, skill: str, op: str) -> str:
+    def ctl(self, skill: str, op: str, caller: str | None = None) -> str:
+        """The key of a control request; activate, deactivate and listeners name their caller."""
         if op not in CONTROL_OPS:
             raise KeyLayoutError(f"unknown control operation {op!r}; use one of {CONTROL_OPS}")
-        return f"{self.skill(skill)}/ctl/{op}"
+        base = f"{self.skill(skill)}/ctl/{op}"
+        if op not in CALLER_OPS:
+            if caller is not None:
+                raise KeyLayoutError(f"control operation {op!r} names no caller; call ctl({skill!r}, {op!r})")
+            return base
+        if caller is None:
+            raise KeyLayoutError(f"control operation {op!r} names its caller, the requester: "
+                                 f"ctl({skill!r}, {op!r}, caller=<requester name>)")
+        return f"{base}/{check_name(caller, 'caller name')}"
+
+    def ctl_served(self, skill: str, op: str) -> str:
+        """The key expression a skill serves ``op`` on: every caller's key."""
+        return f"{self.skill(skill)}/ctl/{op}/*" if op in CALLER_OPS else self.ctl(skill, op)
+
+    @staticmethod
+    def caller_of(key: str) -> str:
+        """The caller named by a control request's key (its last chunk)."""
+        return key.rsplit("/", 1)[-1]
 
     def all_status(self) -> str:
         return f"{self.prefix}/skills/*/ctl/status"

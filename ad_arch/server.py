@@ -7,8 +7,8 @@ It owns everything of Fig. 4 of the AD paper that is not the skill's own logic:
 - the **data objects**: a publication per output, each also answering ``get`` with its
   latest value;
 - the **event manager**: typed events, and the list of skills registered for them;
-- the **activation protocol**: ``ctl/activate``, ``ctl/deactivate``, ``ctl/status`` and
-  ``ctl/listeners`` queryables, the level rule, parameter validation, reports;
+- the **activation protocol**: ``ctl/activate/<caller>``, ``ctl/deactivate/<caller>``, ``ctl/status`` and
+  ``ctl/listeners/<caller>`` queryables, the caller and level rules, parameter validation, reports;
 - the **liveliness token** used for discovery and crash detection.
 
 Threads. Activation and deactivation run on one control thread (they may block on other
@@ -98,8 +98,6 @@ class SkillServer:
         self.keys = KeyLayout(options.robot)
         self.name = skill_cls.name
         self.requester = Requester(name=self.name, level=skill_cls.level)
-        self._activate_key = self.keys.ctl(self.name, "activate")
-        self._deactivate_key = self.keys.ctl(self.name, "deactivate")
         self._probe_timeout = duplicate_probe_timeout
 
         # Lifecycle lock: activation, steps, finishing. Never taken in a zenoh callback.
@@ -214,10 +212,11 @@ class SkillServer:
         self._report_pub = session.declare_publisher(keys.report(name), encoding=encoding_of(SkillReport), **block)
         for op in ("activate", "deactivate"):
             self._declared.append(session.declare_queryable(
-                keys.ctl(name, op), lambda q, op=op: check_control_payload(q) and self._control.put((op, q)),
+                keys.ctl_served(name, op), lambda q, op=op: check_control_payload(q) and self._control.put((op, q)),
                 complete=True))
         self._declared.append(session.declare_queryable(keys.ctl(name, "status"), self._on_status, complete=True))
-        self._declared.append(session.declare_queryable(keys.ctl(name, "listeners"), self._on_listeners, complete=True))
+        self._declared.append(session.declare_queryable(keys.ctl_served(name, "listeners"), self._on_listeners,
+                                                        complete=True))
         self._declared.append(session.liveliness().declare_subscriber(keys.alive_any(), self._on_liveliness))
         self._declared.append(session.liveliness().declare_token(keys.alive_skill(name)))
 
@@ -274,12 +273,14 @@ class SkillServer:
         except DecodeError as exc:
             reply_error(query, "bad_request", str(exc))
             return
+        if not self._caller_matches(query, reg.listener, "listener"):
+            return
         with self._listeners_lock:
             if reg.subscribe:
                 self._listeners.add(reg.listener)
             else:
                 self._listeners.discard(reg.listener)
-        reply(query, self.keys.ctl(self.name, "listeners"), Ack(detail=f"{reg.listener} {'registered' if reg.subscribe else 'unregistered'}"))
+        reply(query, str(query.key_expr), Ack(detail=f"{reg.listener} {'registered' if reg.subscribe else 'unregistered'}"))
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.DELETE:
@@ -308,20 +309,34 @@ class SkillServer:
             finally:
                 query.drop()
 
+    def _caller_matches(self, query: zenoh.Query, name: str, what: str) -> bool:
+        """A request acts for the caller its key names, or it is refused (False: answered)."""
+        key = str(query.key_expr)
+        caller = self.keys.caller_of(key)
+        if name == caller:
+            return True
+        reply_error(query, "bad_request", (
+            f"the {what} {name!r} is not the caller {caller!r} named by the key {key}; send the request "
+            f"on {self.keys.skill(self.name)}/ctl/<operation>/{name}, as the ad_arch client does"))
+        return False
+
     def _on_activate_query(self, query: zenoh.Query) -> None:
         try:
             request = decode_query_as(query, ActivationRequest)
         except DecodeError as exc:
             reply_error(query, "bad_request", f"activation request rejected: {exc}")
             return
+        if not self._caller_matches(query, request.requester.name, "requester"):
+            return
+        key = str(query.key_expr)
         refusal = self._level_refusal(request.requester, "activate")
         if refusal:
-            reply(query, self._activate_key, self._answer(request, accepted=False, reason=refusal))
+            reply(query, key, self._answer(request, accepted=False, reason=refusal))
             return
         try:
             params = self.skill_cls.params.model_validate(request.params)
         except ValidationError as exc:
-            reply(query, self._activate_key, self._answer(request, accepted=False, reason=(
+            reply(query, key, self._answer(request, accepted=False, reason=(
                 f"invalid parameters for {self.name}: {describe_validation_error(exc)}; "
                 f"see `ad status {self.name}` for the parameter schema {self.skill_cls.params.schema_name}")))
             return
@@ -329,20 +344,20 @@ class SkillServer:
             if self.state is SkillState.ACTIVE:
                 same = request.requester.name == self.holder or self.skill_cls.always_active
                 if not same:
-                    reply(query, self._activate_key, self._answer(request, accepted=False, reason=(
+                    reply(query, key, self._answer(request, accepted=False, reason=(
                         f"already active, activated by {self.holder!r}; it must deactivate "
                         f"{self.name} first (or re-activate from {self.holder!r} to re-parameterise)")))
                     return
                 error = self._call_hook(lambda: self.skill.on_activate(params), "on_activate")
                 if error:
-                    reply(query, self._activate_key, self._answer(request, accepted=False, reason=error))
+                    reply(query, key, self._answer(request, accepted=False, reason=error))
                     return
                 self.current_params = params
-                reply(query, self._activate_key, ActivationReply(skill=self.name, activation_id=self.activation_id or "",
+                reply(query, key, ActivationReply(skill=self.name, activation_id=self.activation_id or "",
                                              accepted=True, reparameterised=True))
                 return
             error = self._activate(request.requester, request.activation_id, params, chain=request.chain)
-        reply(query, self._activate_key, self._answer(request, accepted=error is None, reason=error or ""))
+        reply(query, key, self._answer(request, accepted=error is None, reason=error or ""))
 
     def _answer(self, request: ActivationRequest, *, accepted: bool, reason: str = "") -> ActivationReply:
         return ActivationReply(skill=self.name, activation_id=request.activation_id,
@@ -361,6 +376,9 @@ class SkillServer:
         except DecodeError as exc:
             reply_error(query, "bad_request", f"deactivation request rejected: {exc}")
             return
+        if not self._caller_matches(query, request.requester.name, "requester"):
+            return
+        key = str(query.key_expr)
         refusal = self._level_refusal(request.requester, "deactivate")
         if refusal:
             reply_error(query, "refused", refusal)
@@ -370,7 +388,7 @@ class SkillServer:
                 reply_error(query, "refused", f"skill {self.name!r} is always active; it cannot be deactivated")
                 return
             if self.state is not SkillState.ACTIVE:
-                reply(query, self._deactivate_key, self._last_report or self._make_report(SkillState.IDLE, final=True,
+                reply(query, key, self._last_report or self._make_report(SkillState.IDLE, final=True,
                                                                       detail="was not active"))
                 return
             outcome: Outcome | None = None
@@ -390,7 +408,7 @@ class SkillServer:
                 outcome = Outcome(SkillState.FAILED, detail=(
                     f"on_deactivate returned {type(outcome).__name__}; it must return an Outcome or None"))
             final = self._finish(outcome, call_hook=False)
-        reply(query, self._deactivate_key, final)
+        reply(query, key, final)
 
     # ------------------------------------------------------------------ lifecycle
     def _activate(self, requester: Requester, activation_id: str, params: Message, *,

@@ -11,13 +11,26 @@ def test_key_layout():
     keys = KeyLayout("r2")
     assert keys.data("watch", "turret") == "ad/r2/skills/watch/data/turret"
     assert keys.event("watch", "lost") == "ad/r2/skills/watch/events/lost"
-    assert keys.ctl("watch", "activate") == "ad/r2/skills/watch/ctl/activate"
+    assert keys.ctl("watch", "activate", "approach") == "ad/r2/skills/watch/ctl/activate/approach"
+    assert keys.ctl_served("watch", "activate") == "ad/r2/skills/watch/ctl/activate/*"
+    assert keys.ctl("watch", "status") == keys.ctl_served("watch", "status") == "ad/r2/skills/watch/ctl/status"
+    assert keys.caller_of(keys.ctl("watch", "listeners", "user-1")) == "user-1"
     assert keys.alive_skill("watch") == "ad/r2/alive/skills/watch"
     assert keys.sensor("camera") == "ad/r2/sensors/camera"
     assert keys.actuator("base", "cmd") == "ad/r2/actuators/base/cmd"
     assert keys.resolve("watch/turret") == keys.data("watch", "turret")
     assert keys.resolve("sensors/camera") == keys.sensor("camera")
     assert keys.skill_of(keys.report("watch")) == "watch"
+
+
+def test_a_request_for_a_requester_names_its_caller_and_status_names_none():
+    keys = KeyLayout("r2")
+    with pytest.raises(KeyLayoutError, match="names its caller"):
+        keys.ctl("watch", "deactivate")
+    with pytest.raises(KeyLayoutError, match="names no caller"):
+        keys.ctl("watch", "status", "approach")
+    with pytest.raises(KeyLayoutError, match="cannot be part of a key expression"):
+        keys.ctl("watch", "activate", "*")
 
 
 @pytest.mark.parametrize("bad", ["a/b", "*", "", "x$", "has space"])

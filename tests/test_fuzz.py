@@ -267,9 +267,9 @@ def test_fuzzing_every_skill_endpoint(system: System) -> None:
     keys, session = system.keys, system.client.session
     queryables = [Queryable(keys.data("ticker", "count"), None), Queryable(keys.data("tally", "seen"), None)]
     for skill in ("ticker", "tally"):
-        queryables += [Queryable(keys.ctl(skill, "activate"), ActivationRequest),
-                       Queryable(keys.ctl(skill, "deactivate"), DeactivationRequest),
-                       Queryable(keys.ctl(skill, "listeners"), EventRegistration),
+        queryables += [Queryable(keys.ctl(skill, "activate", "fuzzer"), ActivationRequest),
+                       Queryable(keys.ctl(skill, "deactivate", "fuzzer"), DeactivationRequest),
+                       Queryable(keys.ctl(skill, "listeners", "fuzzer"), EventRegistration),
                        Queryable(keys.ctl(skill, "status"), None)]
     tally = Tally()
     fuzz_queries(session, queryables, tally)
@@ -461,7 +461,7 @@ def test_every_malformed_message_kind_is_generated() -> None:
 
     seen: dict[str, bool] = {"not_msgpack": False, "wrong_shape": False, "non_finite": False, "oversized": False,
                              "well_formed": False}
-    probes = [Queryable("ad/x/skills/tally/ctl/activate", ActivationRequest), Queryable("ad/x/cmd", BaseVelocityCommand)]
+    probes = [Queryable("ad/x/skills/tally/ctl/activate/fuzzer", ActivationRequest), Queryable("ad/x/cmd", BaseVelocityCommand)]
 
     @settings(max_examples=500, database=None, derandomize=True, deadline=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -13,7 +13,17 @@ import pytest
 from ad_arch.client import Client
 from ad_arch.errors import ActivationRefused, RemoteError, SkillNotFound
 from ad_arch.testing import ad_command
-from schemas.control import Event, Level, Requester, SkillReport, SkillState
+from schemas.control import (
+    Ack,
+    ActivationRequest,
+    DeactivationRequest,
+    Event,
+    EventRegistration,
+    Level,
+    Requester,
+    SkillReport,
+    SkillState,
+)
 from schemas.demo import Count
 
 
@@ -123,13 +133,25 @@ def test_parameter_violating_the_schema_names_the_field(demo):
 
 @pytest.mark.parametrize("op", ["activate", "deactivate", "listeners", "status"])
 def test_malformed_msgpack_gets_an_error_reply_and_the_skill_keeps_serving(demo, op):
-    key = demo.keys.ctl("tally", op)
+    key = demo.keys.ctl("tally", op) if op == "status" else demo.keys.ctl("tally", op, "fuzzer")
     for garbage in (b"\xc1\xc1\xc1", msgpack.packb([1, 2, 3]), msgpack.packb({"requester": 5})):
         replies = list(demo.client.session.get(key, payload=garbage, timeout=2))
         assert len(replies) == 1 and replies[0].err is not None
         message = msgpack.unpackb(replies[0].err.payload.to_bytes())["message"]
         assert message and ("msgpack" in message or "invalid" in message or "payload" in message)
     assert demo.client.status("tally").state is SkillState.IDLE
+
+
+@pytest.mark.parametrize("op", ["activate", "deactivate", "listeners"])
+def test_a_request_for_someone_other_than_the_caller_in_its_key_is_refused(demo, op):
+    impostor = Client(demo.client.session, demo.robot, requester=Requester(name="tally-impostor", level=Level.AUTOMATIC))
+    message = {"activate": ActivationRequest(requester=Requester(name="navigate", level=Level.DELIBERATIVE),
+                                             activation_id="x", params={}),
+               "deactivate": DeactivationRequest(requester=Requester(name="navigate", level=Level.DELIBERATIVE)),
+               "listeners": EventRegistration(listener="navigate", subscribe=True)}[op]
+    with pytest.raises(RemoteError, match=r"'navigate' is not the caller 'tally-impostor'.*ctl/<operation>/navigate"):
+        impostor.query(demo.keys.ctl("tally", op, "tally-impostor"), message, Ack, timeout=2)
+    assert demo.client.status("tally").state is SkillState.IDLE and "navigate" not in demo.client.status("tally").listeners
 
 
 def test_data_object_query_with_a_payload_is_refused(demo):

@@ -22,7 +22,7 @@ from ad_arch.security.profile import SecurityProfile, write_profile
 from ad_arch.security.testing import secure_system
 from ad_arch.testing import ad_command
 from ad_arch.zenoh_config import ZenohOptions, open_session
-from schemas.control import Requester, SkillState
+from schemas.control import Level, Requester, SkillState
 
 
 @pytest.fixture
@@ -117,6 +117,16 @@ def test_only_the_owner_may_command_and_only_the_sim_may_subscribe_to_commands()
         for grant in grants:
             assert set(grant.messages) <= set(ACL_MESSAGES)
             assert all(k.startswith("ad/r1/") for k in grant.keys), grant
+
+
+def test_a_skill_may_activate_deactivate_and_listen_only_as_itself_and_a_user_as_anyone():
+    grants = {role.name: role_grants(role, "r1") for role in (Role("tally", "skill"), Role("user", "user"))}
+    for op in ("activate", "deactivate", "listeners"):
+        assert _allows(grants["tally"], "ingress", "query", f"ad/r1/skills/ticker/ctl/{op}/tally")
+        assert not _allows(grants["tally"], "ingress", "query", f"ad/r1/skills/ticker/ctl/{op}/navigate")
+        assert _allows(grants["tally"], "egress", "declare_queryable", f"ad/r1/skills/ticker/ctl/{op}/*")
+        assert _allows(grants["user"], "ingress", "query", f"ad/r1/skills/ticker/ctl/{op}/navigate")
+    assert _allows(grants["tally"], "ingress", "query", "ad/r1/skills/ticker/ctl/status")
 
 
 def test_open_failure_hint_names_the_credentials(tmp_path):
@@ -216,6 +226,19 @@ def test_mixed_credentials_get_no_rights_and_the_not_found_message_mentions_acce
     assert secure.client.status("tally").state is SkillState.IDLE
 
 
+def test_a_skill_activates_under_its_own_name_only(secure):
+    secure.start_skill("ticker")
+    options = role_options(secure, secure.files.config("tally"))
+    with Client.connect(options, requester=Requester(name="tally", level=Level.AUTOMATIC)) as tally:
+        assert tally.activate("ticker", {"limit": 2}).wait(timeout=5).state is SkillState.SUCCEEDED
+    # tally's credentials, the name of a deliberative skill: the router drops the request.
+    with Client.connect(options, requester=Requester(name="navigate", level=Level.DELIBERATIVE)) as posing:
+        with pytest.raises(SkillNotFound, match="access may also have been denied"):
+            posing.activate("ticker", {"limit": 2}, timeout=1.0)
+    status = secure.client.status("ticker")
+    assert status.state is SkillState.SUCCEEDED and status.activated_by is None
+
+
 def test_a_non_owner_put_on_an_actuator_is_never_delivered(secure):
     cmd_key = secure.keys.actuator("base", "cmd")
     delivered: queue.Queue = queue.Queue()
@@ -253,7 +276,7 @@ def test_a_non_owner_put_on_an_actuator_is_never_delivered(secure):
 
 def test_an_oversized_control_request_is_dropped_and_the_link_stays_up(secure):
     secure.start_skill("ticker")
-    key = secure.keys.ctl("ticker", "activate")
+    key = secure.keys.ctl("ticker", "activate", secure.client.requester.name)
     started = time.monotonic()
     replies = list(secure.client.session.get(key, payload=b"\x80" * (CONTROL_PAYLOAD_LIMIT + 1), timeout=2))
     assert replies == [] and time.monotonic() - started < 2.5

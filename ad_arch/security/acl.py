@@ -21,8 +21,10 @@ The grants (``P`` is ``ad/<robot>``; "reads" are subscriptions and ``get``s):
 - every role: liveliness queries and subscriptions on ``P/alive/**``, and sees every token;
 - skill ``S``: publishes, serves and replies under ``P/skills/S/**`` and declares the token
   ``P/alive/skills/S``; reads other skills' data objects, events and reports, the sensors,
-  the sim clock and events, and actuator states; calls every skill's ``ctl/*`` (activation
-  of other skills goes through their queryables), gets data objects and sensors, claims
+  the sim clock and events, and actuator states; asks every skill's ``ctl/status``, and
+  activates, deactivates and registers as a listener only as itself (``ctl/<op>/S``: the
+  request's requester must be the caller its key names, so the name is bound to the
+  certificate); gets data objects and sensors, claims
   actuators (a sensorimotor skill under a complex skill learns the holder from the claim
   reply) and reads and writes long-term memory;
 - an actuator's owner (``approach`` in the main system) may also put on that actuator's
@@ -31,7 +33,8 @@ The grants (``P`` is ``ad/<robot>``; "reads" are subscriptions and ``get``s):
   and ``sim/ctl`` queryables, and is the only role that may subscribe to (and receive)
   ``cmd`` and ``reflex`` keys; it declares ``P/alive/sim``;
 - ``memory``: serves ``P/memory/**`` and declares ``P/alive/memory``;
-- ``user`` (the ``ad`` CLI, scripts, tests): calls every skill's ``ctl/*``, the sim's
+- ``user`` (the ``ad`` CLI, scripts, tests): calls every skill's ``ctl/**`` under any caller
+  name (users act for themselves and may stand in for anyone), the sim's
   services and memory, gets and subscribes to everything except ``cmd`` and ``reflex``
   keys, declares tokens under ``P/alive/clients/*``; it may not command an actuator.
 """
@@ -41,6 +44,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
+
+from ..keys import CALLER_OPS
 
 Flow = Literal["ingress", "egress"]
 AclMessage = Literal[
@@ -98,8 +103,10 @@ def role_grants(role: Role, robot: str) -> list[Grant]:
     ]
     if role.kind == "skill":
         own = f"{p}/skills/{role.name}/**"
-        calls = [f"{p}/skills/*/ctl/*", f"{p}/skills/*/data/*", f"{p}/sensors/*", f"{p}/actuators/*/claim",
-                 f"{p}/actuators/*/state", f"{p}/sim/clock", f"{p}/memory/**"]
+        # Activate, deactivate and listen only as itself: those keys end with the caller's name.
+        as_itself = [f"{p}/skills/*/ctl/{op}/{role.name}" for op in CALLER_OPS]
+        calls = [f"{p}/skills/*/ctl/status", *as_itself, f"{p}/skills/*/data/*", f"{p}/sensors/*",
+                 f"{p}/actuators/*/claim", f"{p}/actuators/*/state", f"{p}/sim/clock", f"{p}/memory/**"]
         outputs = [own, *(f"{p}/actuators/{a}/cmd" for a in role.commands),
                    *(f"{p}/actuators/{a}/reflex" for a in role.reflexes)]
         grants += [
@@ -111,6 +118,8 @@ def role_grants(role: Role, robot: str) -> list[Grant]:
             Grant("serve-wildcards-out", "egress", ("query",), (f"{p}/skills/*/ctl/status", f"{p}/skills/*/data/*")),
             *_both_ways("subscribe", ("declare_subscriber",), ("put",), [*reads_skills, *reads_robot]),
             *_both_ways("call", ("query",), ("reply", "declare_queryable"), calls),
+            # The queryables it calls as itself are declared for every caller (`ctl/<op>/*`).
+            Grant("call-queryables-out", "egress", ("declare_queryable",), (f"{p}/skills/*/ctl/*/*",)),
         ]
     elif role.kind == "sim":
         served = [f"{p}/sensors/*", f"{p}/actuators/*/claim", f"{p}/actuators/*/state", f"{p}/sim/**"]
@@ -129,8 +138,8 @@ def role_grants(role: Role, robot: str) -> list[Grant]:
         ]
     elif role.kind == "user":
         reads = [f"{p}/skills/**", f"{p}/sensors/*", f"{p}/actuators/*/state", f"{p}/sim/**", f"{p}/memory/**"]
-        calls = [f"{p}/skills/*/ctl/*", f"{p}/skills/*/data/*", f"{p}/sensors/*", f"{p}/actuators/*/state",
-                 f"{p}/sim/**", f"{p}/memory/**"]
+        calls = [f"{p}/skills/*/ctl/status", f"{p}/skills/*/ctl/*/*", f"{p}/skills/*/data/*", f"{p}/sensors/*",
+                 f"{p}/actuators/*/state", f"{p}/sim/**", f"{p}/memory/**"]
         grants += [
             Grant("token", "ingress", ("liveliness_token",), (f"{p}/alive/clients/*",)),
             *_both_ways("subscribe", ("declare_subscriber",), ("put",), reads),

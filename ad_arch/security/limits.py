@@ -27,7 +27,7 @@ CONTROL_PAYLOAD_LIMIT = 64 * 1024
 def control_keys(robot: str) -> list[str]:
     """The keys whose requests are control requests, bounded by :data:`CONTROL_PAYLOAD_LIMIT`."""
     p = f"ad/{robot}"
-    return [f"{p}/skills/*/ctl/*", f"{p}/actuators/*/claim", f"{p}/sim/ctl/*"]
+    return [f"{p}/skills/*/ctl/**", f"{p}/actuators/*/claim", f"{p}/sim/ctl/*"]
 
 
 def low_pass_filter(robot: str, limit: int = CONTROL_PAYLOAD_LIMIT) -> list[dict[str, Any]]:
