@@ -12,6 +12,8 @@ import pkgutil
 from importlib.metadata import entry_points
 from typing import TypeVar
 
+from schemas.control import Level
+
 from .errors import RegistryError
 from .skill import Skill
 
@@ -44,6 +46,13 @@ def load_all() -> None:
     for entry in entry_points(group="ad_arch.skills"):
         entry.load()
     _loaded = True
+
+
+def level_of_registered(name: str) -> Level | None:
+    """The level of skill ``name`` if this process has registered it (``ad run`` registers them
+    all); None otherwise. Loads nothing: a skill server checks requesters with it."""
+    skill_cls = _SKILLS.get(name)
+    return None if skill_cls is None else skill_cls.level
 
 
 def registered() -> dict[str, type[Skill]]:

@@ -71,6 +71,7 @@ from .clock import Clock, clock_from_env
 from .composition import Combiner, ComplexSkill, Selection
 from .errors import ActuatorUnavailable, ADError, CompositionError, RemoteError, SkillAlreadyRunning, SkillContractError
 from .keys import KeyLayout
+from .registry import level_of_registered
 from .skill import Outcome, Skill
 from .wire import decode_query_as, decode_sample_as, encode, encoding_of, payload_bytes, reply, reply_error
 from .zenoh_config import ZenohOptions, open_session
@@ -364,6 +365,13 @@ class SkillServer:
                                accepted=accepted, reason=reason)
 
     def _level_refusal(self, requester: Requester, verb: str) -> str | None:
+        registered = level_of_registered(requester.name)
+        if registered is not None and requester.level is not registered:
+            # The name is bound to the caller (its key, and under the secure profile its
+            # certificate); a level that is not the named skill's is not believed.
+            declared = "a user (no level)" if requester.level is None else f"level {requester.level.value}"
+            return (f"requester {requester.name!r} is a registered {registered.value} skill but declared "
+                    f"{declared}; a skill requests with its own level (the ad_arch client does)")
         if requester.level is None or requester.level.rank >= self.skill_cls.level.rank:
             return None
         return (f"{requester.level.value} skill {requester.name!r} may not {verb} "

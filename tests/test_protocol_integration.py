@@ -122,6 +122,15 @@ def test_lower_level_activation_is_refused_with_the_reason(demo):
         handle.deactivate()
 
 
+def test_a_registered_skills_name_with_another_level_is_refused(demo):
+    posing = Requester(name="watch", level=Level.DELIBERATIVE)  # watch is an automatic skill
+    with Client.connect(demo.options, requester=posing) as client:
+        with pytest.raises(ActivationRefused, match="'watch' is a registered automatic skill but declared level "
+                                                    "deliberative"):
+            client.activate("tally")
+    assert demo.client.status("tally").state is SkillState.IDLE
+
+
 def test_parameter_violating_the_schema_names_the_field(demo):
     with pytest.raises(ActivationRefused, match=r"target: Input should be greater than or equal to 1"):
         demo.client.activate("tally", {"target": 0})

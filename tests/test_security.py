@@ -229,7 +229,7 @@ def test_mixed_credentials_get_no_rights_and_the_not_found_message_mentions_acce
 def test_a_skill_activates_under_its_own_name_only(secure):
     secure.start_skill("ticker")
     options = role_options(secure, secure.files.config("tally"))
-    with Client.connect(options, requester=Requester(name="tally", level=Level.AUTOMATIC)) as tally:
+    with Client.connect(options, requester=Requester(name="tally", level=Level.DELIBERATIVE)) as tally:
         assert tally.activate("ticker", {"limit": 2}).wait(timeout=5).state is SkillState.SUCCEEDED
     # tally's credentials, the name of a deliberative skill: the router drops the request.
     with Client.connect(options, requester=Requester(name="navigate", level=Level.DELIBERATIVE)) as posing:
