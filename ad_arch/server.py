@@ -274,14 +274,15 @@ class SkillServer:
         except DecodeError as exc:
             reply_error(query, "bad_request", str(exc))
             return
-        if not self._caller_matches(query, reg.listener, "listener"):
+        key = self._caller_key(query, reg.listener, "listener")
+        if key is None:
             return
         with self._listeners_lock:
             if reg.subscribe:
                 self._listeners.add(reg.listener)
             else:
                 self._listeners.discard(reg.listener)
-        reply(query, str(query.key_expr), Ack(detail=f"{reg.listener} {'registered' if reg.subscribe else 'unregistered'}"))
+        reply(query, key, Ack(detail=f"{reg.listener} {'registered' if reg.subscribe else 'unregistered'}"))
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.DELETE:
@@ -310,16 +311,17 @@ class SkillServer:
             finally:
                 query.drop()
 
-    def _caller_matches(self, query: zenoh.Query, name: str, what: str) -> bool:
-        """A request acts for the caller its key names, or it is refused (False: answered)."""
+    def _caller_key(self, query: zenoh.Query, name: str, what: str) -> str | None:
+        """The query's key, the one to reply on, if it names ``name`` as its caller; otherwise None
+        (the request is refused with an error reply)."""
         key = str(query.key_expr)
         caller = self.keys.caller_of(key)
         if name == caller:
-            return True
+            return key
         reply_error(query, "bad_request", (
             f"the {what} {name!r} is not the caller {caller!r} named by the key {key}; send the request "
             f"on {self.keys.skill(self.name)}/ctl/<operation>/{name}, as the ad_arch client does"))
-        return False
+        return None
 
     def _on_activate_query(self, query: zenoh.Query) -> None:
         try:
@@ -327,9 +329,9 @@ class SkillServer:
         except DecodeError as exc:
             reply_error(query, "bad_request", f"activation request rejected: {exc}")
             return
-        if not self._caller_matches(query, request.requester.name, "requester"):
+        key = self._caller_key(query, request.requester.name, "requester")
+        if key is None:
             return
-        key = str(query.key_expr)
         refusal = self._level_refusal(request.requester, "activate")
         if refusal:
             reply(query, key, self._answer(request, accepted=False, reason=refusal))
@@ -384,9 +386,9 @@ class SkillServer:
         except DecodeError as exc:
             reply_error(query, "bad_request", f"deactivation request rejected: {exc}")
             return
-        if not self._caller_matches(query, request.requester.name, "requester"):
+        key = self._caller_key(query, request.requester.name, "requester")
+        if key is None:
             return
-        key = str(query.key_expr)
         refusal = self._level_refusal(request.requester, "deactivate")
         if refusal:
             reply_error(query, "refused", refusal)

@@ -36,7 +36,7 @@ sys.path.insert(0, str(HERE))
 
 import numpy as np
 import zenoh
-from hop_messages import SmallSample
+from hop_messages import TYPED_KINDS, SmallSample
 
 from ad_arch.keys import KeyLayout
 from ad_arch.testing import System
@@ -147,12 +147,13 @@ def main() -> int:
         raw_pp = PingPong(session, f"bench/{system.robot}/raw/ping", f"bench/{system.robot}/raw/pong")
         bytes_pp = PingPong(session, f"bench/{system.robot}/raw_bytes/ping", f"bench/{system.robot}/raw_bytes/pong",
                             decode="bytes")
-        typed_pp = {kind: PingPong(session, keys.data("bench_ping", kind), keys.data(f"bench_echo_{kind}", "pong"),
-                                   decode=(schema, encoding_of(schema)))
-                    for kind, schema in (("small", SmallSample), ("image", CameraImage))}
-        codec_pp = {kind: PingPong(session, f"bench/{system.robot}/raw_typed/{kind}/ping",
-                                   f"bench/{system.robot}/raw_typed/{kind}/pong", decode=(schema, encoding_of(schema)))
-                    for kind, schema in (("small", SmallSample), ("image", CameraImage))}
+        typed_pp, codec_pp = {}, {}
+        for kind, schema in TYPED_KINDS:
+            decode = (schema, encoding_of(schema))
+            typed_pp[kind] = PingPong(session, keys.data("bench_ping", kind), keys.data(f"bench_echo_{kind}", "pong"),
+                                      decode=decode)
+            codec_pp[kind] = PingPong(session, f"bench/{system.robot}/raw_typed/{kind}/ping",
+                                      f"bench/{system.robot}/raw_typed/{kind}/pong", decode=decode)
         frame_bytes = image.tobytes()
         def make_frame() -> bytes:
             return encode(CameraImage.from_array(image, stamp=0.0))

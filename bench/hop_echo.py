@@ -11,13 +11,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import zenoh
+from hop_messages import TYPED_KINDS
 
 from ad_arch import Level, Skill, SkillKind, from_skill
 from ad_arch.server import SkillServer
 from ad_arch.wire import decode_sample_as, encode, encoding_of
 from ad_arch.zenoh_config import ZenohOptions, open_session
-from hop_messages import SmallSample
-from schemas.robot import CameraImage
 
 
 def echo_skill(schema: type, name: str) -> type[Skill]:
@@ -62,7 +61,7 @@ def main() -> int:
         # The codec alone, without the skill server: decode and validate, encode, publish.
         session = open_session(options)
         entities = []
-        for kind, schema in (("small", SmallSample), ("image", CameraImage)):
+        for kind, schema in TYPED_KINDS:
             pub = session.declare_publisher(f"bench/{args.robot}/raw_typed/{kind}/pong", encoding=encoding_of(schema),
                                             congestion_control=zenoh.CongestionControl.BLOCK)
             entities += [pub, session.declare_subscriber(
@@ -75,7 +74,7 @@ def main() -> int:
             entity.undeclare()
         session.close()
         return 0
-    schema = SmallSample if args.kind == "small" else CameraImage
+    schema = dict(TYPED_KINDS)[args.kind]
     server = SkillServer(echo_skill(schema, args.kind), options)
     server.start()
     done.wait()

@@ -1,6 +1,7 @@
-"""The ~200-byte message of bench_hop.py."""
+"""The messages of bench_hop.py: a ~200-byte sample, and the camera frame."""
 
 from schemas import Message
+from schemas.robot import CameraImage
 
 
 class SmallSample(Message):
@@ -8,3 +9,6 @@ class SmallSample(Message):
     seq: int
     stamp: float
     values: list[float]
+
+
+TYPED_KINDS: tuple[tuple[str, type[Message]], ...] = (("small", SmallSample), ("image", CameraImage))
