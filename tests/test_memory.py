@@ -76,6 +76,8 @@ def test_records_survive_kill_9_at_any_moment(system, tmp_path):
     process.wait(timeout=10)
     stop.set()
     writer.join()
+    # the router may still hold the dead process's token; a restart must not be mistaken for it
+    system.wait_gone(f"{system.keys.prefix}/alive/memory")
     store = MemoryStore(directory)  # reads every file; a torn one would be quarantined
     assert not list(directory.rglob("*.corrupt"))
     for name, value in acknowledged.items():
