@@ -310,20 +310,23 @@ def test_watchdog_stops_the_robot_when_commands_stop_in_realtime(system: System)
 
 def test_watchdog_counts_sim_time_in_lockstep(system: System) -> None:
     sim, _ = start_sim(system, "--start", "approach", "--mode", "lockstep", "--watchdog", "0.2")
-    truth = Samples(system.client.session, system.keys.sim_truth(), GroundTruth)
     events = sim_events(system)
     assert sim.claim("base").granted
     now = sim.info().time
     for _ in range(10):
         # The command is in force from `now`, the time before the step.
         last_command, now = now, sim.step(duration=0.05, base=(0.4, 0.0)).time
-    sim.step(duration=1.0)
+    sim.step(duration=0.8)
     stopped = next_event(events, "watchdog_stop")
     assert isinstance(stopped.payload, WatchdogStop) and stopped.payload.clock == "sim"
     assert stopped.stamp == pytest.approx(last_command + 0.2, abs=1e-9)
+    # At rest over the last 0.2 s of sim time (read by query: a subscriber may drop samples
+    # that lockstep publishes as fast as it steps).
+    earlier = sim.latest("sim/truth", GroundTruth)
+    sim.step(duration=0.2)
     end = sim.latest("sim/truth", GroundTruth)
-    earlier = [t for t in truth.pending() if t.stamp == pytest.approx(end.stamp - 0.2, abs=1e-9)]
-    assert earlier and distance(end, earlier[0]) < AT_REST
+    assert end.stamp == pytest.approx(earlier.stamp + 0.2, abs=1e-9)
+    assert distance(end, earlier) < AT_REST
 
 
 def test_claim_conflict_is_refused_naming_the_holder(system: System) -> None:
