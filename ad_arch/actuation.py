@@ -1,27 +1,35 @@
 """A skill's side of the actuator servers: claim, command, release (section 3.3 of the AD paper).
 
-When a sensorimotor skill is activated it looks at who holds each actuator it commands:
+When a sensorimotor skill is activated it looks at who holds each actuator it commands (the
+actuator's ``state``), then:
 
-- nobody: it claims the actuator and puts its commands on the actuator's ``cmd`` key;
 - a complex skill above it (its activator, or one of theirs): it leaves its commands in its
   own data object, where that complex skill reads and combines them;
+- nobody: it claims the actuator and puts its commands on the actuator's ``cmd`` key;
 - anyone else: the activation is refused, naming the holder.
+
+Only a skill that may command an actuator needs to claim it: under the secure profile the
+others may read its state but not claim it, so they cannot hold an actuator they cannot drive.
 
 The skill's code is the same in every case; :class:`ActuatorLink` makes the choice.
 """
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import zenoh
 
 from schemas import Message
 from schemas.control import ActuatorMode, Requester
-from schemas.robot import ActuatorClaim, ClaimReply
+from schemas.robot import ActuatorClaim, ActuatorState, ClaimReply
 
 from .errors import ActuatorUnavailable, RemoteError
 from .keys import KeyLayout
 from .security.diagnostics import ACCESS_DENIED_HINT
 from .wire import decode_sample_as, encode, encoding_of, error_of
+
+M = TypeVar("M", bound=Message)
 
 
 def zero_command(schema: type[Message], sender: str) -> Message:
@@ -50,13 +58,24 @@ class ActuatorLink:
                                               congestion_control=zenoh.CongestionControl.DROP, express=True)
 
     def acquire(self, requester: Requester, chain: list[str], timeout: float = 2.0) -> None:
-        """Claim the actuator, or find the complex skill above us that holds it."""
-        reply = self._claim(release=False, timeout=timeout)
+        """Find the complex skill above us that holds the actuator, or claim it."""
+        above = [*chain, requester.name]
+        holder = self._ask("state", None, ActuatorState, timeout).owner
+        if holder is not None and holder in above:
+            self.mode, self.holder = ActuatorMode.VIA_PARENT, holder
+            return
+        try:
+            reply = self._claim(release=False, timeout=timeout)
+        except ActuatorUnavailable as exc:
+            raise ActuatorUnavailable(
+                f"the server of actuator {self.actuator!r} told its state but not whether {self.owner!r} may "
+                f"claim it: under the secure profile only the actuator's owners may (`ad certs --owner "
+                f"{self.actuator}={self.owner}`), or {self.owner!r} must be activated by the complex skill that "
+                f"holds it") from exc
         if reply.granted:
             self.mode, self.holder = ActuatorMode.DIRECT, self.owner
             return
-        above = [*chain, requester.name]
-        if reply.holder is not None and reply.holder in above:
+        if reply.holder is not None and reply.holder in above:  # it claimed between our two questions
             self.mode, self.holder = ActuatorMode.VIA_PARENT, reply.holder
             return
         raise ActuatorUnavailable(
@@ -66,11 +85,18 @@ class ActuatorLink:
 
     def _claim(self, *, release: bool, timeout: float) -> ClaimReply:
         claim = ActuatorClaim(owner=self.owner, liveliness_key=self.keys.alive_skill(self.owner), release=release)
-        key = self.keys.actuator(self.actuator, "claim")
-        for answer in self.session.get(key, payload=encode(claim), encoding=encoding_of(ActuatorClaim),
-                                       timeout=timeout):
+        return self._ask("claim", claim, ClaimReply, timeout)
+
+    def _ask(self, part: str, request: Message | None, answer_type: type[M], timeout: float) -> M:
+        key = self.keys.actuator(self.actuator, part)
+        if request is None:
+            answers = self.session.get(key, timeout=timeout)
+        else:
+            answers = self.session.get(key, payload=encode(request), encoding=encoding_of(type(request)),
+                                       timeout=timeout)
+        for answer in answers:
             if answer.ok is not None:
-                return decode_sample_as(answer.ok, ClaimReply)
+                return decode_sample_as(answer.ok, answer_type)
             err = error_of(answer.err)
             raise RemoteError(key, err.code, err.message)
         raise ActuatorUnavailable(

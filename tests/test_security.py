@@ -12,7 +12,7 @@ import pytest
 import zenoh
 
 from ad_arch.client import Client
-from ad_arch.errors import ADError, ConfigError, SkillNotFound
+from ad_arch.errors import ActivationRefused, ADError, ConfigError, SkillNotFound
 from ad_arch.security.acl import ACL_MESSAGES, Role, role_grants
 from ad_arch.security.certs import issue_certificate, make_certificate_authority
 from ad_arch.security.cli import add_certs_arguments
@@ -109,6 +109,8 @@ def test_only_the_owner_may_command_and_only_the_sim_may_subscribe_to_commands()
     for role in roles:
         grants = role_grants(role, robot)
         assert _allows(grants, "ingress", "put", cmd) == (role.name == "approach"), role
+        # A claim of an actuator it could not command would only block the owner.
+        assert _allows(grants, "ingress", "query", "ad/r1/actuators/base/claim") == (role.name == "approach"), role
         assert _allows(grants, "ingress", "declare_subscriber", cmd) == (role.kind == "sim"), role
         assert _allows(grants, "egress", "put", cmd) == (role.kind == "sim"), role
         # Nobody may write into another skill's namespace or serve it.
@@ -239,6 +241,17 @@ def test_a_skill_activates_under_its_own_name_only(secure):
     assert status.state is SkillState.SUCCEEDED and status.activated_by is None
 
 
+def test_a_skill_that_may_not_command_a_free_actuator_is_refused_and_told_how_to_grant_it(secure):
+    import sys
+
+    sim = secure.start("sim", [sys.executable, "-m", "simulator", "--camera-hz", "0"], role="sim")
+    secure.wait_alive(secure.keys.alive_sim(), sim)
+    secure.start_skill("watch")  # not the turret's owner in the default profile
+    with pytest.raises(ActivationRefused, match=r"ad certs --owner turret=watch"):
+        secure.client.activate("watch", {}, timeout=10.0)
+    assert secure.client.status("watch").state is not SkillState.ACTIVE
+
+
 def test_a_non_owner_put_on_an_actuator_is_never_delivered(secure):
     cmd_key = secure.keys.actuator("base", "cmd")
     delivered: queue.Queue = queue.Queue()
@@ -360,7 +373,7 @@ def test_simulator_and_memory_serve_their_roles_under_the_secure_profile(secure,
 
     from ad_arch.memory import MemoryClient
     from schemas import encode
-    from schemas.robot import BaseVelocityCommand, Odometry
+    from schemas.robot import ActuatorClaim, BaseVelocityCommand, Odometry
     from simulator.remote import SimRemote
 
     sim = secure.start("sim", [sys.executable, "-m", "simulator", "--mode", "realtime", "--camera-hz", "0"], role="sim")
@@ -376,9 +389,14 @@ def test_simulator_and_memory_serve_their_roles_under_the_secure_profile(secure,
         secure.wait_alive(secure.keys.alive_skill("approach"))
         driver = SimRemote(owner, secure.keys, owner="approach", liveliness_key=secure.keys.alive_skill("approach"))
         assert driver.claim("base").granted
-        # A skill reads sensors and uses memory; it may not call the simulator's services.
+        # A skill that may not command the free turret may not claim it either (it would hold it
+        # and block the owner): the router drops the claim, and the turret stays free.
         watch = open_session(role_options(secure, secure.files.config("watch")))
         sessions.append(watch)
+        claim = ActuatorClaim(owner="watch", liveliness_key=secure.keys.alive_skill("watch"))
+        assert list(watch.get(secure.keys.actuator("turret", "claim"), payload=encode(claim), timeout=1)) == []
+        assert SimRemote.for_client(secure.client).state("turret").owner is None
+        # A skill reads sensors and uses memory; it may not call the simulator's services.
         memory_client = MemoryClient(watch, secure.keys, writer="watch")
         memory_client.store("skills/watch/probe", Odometry(stamp=0.0, x=1.0, y=2.0, theta=0.0, v=0.0, omega=0.0))
         assert memory_client.load("skills/watch/probe", Odometry).x == 1.0

@@ -24,11 +24,11 @@ The grants (``P`` is ``ad/<robot>``; "reads" are subscriptions and ``get``s):
   the sim clock and events, and actuator states; asks every skill's ``ctl/status``, and
   activates, deactivates and registers as a listener only as itself (``ctl/<op>/S``: the
   request's requester must be the caller its key names, so the name is bound to the
-  certificate); gets data objects and sensors, claims
-  actuators (a sensorimotor skill under a complex skill learns the holder from the claim
-  reply) and reads and writes long-term memory;
-- an actuator's owner (``approach`` in the main system) may also put on that actuator's
-  ``cmd`` key, a reflex on its ``reflex`` key; nobody else may;
+  certificate); gets data objects, sensors and actuator states (a sensorimotor skill under a
+  complex skill learns the holder from the state) and reads and writes long-term memory;
+- an actuator's owner (``approach`` in the main system) may also claim that actuator and put
+  on its ``cmd`` key, a reflex on its ``reflex`` key; nobody else may (so no skill can hold
+  an actuator it cannot command, which would block the owner);
 - ``sim``: publishes and serves sensors, ``P/sim/**`` and actuator states, serves the claim
   and ``sim/ctl`` queryables, and is the only role that may subscribe to (and receive)
   ``cmd`` and ``reflex`` keys; it declares ``P/alive/sim``;
@@ -76,7 +76,7 @@ class Role:
 
     name: str
     kind: RoleKind
-    commands: tuple[str, ...] = ()  # actuators whose cmd key it may put on
+    commands: tuple[str, ...] = ()  # actuators it may claim and put commands on
     reflexes: tuple[str, ...] = ()  # actuators whose reflex key it may put on
 
 
@@ -106,7 +106,8 @@ def role_grants(role: Role, robot: str) -> list[Grant]:
         # Activate, deactivate and listen only as itself: those keys end with the caller's name.
         as_itself = [f"{p}/skills/*/ctl/{op}/{role.name}" for op in CALLER_OPS]
         calls = [f"{p}/skills/*/ctl/status", *as_itself, f"{p}/skills/*/data/*", f"{p}/sensors/*",
-                 f"{p}/actuators/*/claim", f"{p}/actuators/*/state", f"{p}/sim/clock", f"{p}/memory/**"]
+                 *(f"{p}/actuators/{a}/claim" for a in role.commands), f"{p}/actuators/*/state",
+                 f"{p}/sim/clock", f"{p}/memory/**"]
         outputs = [own, *(f"{p}/actuators/{a}/cmd" for a in role.commands),
                    *(f"{p}/actuators/{a}/reflex" for a in role.reflexes)]
         grants += [
