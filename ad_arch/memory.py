@@ -27,6 +27,7 @@ from schemas.memory import MemoryRecord, MemoryWrite
 
 from .errors import MemoryError_, RemoteError
 from .keys import KeyLayout, check_name
+from .security.diagnostics import ACCESS_DENIED_HINT
 from .security.limits import check_control_payload
 from .wire import decode_query_as, decode_sample_as, encoding_of, error_of, reply, reply_error
 
@@ -148,12 +149,17 @@ class MemoryServer:
 
     def _answer_read(self, query: zenoh.Query, selector: str) -> None:
         ke = zenoh.KeyExpr(selector)
+        answered = False
         for path in self.store.paths():
             key = f"{self._root}/{path}"
             if ke.intersects(zenoh.KeyExpr(key)):
                 record = self.store.get(path)
                 if record is not None:
                     reply(query, key, record)
+                    answered = True
+        if not answered and not any(c in selector for c in "*$"):
+            # Said, not left silent: a reader must tell "no record" from "no memory running".
+            reply_error(query, "no_value", f"no record at {selector}; store one first")
 
     def close(self) -> None:
         self._token.undeclare()
@@ -180,17 +186,23 @@ class MemoryClient:
                 return decode_sample_as(answer.ok, MemoryRecord)
             err = error_of(answer.err)
             raise RemoteError(key, err.code, err.message)
-        raise MemoryError_(f"no long-term memory answers on robot {self.keys.robot!r}; start it with "
-                           "`ad memory --dir DIR`")
+        raise self._unanswered(key, timeout)
 
     def record(self, path: str, *, timeout: float = 3.0) -> MemoryRecord | None:
+        """The record at ``path``, None if memory has none; MemoryError_ if no memory answers."""
         key = self.keys.memory(*path.split("/"))
         for answer in self.session.get(key, timeout=timeout):
             if answer.ok is not None:
                 return decode_sample_as(answer.ok, MemoryRecord)
             err = error_of(answer.err)
+            if err.code == "no_value":
+                return None
             raise RemoteError(key, err.code, err.message)
-        return None
+        raise self._unanswered(key, timeout)
+
+    def _unanswered(self, key: str, timeout: float) -> MemoryError_:
+        return MemoryError_(f"no long-term memory answered for {key} within {timeout:g} s; start it with "
+                            f"`ad memory --dir DIR` on robot {self.keys.robot!r} ({ACCESS_DENIED_HINT})")
 
     def load(self, path: str, cls: type[M], *, timeout: float = 3.0) -> M | None:
         record = self.record(path, timeout=timeout)

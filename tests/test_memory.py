@@ -9,6 +9,7 @@ import pytest
 from ad_arch.errors import MemoryError_, RemoteError
 from ad_arch.memory import MemoryClient, MemoryStore, atomic_write
 from ad_arch.testing import ad_command
+from ad_arch.wire import error_of
 from schemas.demo import Count
 from schemas.memory import MemoryRecord
 
@@ -38,6 +39,17 @@ def test_wildcard_reads_every_matching_record(memory, system):
         memory.store(f"maps/{name}", Count(value=1, stamp=0.0))
     keys = sorted(str(r.ok.key_expr) for r in system.client.session.get(system.keys.memory("maps") + "/*", timeout=2))
     assert keys == [system.keys.memory("maps", n) for n in ("a", "b", "c")]
+    assert list(system.client.session.get(system.keys.memory("roads") + "/*", timeout=2)) == []
+
+
+def test_a_missing_record_is_told_apart_from_a_missing_memory(system, tmp_path):
+    client = MemoryClient(system.client.session, system.keys, writer="test")
+    with pytest.raises(MemoryError_, match=r"no long-term memory answered .* `ad memory --dir DIR`"):
+        client.load("skills/watch/network", Count, timeout=0.5)
+    start_memory(system, tmp_path / "memory")
+    assert client.load("skills/watch/network", Count) is None
+    replies = list(system.client.session.get(system.keys.memory("skills", "watch", "network"), timeout=2))
+    assert error_of(replies[0].err).code == "no_value"
 
 
 def test_wrong_type_and_bad_writes_are_refused(memory, system):

@@ -212,7 +212,7 @@ class LearningSkill(Skill):
     def _memory_load(self) -> NetworkState | None:
         try:
             return self._memory().load(memory_key(self.name), NetworkState, timeout=MEMORY_TIMEOUT_S)
-        except (RemoteError, RequestTimeout) as exc:
+        except (MemoryError_, RemoteError, RequestTimeout) as exc:
             log.warning("%s: long-term memory did not answer (%s); not using it", self.name, exc)
             return None
 
