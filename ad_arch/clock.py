@@ -6,6 +6,7 @@ must pace themselves on sim time (``AD_CLOCK=sim``), not on ``time.sleep``.
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
 import time
@@ -18,6 +19,8 @@ from schemas.robot import SimClock as SimClockMessage
 from .errors import ConfigError
 from .keys import KeyLayout
 from .wire import decode_sample_as
+
+log = logging.getLogger("ad.clock")
 
 
 class Clock(Protocol):
@@ -55,7 +58,9 @@ class SimTimeClock:
     def _on_clock(self, sample: zenoh.Sample) -> None:
         try:
             message = decode_sample_as(sample, SimClockMessage)
-        except ValueError:
+        except ValueError as exc:
+            log.warning("sim clock sample on %s rejected, the clock stays at %.3f s: %s", sample.key_expr,
+                        self._time, exc)
             return
         with self._changed:
             self._time = message.time

@@ -29,6 +29,7 @@ does. What is specific to a task (when the goal is reached, how to demonstrate) 
 from __future__ import annotations
 
 import argparse
+import logging
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -81,6 +82,8 @@ if TYPE_CHECKING:
     from simulator.world import SimWorld
 
     from .client import Client
+
+log = logging.getLogger("ad.teaching")
 
 
 # ---- what the teacher sees and judges ----------------------------------------------------------
@@ -305,7 +308,8 @@ class ZenohBackend:
             def on_sample(sample: zenoh.Sample) -> None:
                 try:
                     value = decode_sample_as(sample, cls)
-                except ValueError:
+                except ValueError as exc:
+                    log.warning("the teacher's view: %s sample on %s rejected: %s", attribute, sample.key_expr, exc)
                     return
                 with self._latest.changed:
                     setattr(self._latest, attribute, value)

@@ -141,8 +141,9 @@ class LockstepPipeline:
         def on_sample(sample: zenoh.Sample) -> None:
             try:
                 message = decode_sample_as(sample, schema)
-            except DecodeError:
-                return  # not ours to judge: the publisher logs what it sent
+            except DecodeError as exc:
+                log.warning("%s sample on %s rejected: %s", ref, sample.key_expr, exc)
+                return
             with self._changed:
                 self._received[ref][_stamp(message)] = message
                 self._changed.notify_all()
@@ -152,7 +153,8 @@ class LockstepPipeline:
         def on_sample(sample: zenoh.Sample) -> None:
             try:
                 command = decode_sample_as(sample, schema)
-            except DecodeError:
+            except DecodeError as exc:
+                log.warning("%s command on %s rejected: %s", actuator, sample.key_expr, exc)
                 return
             with self._changed:
                 self._commands[actuator].append(command)
