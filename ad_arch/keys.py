@@ -151,8 +151,9 @@ class KeyLayout:
     def resolve(self, ref: str) -> str:
         """A user's short reference to a full key.
 
-        ``skill/object`` is a data object, ``sensors/<name>`` a sensor, anything starting with
-        ``ad/`` is already a key expression.
+        ``skill/object`` is a data object, ``sensors/<name>`` a sensor, ``memory/<path>`` a
+        long-term memory record; ``sim/...`` and ``actuators/...`` are under the robot's prefix;
+        anything starting with ``ad/`` is already a key expression.
         """
         if ref.startswith(f"{ROOT}/"):
             return ref
@@ -168,6 +169,8 @@ class KeyLayout:
             return f"{self.prefix}/sim/{tail}"
         if head == "actuators":
             return f"{self.prefix}/actuators/{tail}"
+        if head == "memory":
+            return f"{self.prefix}/memory/{tail}"
         return self.data(head, tail)
 
     def skill_of(self, key: str) -> str | None:

@@ -159,7 +159,7 @@ class MemoryServer:
                     answered = True
         if not answered and not any(c in selector for c in "*$"):
             # Said, not left silent: a reader must tell "no record" from "no memory running".
-            reply_error(query, "no_value", f"no record at {selector}; store one first")
+            reply_error(query, "no_value", "no record at this key; store one first")
 
     def close(self) -> None:
         self._token.undeclare()

@@ -34,7 +34,7 @@ from .keys import check_name
 Mode = Literal["peer", "client", "router"]
 MODES: tuple[Mode, ...] = ("peer", "client", "router")
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-DEFAULT_ROBOT = "robot"
+DEFAULT_ROBOT = "b21"  # compose.yaml's default too, so `ad up -d` then `ad list` meet (the paper's robot)
 RECONNECT_INITIAL_MS = 50
 RECONNECT_MAX_MS = 250
 

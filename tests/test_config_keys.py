@@ -1,10 +1,12 @@
 import argparse
+import re
+from pathlib import Path
 
 import pytest
 
 from ad_arch.errors import ConfigError, KeyLayoutError
 from ad_arch.keys import KeyLayout
-from ad_arch.zenoh_config import ZenohOptions, add_zenoh_arguments
+from ad_arch.zenoh_config import DEFAULT_ROBOT, ZenohOptions, add_zenoh_arguments
 
 
 def test_key_layout():
@@ -20,6 +22,7 @@ def test_key_layout():
     assert keys.actuator("base", "cmd") == "ad/r2/actuators/base/cmd"
     assert keys.resolve("watch/turret") == keys.data("watch", "turret")
     assert keys.resolve("sensors/camera") == keys.sensor("camera")
+    assert keys.resolve("memory/places/kitchen") == keys.memory("places", "kitchen")
     assert keys.skill_of(keys.report("watch")) == "watch"
 
 
@@ -67,3 +70,9 @@ def test_bad_options_say_what_to_do():
         ZenohOptions(connect=("127.0.0.1:7447",))
     with pytest.raises(ConfigError, match="AD_ROBOT"):
         ZenohOptions.from_env({"AD_ROBOT": "a/b"})
+
+
+def test_the_default_robot_is_compose_yamls():
+    """`ad up -d` then `ad list` (the README's first lines on a running system) must meet."""
+    compose = (Path(__file__).resolve().parent.parent / "compose.yaml").read_text()
+    assert set(re.findall(r"\$\{AD_ROBOT:-([^}]+)\}", compose)) == {DEFAULT_ROBOT}
