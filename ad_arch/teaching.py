@@ -528,6 +528,18 @@ def trial_row(trial: int, record: ApplicationRecord, report: ApplicationReport) 
     )
 
 
+def trial_verdict(row: RefinementTrial) -> str:
+    """A trial in the teacher's words: where the robot ended, and whether t_s knew it."""
+    if row.success:
+        return "goal reached, and t_s said so"
+    if row.goal_reached:
+        extended = "; t_s was extended to it" if row.termination_regions_added else ""
+        return f"goal reached, but t_s did not fire there{extended}"
+    if row.terminated_by_skill:
+        return "t_s fired short of the goal"
+    return f"goal not reached ({row.cause.value.replace('_', ' ')})"
+
+
 def format_table1(rows: Sequence[RefinementTrial]) -> str:
     """Table 1 of the paper, one column per trial."""
     header = "Function " + " ".join(f"T{r.trial:<3d}" for r in rows)
@@ -602,7 +614,8 @@ def cmd_teach(args: argparse.Namespace) -> int:
                 if args.teacher == "interactive":
                     input(f"trial {index + 1}: the robot goes to {start}; press Enter to start")
                 result = session.apply(start, seed=index, teacher=teacher)
-                print(f"trial {index + 1}: {result.outcome.state.value} ({result.outcome.detail})")
+                print(f"trial {index + 1}: {trial_verdict(result.row)}; the skill ended {result.outcome.state.value} "
+                      f"({result.outcome.detail})")
             if session.trials:
                 print(format_table1([t.row for t in session.trials]))
         finally:

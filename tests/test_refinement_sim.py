@@ -32,7 +32,14 @@ from ad_arch.refinement.srv import (
     TerminationCause,
 )
 from ad_arch.refinement.tdrbf import TimeDelayRBFNetwork
-from ad_arch.teaching import InteractiveTeacher, TeachingSession, WorldBackend, ZenohBackend, format_table1
+from ad_arch.teaching import (
+    InteractiveTeacher,
+    TeachingSession,
+    WorldBackend,
+    ZenohBackend,
+    format_table1,
+    trial_verdict,
+)
 from ad_arch.testing import System, ad_command
 from schemas import decode_as, encode
 from schemas.control import SkillState
@@ -185,6 +192,9 @@ def test_table1_in_process_docking_succeeds_from_the_second_trial(tmp_path: Path
     image = cv2.imread(str(write_table1(result, tmp_path / "table1.png")))
     assert image is not None and image.shape == (520, 1300, 3)
     assert "Success  0    1    1    1" in format_table1(rows)
+    assert trial_verdict(rows[0]) == "goal reached, but t_s did not fire there; t_s was extended to it"
+    assert trial_verdict(rows[1]) == "goal reached, and t_s said so"
+    assert trial_verdict(rows[1].model_copy(update={"goal_reached": False})) == "t_s fired short of the goal"
 
 
 def test_teacher_feedback_from_the_terminal() -> None:
