@@ -148,18 +148,22 @@ class MemoryServer:
         reply(query, key, record)
 
     def _answer_read(self, query: zenoh.Query, selector: str) -> None:
+        if not any(c in selector for c in "*$"):
+            path = self._path_of(selector)
+            record = self.store.get(path) if path else None
+            if record is None:
+                # Said, not left silent: a reader must tell "no record" from "no memory running".
+                reply_error(query, "no_value", "no record at this key; store one first")
+            else:
+                reply(query, selector, record)
+            return
         ke = zenoh.KeyExpr(selector)
-        answered = False
         for path in self.store.paths():
             key = f"{self._root}/{path}"
             if ke.intersects(zenoh.KeyExpr(key)):
                 record = self.store.get(path)
                 if record is not None:
                     reply(query, key, record)
-                    answered = True
-        if not answered and not any(c in selector for c in "*$"):
-            # Said, not left silent: a reader must tell "no record" from "no memory running".
-            reply_error(query, "no_value", "no record at this key; store one first")
 
     def close(self) -> None:
         self._token.undeclare()
