@@ -109,6 +109,11 @@ def _fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
+def _concrete(key: str) -> bool:
+    """A key naming one record: no wildcard chunk, no selector characters."""
+    return not any(c in key for c in "*$?#")
+
+
 class MemoryServer:
     def __init__(self, session: zenoh.Session, keys: KeyLayout, store: MemoryStore) -> None:
         self.keys = keys
@@ -129,7 +134,7 @@ class MemoryServer:
         if not check_control_payload(query, MEMORY_RECORD_LIMIT):
             return
         path = self._path_of(key)
-        if path is None or any(c in path for c in "*$?#"):
+        if path is None or not _concrete(path):
             reply_error(query, "bad_request", f"write to a concrete key under {self._root}/, not {key!r}")
             return
         try:
@@ -148,7 +153,7 @@ class MemoryServer:
         reply(query, key, record)
 
     def _answer_read(self, query: zenoh.Query, selector: str) -> None:
-        if not any(c in selector for c in "*$"):
+        if _concrete(selector):
             path = self._path_of(selector)
             record = self.store.get(path) if path else None
             if record is None:
