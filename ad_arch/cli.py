@@ -329,13 +329,13 @@ def cmd_memory(args: argparse.Namespace) -> int:
 
 
 def cmd_demo_approach(args: argparse.Namespace) -> int:
-    from .demo import run_main_demo
+    from experiments.demo import run_main_demo
 
     return run_main_demo(compose_file=args.file, out=args.out, timeout=args.timeout, secure=args.secure)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .demo import run_protocol_demo
+    from experiments.demo import run_protocol_demo
 
     return run_protocol_demo(target=args.target)
 
@@ -349,11 +349,11 @@ LIGHT_COMMANDS = frozenset({"list", "get", "sub", "activate", "deactivate", "sta
 HEAVY_ARGUMENTS: tuple[tuple[tuple[str, ...], str, str], ...] = (
     (("up", "down", "ps", "logs"), "ad_arch.launcher", "add_arguments"),
     (("certs",), "ad_arch.security.cli", "add_certs_arguments"),
-    (("train",), "ad_arch.training.cli", "add_train_arguments"),
-    (("figures",), "ad_arch.figures", "add_figures_arguments"),
-    (("approach-demo",), "ad_arch.training.demo", "add_approach_demo_arguments"),
-    (("teach",), "ad_arch.teaching", "add_teach_arguments"),
-    (("refinement-figures",), "ad_arch.refinement.figures", "add_refinement_figures_arguments"),
+    (("train",), "experiments.training.cli", "add_train_arguments"),
+    (("figures",), "experiments.figures", "add_figures_arguments"),
+    (("approach-demo",), "experiments.training.demo", "add_approach_demo_arguments"),
+    (("teach",), "experiments.teaching", "add_teach_arguments"),
+    (("refinement-figures",), "experiments.refinement_figures", "add_refinement_figures_arguments"),
 )
 HEAVY_COMMANDS = frozenset({"sim", "sim-snapshot", "demo", *(n for names, _, _ in HEAVY_ARGUMENTS for n in names)})
 
@@ -442,7 +442,7 @@ def _add_demo_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     p = demos.add_parser("protocol", help="the skill protocol without a robot: router, ticker and tally")
     p.add_argument("--target", type=int, default=10)
     p.set_defaults(handler=cmd_demo)
-    from .composition_demo import add_demo_arguments
+    from experiments.composition_demo import add_demo_arguments
 
     add_demo_arguments(demos)
     p = demos.add_parser("approach", help="the main job: compose.yaml's system, then the learned visual approach")

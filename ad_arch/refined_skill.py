@@ -30,7 +30,7 @@ line: steps 1-8 of section 3.1 (:class:`~ad_arch.refinement.srv.OnlineApplicatio
 for new situations, with the teacher's advice when there is one, and SRV exploration). At the end
 of an application it stores the model, with the clusters it inserted, and an
 :class:`~schemas.refinement.ApplicationRecord`; the teacher's feedback and steps 9-13 are the
-teaching session's (``ad_arch.teaching``), which stores the refined model for the next activation.
+teaching session's (``experiments.teaching``), which stores the refined model for the next activation.
 In ``mode=demonstrate`` it executes the teacher's advice (a joystick on ``sensors/teacher_advice``)
 and records a :class:`~schemas.refinement.DemonstrationRecord`.
 

@@ -4,7 +4,7 @@
     python bench/bench_learning.py --in-process    # the same skill classes in this process (faster)
     python bench/bench_learning.py --seeds 5 --json out/bench_learning.json
 
-Per seed, from a new network (ad_arch.training.cycles defines cycles and success):
+Per seed, from a new network (experiments.training.cycles defines cycles and success):
 
 - watch: ``--watch-cycles`` learning cycles from the paper's start; the cycle it is *learned* at
   is the first of 3 consecutive successes (centred within 10 px and held 5 steps, reached within
@@ -50,14 +50,14 @@ from ad_arch.learning.messages import NetworkSource
 from ad_arch.learning.skill import memory_key
 from ad_arch.memory import MemoryClient
 from ad_arch.testing import System
-from ad_arch.training.baselines import (
+from experiments.training.baselines import (
     ORIENTATION_GAINS,
     WATCH_GAINS,
     ProportionalOrientation,
     ProportionalParams,
     ProportionalWatch,
 )
-from ad_arch.training.cycles import (
+from experiments.training.cycles import (
     CycleResult,
     evaluate_orientation,
     evaluate_watch,
@@ -65,11 +65,11 @@ from ad_arch.training.cycles import (
     train_orientation,
     train_watch,
 )
-from ad_arch.training.episodes import ApproachResult, run_approach
-from ad_arch.training.harness import InProcessPipeline
-from ad_arch.training.launch import ALL_SKILLS, start_training_system
-from ad_arch.training.lockstep import LockstepPipeline
-from ad_arch.training.pipeline import Pipeline
+from experiments.training.episodes import ApproachResult, run_approach
+from experiments.training.harness import InProcessPipeline
+from experiments.training.launch import ALL_SKILLS, start_training_system
+from experiments.training.lockstep import LockstepPipeline
+from experiments.training.pipeline import Pipeline
 from skills.approach import ApproachParams, goal_distance
 
 HELD_OUT_SEED = 90_000

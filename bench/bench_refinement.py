@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from ad_arch.refinement.coordination import write_fig11
-from ad_arch.refinement.figures import (
+from experiments.refinement_figures import (
     DEFAULT_FIG11,
     DEFAULT_TABLE1,
     format_fig11,

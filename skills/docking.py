@@ -5,7 +5,7 @@ is the readings of the sonars that matter plus the offsets of the robot from the
 the dock's frame (along the recess axis, across it, heading error), all from odometry relative to
 the dock's known map pose: ``odometry_origin`` says where on the map the odometry started, the
 dock pose comes from the map. Ground truth is never read by the skill (the scripted teacher in
-``ad_arch.teaching`` reads it, as a human teacher would look).
+``experiments.teaching`` reads it, as a human teacher would look).
 
 Learning, done by :func:`build_docking_model` from :class:`~schemas.refinement.DemonstrationRecord`
 s of all 24 sonars and the offsets:
@@ -60,7 +60,7 @@ from ad_arch.refinement.skill_model import (
 )
 from ad_arch.refinement.srv import RefinementConfig, demonstration_reinforcement, exploration_width_from_demonstration
 from ad_arch.refinement.tdrbf import ClusteringConfig, Demonstration, TimeDelayRBFNetwork
-from ad_arch.teaching import TeacherView
+from experiments.teaching import TeacherView
 from schemas import Message
 from schemas.refinement import DemonstrationRecord, RefinableSkillState, TeacherAdvice
 from schemas.robot import BaseVelocityCommand, Odometry, Pose2D, RangeScan

@@ -2,7 +2,7 @@
 
 One system for the module: a router, the simulator (lockstep), long-term memory and the skills
 object_center, watch, orientation and approach, each its own process. Every step waits on the
-skills' records for that instant (ad_arch.training.lockstep), never on sleeps. The approach runs
+skills' records for that instant (experiments.training.lockstep), never on sleeps. The approach runs
 on the weights shipped in skills/weights/ (``network=shipped``). The scenario test runs the same
 approach with the simulator in real time.
 """
@@ -21,8 +21,8 @@ from ad_arch.learning.network import NetworkState
 from ad_arch.learning.skill import memory_key
 from ad_arch.memory import MemoryClient
 from ad_arch.testing import System
-from ad_arch.training import InProcessPipeline, LockstepPipeline, run_approach, train_watch
-from ad_arch.training.launch import ALL_SKILLS, start_memory, start_simulator, start_skills, start_training_system
+from experiments.training import InProcessPipeline, LockstepPipeline, run_approach, train_watch
+from experiments.training.launch import ALL_SKILLS, start_memory, start_simulator, start_skills, start_training_system
 from ad_arch.wire import decode_sample_as
 from schemas.control import SkillState
 from schemas.robot import GroundTruth, TurretState
@@ -193,7 +193,7 @@ def test_approach_in_real_time_reaches_the_target(tmp_path: Path) -> None:
 
 def test_the_approach_demo_prints_the_result_and_writes_the_trajectory_figure(
         lockstep: tuple[System, LockstepPipeline], tmp_path: Path) -> None:
-    from ad_arch.training.demo import run_approach_demo
+    from experiments.training.demo import run_approach_demo
 
     system, _ = lockstep
     lines: list[str] = []

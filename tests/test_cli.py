@@ -27,7 +27,7 @@ def test_a_heavy_command_gets_its_own_arguments_and_a_typo_gets_every_choice():
 def test_healthcheck_commands_import_neither_mujoco_nor_opencv_nor_the_launcher():
     # `ad alive` / `ad ping` run every second per service under compose: they must start fast.
     code = ("import sys; from ad_arch.cli import build_parser; build_parser('alive').parse_args(['alive', 'sim']); "
-            "print(sorted(m for m in ('mujoco', 'cv2', 'ad_arch.launcher', 'ad_arch.training', 'pytest') "
+            "print(sorted(m for m in ('mujoco', 'cv2', 'ad_arch.launcher', 'experiments.training', 'pytest') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

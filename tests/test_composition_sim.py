@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from ad_arch.client import ActivationHandle
-from ad_arch.composition_demo import (
+from experiments.composition_demo import (
     EventLog,
     Recorder,
     run_fusion_demo,

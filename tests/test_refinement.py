@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from ad_arch.plotting import PALETTE, Figure, FigureGrid
+from experiments.plotting import PALETTE, Figure, FigureGrid
 from ad_arch.refinement.cloning import IntegrationAction, SkillEvaluation, clone_skill, plan_integration
 from ad_arch.refinement.coordination import (
     FIG11_TEMPERATURE,

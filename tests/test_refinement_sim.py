@@ -18,7 +18,7 @@ import pytest
 
 from ad_arch.memory import MemoryClient
 from ad_arch.refined_skill import DictModelStore, WorldSkillRunner, application_key, model_key
-from ad_arch.refinement.figures import run_table1, write_table1
+from experiments.refinement_figures import run_table1, write_table1
 from ad_arch.refinement.integration import RouteCoordination, Selection, Variant, edge_evaluation
 from ad_arch.refinement.persistence import skill_from_state, skill_to_state
 from ad_arch.refinement.region_list import error_regions_from_demonstrations, termination_regions_from_demonstrations
@@ -32,7 +32,7 @@ from ad_arch.refinement.srv import (
     TerminationCause,
 )
 from ad_arch.refinement.tdrbf import TimeDelayRBFNetwork
-from ad_arch.teaching import (
+from experiments.teaching import (
     InteractiveTeacher,
     TeachingSession,
     WorldBackend,
@@ -456,8 +456,8 @@ def test_routes_over_rooms_complete_and_their_q_values_persist_with_real_process
 def test_cli_entry_points_for_the_lead_to_wire(tmp_path: Path) -> None:
     import argparse
 
-    from ad_arch.refinement.figures import add_refinement_figures_arguments
-    from ad_arch.teaching import add_teach_arguments, cmd_teach
+    from experiments.refinement_figures import add_refinement_figures_arguments
+    from experiments.teaching import add_teach_arguments, cmd_teach
 
     parser = argparse.ArgumentParser(prog="ad")
     sub = parser.add_subparsers(dest="command", required=True)

@@ -358,9 +358,9 @@ def test_the_protocol_demo_runs_from_compose_under_the_secure_profile(tmp_path):
 def test_the_approach_demo_runs_under_the_secure_profile(tmp_path):
     """The main job (compose.yaml's seven services, then the learned visual approach) with
     compose.secure.yaml over it: every link TLS with client certificates, passwords, the ACL."""
-    from ad_arch.demo import APPROACH_SERVICES
+    from experiments.demo import APPROACH_SERVICES
     from ad_arch.security.testing import secure_compose_system
-    from ad_arch.training.demo import run_approach_demo
+    from experiments.training.demo import run_approach_demo
 
     with secure_compose_system(tmp_path, APPROACH_SERVICES, project_dir=ROOT) as system:
         result = run_approach_demo(system.client, out=tmp_path / "approach.png", timeout=120.0)

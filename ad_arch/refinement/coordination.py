@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from ad_arch.plotting import FigureGrid
+from experiments.plotting import FigureGrid
 from ad_arch.refinement._validation import FloatArray, as_vector
 
 FIG11_TEMPERATURE = 0.1

@@ -7,7 +7,7 @@ optionally, long-term memory (for learned weights; without it the shipped ones a
 all on the robot named by AD_ROBOT / the zenoh options. It resets the simulator to the
 ``approach`` start, activates approach, follows the odometry and the ground truth until the
 final report, prints the result and writes the trajectory figure. In lockstep mode it drives
-the simulator itself (ad_arch.training.lockstep); in realtime or fast mode it only watches.
+the simulator itself (experiments.training.lockstep); in realtime or fast mode it only watches.
 """
 
 from __future__ import annotations
@@ -26,12 +26,12 @@ from schemas.sim import SimMode
 from simulator.remote import SimRemote
 from skills.approach import ApproachParams, goal_distance
 
-from ..client import Client
-from ..errors import RequestTimeout
-from ..wire import decode_sample_as
-from ..zenoh_config import ZenohOptions, add_zenoh_arguments
-from .episodes import ApproachResult, run_approach, target_distance
-from .lockstep import LockstepPipeline
+from ad_arch.client import Client
+from ad_arch.errors import RequestTimeout
+from ad_arch.wire import decode_sample_as
+from ad_arch.zenoh_config import ZenohOptions, add_zenoh_arguments
+from experiments.training.episodes import ApproachResult, run_approach, target_distance
+from experiments.training.lockstep import LockstepPipeline
 
 DEFAULT_FIGURE = Path("docs/img/fig14_approach.png")
 
@@ -90,7 +90,7 @@ def run_approach_demo(client: Client | None = None, *, out: Path | None = DEFAUL
                       seed: int = 0, timeout: float = 90.0, params: ApproachParams | None = None,
                       show: Callable[[str], None] = print) -> ApproachResult:
     """Approach from ``start`` on the running system; prints the result, writes the figure to ``out``."""
-    from ..figures import approach_figure
+    from experiments.figures import approach_figure
 
     own = client is None
     client = client or Client.connect(ZenohOptions.from_env())

@@ -7,7 +7,7 @@
 one call an ``ad figures fig11`` / ``ad figures table1`` would make.)
 
 Fig. 11 is :func:`ad_arch.refinement.coordination.write_fig11`. Table 1 runs the docking
-experiment in this process against a SimWorld (``ad_arch.teaching.WorldBackend``: the docking
+experiment in this process against a SimWorld (``experiments.teaching.WorldBackend``: the docking
 skill's own hooks, the scripted teacher, memory in a dictionary): two demonstrations, then four
 applications with refinement from different starts, repeated for several seeds of the
 exploration noise; the PNG shows the insertions per trial of the first seed and the success rate
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ad_arch.plotting import FigureGrid
+from experiments.plotting import FigureGrid
 from schemas.refinement import RefinementTrial
 
 DEFAULT_FIG11 = Path("docs/img/fig11_coordination.png")
@@ -57,7 +57,7 @@ def run_table1(seeds: int = 5, world_seed: int = 0) -> Table1Result:
     from simulator.world import SimConfig, SimWorld
     from skills.docking import CONTROL_HZ, Docking, build_docking_model, docking_task
 
-    from ..teaching import TeachingSession, WorldBackend
+    from experiments.teaching import TeachingSession, WorldBackend
 
     if seeds < 1:
         raise ValueError(f"seeds: run at least one, got {seeds}")
@@ -107,7 +107,7 @@ def write_table1(result: Table1Result, path: str | Path = DEFAULT_TABLE1) -> Pat
 
 
 def format_table1_result(result: Table1Result) -> str:
-    from ..teaching import format_table1
+    from experiments.teaching import format_table1
 
     summary = (f"demonstrations: {list(result.demonstration_actions)} actions; sonars selected "
                f"{len(result.selected_sonars)} of 24 {list(result.selected_sonars)}; "
@@ -131,7 +131,7 @@ def format_table1_result(result: Table1Result) -> str:
 
 def write_refinement_figure(figure: str, out: Path | None = None, runs: int = 100, seeds: int = 5) -> Path:
     """Compute and write ``fig11`` or ``table1``, printing its numbers; return the PNG's path."""
-    from .coordination import write_fig11
+    from ad_arch.refinement.coordination import write_fig11
 
     if figure == "fig11":
         if runs < 1:

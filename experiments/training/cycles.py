@@ -1,4 +1,4 @@
-"""Learning cycles of Sec. 7 of the paper, on any :class:`~ad_arch.training.pipeline.Pipeline`.
+"""Learning cycles of Sec. 7 of the paper, on any :class:`~experiments.training.pipeline.Pipeline`.
 
 Watch: a cycle starts with the target at the start's position in the image (the sim's
 ``paper`` start puts it at (243, 82) px of 640x480, i.e. (121.5, 41) px of 320x240) and ends
@@ -25,9 +25,9 @@ from dataclasses import dataclass
 
 from ad_arch.learning.messages import LearningStep, NetworkSource
 
-from ..errors import ADError
-from ..skill import Params
-from .pipeline import Pipeline, Tick
+from ad_arch.errors import ADError
+from ad_arch.skill import Params
+from experiments.training.pipeline import Pipeline, Tick
 
 LEARNED_STREAK = 3
 

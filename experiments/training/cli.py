@@ -8,7 +8,7 @@ By default it starts its own router, simulator (lockstep), long-term memory (``-
 default .ad/memory, so a later ``ad up`` with that memory finds the weights) and skills, each a
 process; ``--attach`` drives a running system instead (its simulator must run in lockstep mode
 with the sensors at the control rate), and ``--in-process`` runs the same skill classes in this
-process (ad_arch.training.harness). Each cycle ends with the network stored in long-term memory
+process (experiments.training.harness). Each cycle ends with the network stored in long-term memory
 (``skills/<skill>/network``); ``--ship`` also writes it to skills/weights/<skill>.msgpack.
 """
 
@@ -27,16 +27,16 @@ from ad_arch.learning.messages import NetworkSource
 from ad_arch.learning.network import NetworkState
 from ad_arch.learning.skill import memory_key, save_weights, shipped_weights_path
 
-from ..client import Client
-from ..errors import ConfigError, MemoryError_
-from ..memory import MemoryClient
-from ..testing import System
-from ..zenoh_config import ZenohOptions, add_zenoh_arguments
-from .cycles import CycleResult, first_learned_cycle, train_orientation, train_watch
-from .harness import InProcessPipeline
-from .launch import start_training_system
-from .lockstep import LockstepPipeline
-from .pipeline import DEFAULT_CONTROL_HZ, Pipeline
+from ad_arch.client import Client
+from ad_arch.errors import ConfigError, MemoryError_
+from ad_arch.memory import MemoryClient
+from ad_arch.testing import System
+from ad_arch.zenoh_config import ZenohOptions, add_zenoh_arguments
+from experiments.training.cycles import CycleResult, first_learned_cycle, train_orientation, train_watch
+from experiments.training.harness import InProcessPipeline
+from experiments.training.launch import start_training_system
+from experiments.training.lockstep import LockstepPipeline
+from experiments.training.pipeline import DEFAULT_CONTROL_HZ, Pipeline
 
 DEFAULT_STARTS = {"watch": "paper", "orientation": "orientation"}
 DEFAULT_MEMORY_DIR = Path(".ad/memory")

@@ -1,8 +1,8 @@
 """What a training or evaluation run needs of the system it drives, one control period at a time.
 
-Two implementations: :class:`~ad_arch.training.lockstep.LockstepPipeline` drives the real
+Two implementations: :class:`~experiments.training.lockstep.LockstepPipeline` drives the real
 processes through the simulator's ``step`` service, and
-:class:`~ad_arch.training.harness.InProcessPipeline` runs the same skill classes in this process
+:class:`~experiments.training.harness.InProcessPipeline` runs the same skill classes in this process
 against a ``SimWorld``. In both, a step advances the simulation by one control period, every
 sensor is sampled at its end, and the step returns once every active skill has acted on it.
 """
@@ -18,7 +18,7 @@ from schemas.control import SkillReport
 from schemas.robot import GroundTruth, Odometry
 from schemas.vision import ApproachStatus, ObjectCenter
 
-from ..skill import Params
+from ad_arch.skill import Params
 
 DEFAULT_CONTROL_HZ = 10.0
 

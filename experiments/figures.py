@@ -24,14 +24,14 @@ from typing import Any
 from ad_arch.learning.messages import NetworkSource
 from skills.approach import ApproachParams, goal_distance
 
-from .plotting import Axes, Figure, FigureGrid
-from .testing import System
-from .training.cycles import CycleOutcome, CycleResult, evaluate_watch, train_orientation, train_watch
-from .training.episodes import ApproachResult, run_approach
-from .training.harness import InProcessPipeline
-from .training.launch import ALL_SKILLS, start_training_system
-from .training.lockstep import LockstepPipeline
-from .training.pipeline import Pipeline
+from experiments.plotting import Axes, Figure, FigureGrid
+from ad_arch.testing import System
+from experiments.training.cycles import CycleOutcome, CycleResult, evaluate_watch, train_orientation, train_watch
+from experiments.training.episodes import ApproachResult, run_approach
+from experiments.training.harness import InProcessPipeline
+from experiments.training.launch import ALL_SKILLS, start_training_system
+from experiments.training.lockstep import LockstepPipeline
+from experiments.training.pipeline import Pipeline
 
 IMAGE_SIZE = (320, 240)
 NEW_START_SEEDS = (500, 501, 502)  # the simulator's random start: three other positions in the image

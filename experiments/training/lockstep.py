@@ -37,12 +37,12 @@ from schemas.sim import SimInfo, SimMode
 from schemas.vision import ApproachStatus, ObjectCenter
 from simulator.remote import SimRemote
 
-from ..client import ActivationHandle, Client
-from ..errors import ADError, ConfigError
-from ..skill import Params
-from ..wire import decode_sample_as
-from .cycles import CycleError
-from .pipeline import DEFAULT_CONTROL_HZ, Tick
+from ad_arch.client import ActivationHandle, Client
+from ad_arch.errors import ADError, ConfigError
+from ad_arch.skill import Params
+from ad_arch.wire import decode_sample_as
+from experiments.training.cycles import CycleError
+from experiments.training.pipeline import DEFAULT_CONTROL_HZ, Tick
 
 log = logging.getLogger("ad.training")
 STEP_WAIT_S = 10.0  # longest wait for the records of one step: far more than a step takes

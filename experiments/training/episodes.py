@@ -10,7 +10,7 @@ from schemas.robot import GroundTruth
 
 from skills.approach import ApproachParams
 
-from .pipeline import Pipeline
+from experiments.training.pipeline import Pipeline
 
 
 @dataclass(frozen=True)

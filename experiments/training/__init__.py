@@ -8,9 +8,9 @@
 - :mod:`.demo`: ``run_approach_demo`` on a running system (``ad approach-demo``).
 """
 
-from .cli import add_train_arguments, run_train
-from .demo import add_approach_demo_arguments, run_approach_demo
-from .cycles import (
+from experiments.training.cli import add_train_arguments, run_train
+from experiments.training.demo import add_approach_demo_arguments, run_approach_demo
+from experiments.training.cycles import (
     ORIENTATION_RULE,
     CycleOutcome,
     CycleResult,
@@ -22,10 +22,10 @@ from .cycles import (
     train_watch,
     watch_rule,
 )
-from .episodes import ApproachResult, run_approach
-from .harness import InProcessPipeline
-from .lockstep import LockstepPipeline
-from .pipeline import Pipeline, Tick
+from experiments.training.episodes import ApproachResult, run_approach
+from experiments.training.harness import InProcessPipeline
+from experiments.training.lockstep import LockstepPipeline
+from experiments.training.pipeline import Pipeline, Tick
 
 __all__ = [
     "ORIENTATION_RULE",

@@ -37,14 +37,14 @@ from simulator import messages
 from simulator.schedule import steps_for
 from simulator.world import SimConfig, SimWorld
 
-from ..composition import Combiner, ComplexSkill
-from ..errors import ActuatorUnavailable, SkillContractError
-from ..keys import KeyLayout
-from ..learning.messages import LearningStep
-from ..memory import MemoryServer, MemoryStore
-from ..registry import skill_class
-from ..skill import Outcome, Params, Skill
-from .pipeline import DEFAULT_CONTROL_HZ, Tick
+from ad_arch.composition import Combiner, ComplexSkill
+from ad_arch.errors import ActuatorUnavailable, SkillContractError
+from ad_arch.keys import KeyLayout
+from ad_arch.learning.messages import LearningStep
+from ad_arch.memory import MemoryServer, MemoryStore
+from ad_arch.registry import skill_class
+from ad_arch.skill import Outcome, Params, Skill
+from experiments.training.pipeline import DEFAULT_CONTROL_HZ, Tick
 
 SENSORS = ("camera", "turret", "odometry", "bumper", "ranges", "wheels")
 
@@ -107,7 +107,7 @@ class _HarnessServer:
 
     def _unsupported(self, what: str) -> SkillContractError:
         return SkillContractError(f"{self.name} called {what}, which the in-process harness does not provide; "
-                                  "run it through processes (ad_arch.training.lockstep)")
+                                  "run it through processes (experiments.training.lockstep)")
 
     def status_of(self, skill: str) -> Any:
         raise self._unsupported(f"skill_status({skill!r})")

@@ -12,8 +12,8 @@ from pathlib import Path
 
 from schemas.control import SkillState
 
-from .cli import _print_report
-from .testing import System, ad_command
+from ad_arch.cli import _print_report
+from ad_arch.testing import System, ad_command
 
 
 def run_protocol_demo(*, target: int = 10) -> int:
@@ -44,12 +44,12 @@ def run_main_demo(*, compose_file: Path, out: Path, timeout: float, secure: bool
     ``secure`` layers compose.secure.yaml over it (TLS with client certificates, passwords and
     access control), with a development CA and certificates made for this run.
     """
-    from .testing import ComposeSystem
-    from .training.demo import run_approach_demo
+    from ad_arch.testing import ComposeSystem
+    from experiments.training.demo import run_approach_demo
 
     state = Path(".ad") / "demo-approach"
     if secure:
-        from .security.testing import secure_compose_system
+        from ad_arch.security.testing import secure_compose_system
 
         secure_file = compose_file.parent / "compose.secure.yaml"
         print(f"$ ad certs {state / 'certs'}; ad up -f {compose_file} -f {secure_file} {' '.join(APPROACH_SERVICES)}")

@@ -6,9 +6,9 @@ import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from ..testing import System, ad_command
-from .lockstep import lockstep_simulator_flags
-from .pipeline import DEFAULT_CONTROL_HZ
+from ad_arch.testing import System, ad_command
+from experiments.training.lockstep import lockstep_simulator_flags
+from experiments.training.pipeline import DEFAULT_CONTROL_HZ
 
 LEARNING_SKILLS = ("object_center", "watch", "orientation")
 ALL_SKILLS = (*LEARNING_SKILLS, "approach")

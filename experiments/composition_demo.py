@@ -39,10 +39,10 @@ from schemas.control import Event, SkillReport, SkillState
 from schemas.robot import ActuatorState, BumperState, GroundTruth
 from simulator.robot import RobotGeometry
 
-from .errors import DemoFailed
-from .reflex import ReflexEvent
-from .testing import System
-from .wire import decode_sample_as
+from ad_arch.errors import DemoFailed
+from ad_arch.reflex import ReflexEvent
+from ad_arch.testing import System
+from ad_arch.wire import decode_sample_as
 
 M = TypeVar("M", bound=Message)
 

@@ -49,8 +49,8 @@ from schemas.refinement import (
 )
 from schemas.robot import BumperState, GroundTruth, Odometry, Pose2D, RangeScan
 
-from .errors import TeachingError
-from .refined_skill import (
+from ad_arch.errors import TeachingError
+from ad_arch.refined_skill import (
     ADVICE_SENSOR,
     DictModelStore,
     ModelStore,
@@ -61,10 +61,10 @@ from .refined_skill import (
     application_key,
     demonstration_key,
 )
-from .refinement._validation import FloatArray
-from .refinement.persistence import skill_from_state, skill_to_state
-from .refinement.region_list import RegionEditKind
-from .refinement.srv import (
+from ad_arch.refinement._validation import FloatArray
+from ad_arch.refinement.persistence import skill_from_state, skill_to_state
+from ad_arch.refinement.region_list import RegionEditKind
+from ad_arch.refinement.srv import (
     Application,
     ApplicationReport,
     ApplicationTrace,
@@ -81,7 +81,7 @@ if TYPE_CHECKING:
     from simulator.remote import SimRemote
     from simulator.world import SimWorld
 
-    from .client import Client
+    from ad_arch.client import Client
 
 log = logging.getLogger("ad.teaching")
 
@@ -288,8 +288,8 @@ class ZenohBackend:
 
     def __init__(self, client: Client, sim: SimRemote, skill: str, *, world_start: str = "front",
                  seed: int = 0, advice_hz: float = 20.0) -> None:
-        from .refined_skill import MemoryModelStore
-        from .wire import decode_sample_as, encoding_of
+        from ad_arch.refined_skill import MemoryModelStore
+        from ad_arch.wire import decode_sample_as, encoding_of
 
         self.client = client
         self.sim = sim
@@ -329,7 +329,7 @@ class ZenohBackend:
         self._queryable = session.declare_queryable(self._advice_key, self._on_advice_query, complete=True)
 
     def _on_advice_query(self, query: zenoh.Query) -> None:
-        from .wire import reply, reply_error
+        from ad_arch.wire import reply, reply_error
 
         advice = self._latest_advice
         if advice is None:
@@ -561,7 +561,7 @@ def format_table1(rows: Sequence[RefinementTrial]) -> str:
 
 def add_teach_arguments(subparsers: Any) -> argparse.ArgumentParser:
     """``ad teach SKILL``: the lead wires this into ``ad_arch.cli`` (handler: :func:`cmd_teach`)."""
-    from .zenoh_config import add_zenoh_arguments
+    from ad_arch.zenoh_config import add_zenoh_arguments
 
     parser: argparse.ArgumentParser = subparsers.add_parser(
         "teach", help="demonstrate and refine a refined skill with a teacher (Kaiser & Dillmann 1997)",
@@ -585,8 +585,8 @@ def cmd_teach(args: argparse.Namespace) -> int:
     from simulator.remote import SimRemote
     from skills.docking import docking_task
 
-    from .client import Client
-    from .zenoh_config import ZenohOptions
+    from ad_arch.client import Client
+    from ad_arch.zenoh_config import ZenohOptions
 
     if args.demonstrations < 0 or args.trials < 0:
         raise TeachingError("--demonstrations and --trials must be >= 0")

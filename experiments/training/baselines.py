@@ -22,7 +22,7 @@ from schemas.control import Level, SkillKind
 from schemas.robot import BaseVelocityCommand, TurretState, TurretVelocityCommand
 from schemas.vision import ObjectCenter
 
-from ..skill import Params, Skill, from_sensor, from_skill
+from ad_arch.skill import Params, Skill, from_sensor, from_skill
 
 WATCH_GAINS = (2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0)  # rad/s per rad of bearing
 ORIENTATION_GAINS = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0)  # rad/s per rad
