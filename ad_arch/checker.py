@@ -95,7 +95,7 @@ def skill_problems(skill_cls: type[Skill]) -> list[str]:
         missing = [n for n in skill_cls.inputs if n not in params and not accepts_any]
         if missing:
             bad(f"step() must accept the inputs {missing} as keyword arguments")
-    overrides = getattr(skill_cls, "overrides", {})
+    overrides = skill_cls.overrides
     if skill_cls.kind is SkillKind.SENSORIMOTOR and not skill_cls.actuators and not overrides:
         bad("a sensorimotor skill must declare the actuators it commands (`actuators = {...}`)")
     from .composition import ComplexSkill

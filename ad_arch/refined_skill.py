@@ -72,6 +72,8 @@ from schemas.refinement import (
 from schemas.robot import BaseVelocityCommand
 
 from .errors import ADError, MemoryError_, RemoteError, SkillContractError, SkillModelMissing, SkillNotApplicable
+from .host import bind, release
+from .memory import MemoryClient
 from .refinement._validation import FloatArray
 from .refinement.persistence import skill_from_state, skill_to_state
 from .refinement.skill_model import Context, Fact, SkillModel
@@ -79,11 +81,9 @@ from .refinement.srv import OnlineApplication, RewardRange, TerminationCause
 from .skill import Outcome, Params, Skill
 
 if TYPE_CHECKING:
-    import zenoh
 
     from simulator.world import SimWorld
 
-    from .keys import KeyLayout
 
 log = logging.getLogger("ad.refined")
 M = TypeVar("M", bound=Message)
@@ -132,10 +132,8 @@ class ModelStore(Protocol):
 class MemoryModelStore:
     """The long-term memory process (``ad memory``), through a skill's own zenoh session."""
 
-    def __init__(self, session: zenoh.Session, keys: KeyLayout, writer: str) -> None:
-        from .memory import MemoryClient
-
-        self._client = MemoryClient(session, keys, writer)
+    def __init__(self, client: MemoryClient) -> None:
+        self._client = client
 
     def load(self, path: str, cls: type[M]) -> M | None:
         return self._client.load(path, cls, timeout=MEMORY_TIMEOUT_S)
@@ -381,9 +379,7 @@ class RefinedSkill(ModelledSkill):
     # model
     def _store(self) -> ModelStore:
         if self.model_store is None:
-            server = self._running()
-            assert server.session is not None
-            self.model_store = MemoryModelStore(server.session, server.keys, self.name)
+            self.model_store = MemoryModelStore(self.memory)
         return self.model_store
 
     def key(self) -> str:
@@ -531,8 +527,7 @@ class RefinedSkill(ModelledSkill):
         self._store().store(demonstration_key(self.name), record)
 
     def _activation_id(self) -> str:
-        server = self._server
-        return getattr(server, "activation_id", None) or ""
+        return self.activation_id or ""
 
     def _store_application(self) -> None:
         online = self.online
@@ -604,6 +599,7 @@ class _InProcessServer:
 
     def __init__(self, world: SimWorld, activation_id: str) -> None:
         self.clock = _FakeClock(world)
+        self.now = self.clock.now
         self.activation_id = activation_id
         self.finish: Outcome | None = None
         self.reports: list[str] = []
@@ -683,12 +679,12 @@ class WorldSkillRunner:
         activation_id: str = "in-process",
     ) -> RunResult:
         server = _InProcessServer(self.world, activation_id)
-        skill._server = cast(Any, server)
+        bind(skill, cast(Any, server))
         started = self.world.time
         try:
             skill.on_activate(params)
         except ADError as exc:
-            skill._server = None
+            release(skill)
             return RunResult(Outcome(SkillState.FAILED, detail=f"refused: {exc}"), 0, 0.0)
         steps = 0
         outputs: dict[str, Message] = {}
@@ -728,7 +724,7 @@ class WorldSkillRunner:
                     outcome = Outcome(SkillState.FAILED, detail=f"no final report within {max_duration:g} s")
                     break
         finally:
-            skill._server = None
+            release(skill)
         self.world.set_base_velocity(0.0, 0.0)
         return RunResult(outcome, steps, self.world.time - started, server.reports, server.events, outputs,
                          deactivated)

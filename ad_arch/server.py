@@ -70,7 +70,9 @@ from .client import ActivationHandle, Client, EventSubscription
 from .clock import Clock, clock_from_env
 from .composition import Combiner, ComplexSkill, Selection
 from .errors import ActuatorUnavailable, ADError, CompositionError, RemoteError, SkillAlreadyRunning, SkillContractError
+from .host import bind, release
 from .keys import KeyLayout
+from .memory import MemoryClient
 from .registry import level_of_registered
 from .skill import Outcome, Skill
 from .wire import decode_query_as, decode_sample_as, encode, encoding_of, payload_bytes, reply, reply_error
@@ -122,6 +124,7 @@ class SkillServer:
         self.state = SkillState.IDLE
         self.holder: str | None = None
         self.activation_id: str | None = None
+        self._memory: MemoryClient | None = None
         self.current_params: Message | None = None
         self._generation = 0
         self._pending_finish: Outcome | None = None
@@ -151,7 +154,7 @@ class SkillServer:
         self._report_pub: zenoh.Publisher | None = None
         self._threads: list[threading.Thread] = []
         self._declared_outputs: dict[str, type[Message]] = {
-            **skill_cls.outputs, **skill_cls.actuators, **getattr(skill_cls, "overrides", {})}
+            **skill_cls.outputs, **skill_cls.actuators, **skill_cls.overrides}
         self._single_output, self._single_output_schema = (
             next(iter(self._declared_outputs.items())) if len(self._declared_outputs) == 1 else (None, None))
 
@@ -166,7 +169,7 @@ class SkillServer:
         except BaseException:
             session.close()
             raise
-        self.skill._server = self
+        bind(self.skill, self)
         for target, name in ((self._control_loop, "control"), (self._active_object, "active")):
             thread = threading.Thread(target=target, name=f"{self.name}-{name}", daemon=True)
             thread.start()
@@ -192,7 +195,7 @@ class SkillServer:
         keys, name = self.keys, self.name
         block = dict(congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
         data_objects = dict(self.skill_cls.outputs)
-        overrides = getattr(self.skill_cls, "overrides", {})
+        overrides = self.skill_cls.overrides
         for actuator, schema in overrides.items():
             data_objects[actuator] = schema
             self._reflex_pubs[actuator] = session.declare_publisher(
@@ -242,7 +245,7 @@ class SkillServer:
                 except Exception:  # already gone with the session; nothing left to release
                     pass
             self.session.close()
-        self.skill._server = None
+        release(self.skill)
 
     def serve_forever(self) -> None:
         self._stop.wait()
@@ -744,6 +747,16 @@ class SkillServer:
         return SkillReport(skill=self.name, activation_id=self.activation_id, seq=self._report_seq,
                            stamp=self.clock.now(), state=state, final=final, progress=progress,
                            error=error, detail=detail)
+
+    def now(self) -> float:
+        return self.clock.now()
+
+    def memory_for(self, skill: Skill) -> MemoryClient:
+        if self.session is None:
+            raise SkillContractError(f"skill {self.name!r} used its memory before its server started")
+        if self._memory is None:
+            self._memory = MemoryClient(self.session, self.keys, writer=skill.name)
+        return self._memory
 
     def publish_report(self, *, progress: float | None = None, error: float | None = None,
                        detail: str = "", final: bool = False) -> SkillReport:

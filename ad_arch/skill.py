@@ -25,8 +25,10 @@ Lifecycle (the framework owns the loop, see ``ad_arch.server``):
   skill it may return an :class:`Outcome` for the final report (gotogoal: reached or not, and
   the final error); otherwise the final state is ``idle``.
 
-Inside hooks a skill may call ``report``, ``emit``, ``succeed``, ``fail``, ``activate`` and
-``now``.
+Inside hooks a skill may call ``report``, ``emit``, ``succeed``, ``fail``, ``activate``,
+``deactivate``, ``skill_status``, ``listen``, ``now`` and use ``memory`` (long-term memory). They
+are served by the skill's host (:mod:`ad_arch.host`): the skill server, or the in-process
+harness of :mod:`ad_arch.testing`.
 """
 
 from __future__ import annotations
@@ -47,7 +49,8 @@ if TYPE_CHECKING:
     from schemas.control import Event, SkillStatus
 
     from .client import ActivationHandle
-    from .server import SkillServer
+    from .host import SkillHost
+    from .memory import MemoryClient
 
 
 class Params(Message):
@@ -111,13 +114,16 @@ class Skill:
     # holds it, leaves the commands in the data object for that skill to combine.
     actuators: ClassVar[Mapping[str, type[Message]]] = {}
     events: ClassVar[Mapping[str, type[Message] | None]] = {}
+    # Actuators this skill overrides while its stimulus lasts (a Reflex's commands go to
+    # actuators/<a>/reflex, not through a claim); empty for every other skill.
+    overrides: ClassVar[Mapping[str, type[Message]]] = {}
     rate_hz: ClassVar[float | None] = None
     trigger: ClassVar[str | None] = None
     # Input-driven skills step on their trigger's delivery thread when free (no hand-off);
     # a step that makes blocking calls (activate, status, listen) must set this False.
     step_on_delivery: ClassVar[bool] = True
 
-    _server: "SkillServer | None" = None
+    _host: "SkillHost | None" = None
 
     # hooks
     def on_activate(self, params: Any) -> None:
@@ -139,16 +145,37 @@ class Skill:
     def log(self) -> logging.Logger:
         return logging.getLogger(f"ad.skill.{self.name}")
 
-    def _running(self) -> "SkillServer":
-        if self._server is None:
+    def _bind(self, host: "SkillHost | None") -> None:
+        # Called by ad_arch.host only: the one place a skill is bound to what runs it.
+        if host is not None and self._host is not None and self._host is not host:
+            raise SkillContractError(f"skill {self.name!r} is already run by another host; release it first")
+        self._host = host
+
+    def _running(self) -> "SkillHost":
+        if self._host is None:
             raise SkillContractError(
                 f"skill {self.name!r} used a framework service outside a running server; "
-                "run it with `ad run` (or ad_arch.testing for unit tests)"
+                "run it with `ad run` (or ad_arch.testing.SkillHarness for unit tests)"
             )
-        return self._server
+        return self._host
+
+    @property
+    def running(self) -> bool:
+        """Whether a host runs this skill (its services are usable)."""
+        return self._host is not None
+
+    @property
+    def activation_id(self) -> str | None:
+        """The id of the current activation (None when not active)."""
+        return self._running().activation_id
+
+    @property
+    def memory(self) -> "MemoryClient":
+        """The long-term memory (``ad memory``): ``load``, ``store`` and list records."""
+        return self._running().memory_for(self)
 
     def now(self) -> float:
-        return self._running().clock.now()
+        return self._running().now()
 
     def report(self, *, progress: float | None = None, error: float | None = None, detail: str = "") -> None:
         self._running().publish_report(progress=progress, error=error, detail=detail)

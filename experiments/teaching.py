@@ -288,6 +288,7 @@ class ZenohBackend:
 
     def __init__(self, client: Client, sim: SimRemote, skill: str, *, world_start: str = "front",
                  seed: int = 0, advice_hz: float = 20.0) -> None:
+        from ad_arch.memory import MemoryClient
         from ad_arch.refined_skill import MemoryModelStore
         from ad_arch.wire import decode_sample_as, encoding_of
 
@@ -297,7 +298,7 @@ class ZenohBackend:
         self.world_start = world_start
         self.seed = seed
         self.advice_period = 1.0 / advice_hz
-        self.store: ModelStore = MemoryModelStore(client.session, client.keys, f"teacher-{skill}")
+        self.store: ModelStore = MemoryModelStore(MemoryClient(client.session, client.keys, f"teacher-{skill}"))
         self._latest = _Latest()
         session: zenoh.Session = client.session
         keys = client.keys

@@ -147,9 +147,7 @@ class Coordinator(Skill):
         self._published: list[Any] = []
 
     def _memory(self) -> MemoryClient:
-        server = self._running()
-        assert server.session is not None
-        return MemoryClient(server.session, server.keys, self.name)
+        return self.memory
 
     def on_activate(self, params: CoordinatorParams) -> None:
         self.config = params

@@ -35,9 +35,7 @@ class GoToPlaceParams(PlaceParams):
 
 
 def _memory(skill: Skill) -> MemoryClient:
-    server = skill._running()
-    assert server.session is not None
-    return MemoryClient(server.session, server.keys, writer=skill.name)
+    return skill.memory
 
 
 @register

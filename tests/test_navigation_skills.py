@@ -10,6 +10,7 @@ from pydantic import ValidationError
 
 from ad_arch import Skill, SkillState
 from ad_arch.composition import Combiner, Priority, WeightedSum
+from ad_arch.host import bind
 from schemas import Message
 from schemas.composition import ChildPriority, ChildWeight, FusionTiming, InputUse
 from schemas.robot import BaseVelocityCommand, BumperState, Odometry, RangeScan
@@ -48,7 +49,7 @@ class Hooks:
 
 def attached(skill: Skill, params: Any) -> Hooks:
     hooks = Hooks()
-    skill._server = hooks  # type: ignore[assignment]
+    bind(skill, hooks)  # type: ignore[arg-type]
     skill.on_activate(params)
     return hooks
 

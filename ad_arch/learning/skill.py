@@ -206,8 +206,7 @@ class LearningSkill(Skill):
 
     # long-term memory
     def _memory(self) -> MemoryClient:
-        server = self._running()
-        return MemoryClient(server.session, server.keys, writer=self.name)  # type: ignore[arg-type]
+        return self.memory
 
     def _memory_load(self) -> NetworkState | None:
         try:

@@ -41,7 +41,8 @@ from ad_arch.composition import Combiner, ComplexSkill
 from ad_arch.errors import ActuatorUnavailable, SkillContractError
 from ad_arch.keys import KeyLayout
 from ad_arch.learning.messages import LearningStep
-from ad_arch.memory import MemoryServer, MemoryStore
+from ad_arch.host import bind, release
+from ad_arch.memory import MemoryClient, MemoryServer, MemoryStore
 from ad_arch.registry import skill_class
 from ad_arch.skill import Outcome, Params, Skill
 from experiments.training.pipeline import DEFAULT_CONTROL_HZ, Tick
@@ -75,6 +76,8 @@ class _HarnessServer:
         self.session = pipeline.session
         self.keys = pipeline.keys
         self.clock = _WorldClock(pipeline.world)
+        self.now = self.clock.now
+        self.activation_id: str | None = "in-process"
         self.requester = Requester(name=skill.name, level=skill.level)
         self.pending_finish: Outcome | None = None
         self.reports: list[SkillReport] = []
@@ -117,6 +120,9 @@ class _HarnessServer:
 
     def unlisten_all(self) -> None:
         pass
+
+    def memory_for(self, skill: Skill) -> MemoryClient:
+        return MemoryClient(self.session, self.keys, writer=skill.name)
 
 
 @dataclass
@@ -219,7 +225,8 @@ class InProcessPipeline:
         self._active[name] = entry
         if parent is not None:
             self._active[parent].children.append(name)
-        skill._server = server  # type: ignore[assignment]
+        release(skill)  # a re-activation gets a fresh host
+        bind(skill, server)  # type: ignore[arg-type]
         skill.on_activate(validated)
         # As the server does: a late joiner's first step, on the latest value of its trigger
         # (sensors answer with their latest sample); a rate-driven skill steps at once.
