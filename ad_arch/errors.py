@@ -17,6 +17,7 @@ Each message says what was wrong and what to do about it.
     ├── CompositionError       invalid weights, priorities, children or sequences
     ├── MemoryError_           long-term memory unreachable, or a value of another type
     ├── ProcessStartError      a local process could not be started
+    ├── MissingExtra           an optional dependency is not installed (names the extra)
     └── LauncherError          the local compose launcher (`ad up`, `ad down`, ...)
         ├── ComposeFileNotFound, ComposeFileInvalid, ComposeInterpolationError
         ├── UnsupportedComposeFeature, ServiceSelectionError
@@ -97,6 +98,16 @@ class RegistryError(ADError):
 
 class ProcessStartError(ADError):
     """A local process could not be started (missing program, bad cwd, started twice)."""
+
+
+class MissingExtra(ADError, ImportError):
+    """A command or skill needs an optional dependency that is not installed."""
+
+    def __init__(self, extra: str, module: str, what: str) -> None:
+        self.extra = extra
+        self.module = module
+        super().__init__(f"{what} needs {module!r}, from the {extra!r} extra, which is not installed; "
+                         f"install it with `pip install 'ad_arch[{extra}]'` (or 'ad_arch[all]')")
 
 
 class LauncherError(ADError):

@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from schemas.control import Event, SkillStatus
 
     from .client import ActivationHandle
-    from .memory import MemoryClient
+    from .memory import LongTermMemory
     from .skill import Outcome, Skill
 
 
@@ -56,7 +56,7 @@ class SkillHost(Protocol):
 
     def unlisten_all(self) -> None: ...
 
-    def memory_for(self, skill: Skill) -> MemoryClient:
+    def memory_for(self, skill: Skill) -> LongTermMemory:
         """The long-term memory client this skill reads and writes records with."""
 
 

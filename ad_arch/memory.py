@@ -17,7 +17,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import TypeVar
+from typing import Protocol, TypeVar
 
 import zenoh
 
@@ -175,8 +175,25 @@ class MemoryServer:
         self._queryable.undeclare()
 
 
+class LongTermMemory(Protocol):
+    """What a skill's ``memory`` offers: typed records by path (``watch/network``, ``places/dock``).
+
+    :class:`MemoryClient` is the one over zenoh (``ad memory``); ``ad_arch.testing`` has one in
+    process. ``load`` returns None when there is no record and raises MemoryError_ when no
+    memory answers, so a skill never takes a stopped memory for an empty one.
+    """
+
+    def store(self, path: str, value: Message, *, timeout: float = 3.0) -> MemoryRecord: ...
+
+    def delete(self, path: str, *, timeout: float = 3.0) -> MemoryRecord: ...
+
+    def record(self, path: str, *, timeout: float = 3.0) -> MemoryRecord | None: ...
+
+    def load(self, path: str, cls: type[M], *, timeout: float = 3.0) -> M | None: ...
+
+
 class MemoryClient:
-    """Store and load records; values are typed messages."""
+    """Store and load records over zenoh; values are typed messages."""
 
     def __init__(self, session: zenoh.Session, keys: KeyLayout, writer: str) -> None:
         self.session, self.keys, self.writer = session, keys, writer

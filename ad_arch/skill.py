@@ -50,7 +50,7 @@ if TYPE_CHECKING:
 
     from .client import ActivationHandle
     from .host import SkillHost
-    from .memory import MemoryClient
+    from .memory import LongTermMemory
 
 
 class Params(Message):
@@ -170,7 +170,7 @@ class Skill:
         return self._running().activation_id
 
     @property
-    def memory(self) -> "MemoryClient":
+    def memory(self) -> "LongTermMemory":
         """The long-term memory (``ad memory``): ``load``, ``store`` and list records."""
         return self._running().memory_for(self)
 
