@@ -13,7 +13,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent / "dora"
 
 
-def run_dora_hop(n: int) -> dict[tuple[str, str], tuple[float, float]] | None:
+def run_dora_hop(n: int) -> dict[str, list[float]] | None:
+    """Round-trip times in seconds, by message kind, or None when dora is not installed."""
     dora = shutil.which("dora") or str(Path(sys.executable).with_name("dora"))
     if not Path(dora).exists():
         return None
@@ -25,7 +26,5 @@ def run_dora_hop(n: int) -> dict[tuple[str, str], tuple[float, float]] | None:
                        capture_output=True, check=False)
         if not out.exists():
             return None
-        results = json.loads(out.read_text())
-    from bench_hop import stats
-
-    return {("dora", kind): stats(samples) for kind, samples in results.items() if samples}
+        results: dict[str, list[float]] = json.loads(out.read_text())
+    return {kind: samples for kind, samples in results.items() if samples}

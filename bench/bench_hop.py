@@ -221,7 +221,10 @@ def dora_hop(n: int) -> dict[tuple[str, str], tuple[float, float]] | None:
         from bench_dora import run_dora_hop
     except ImportError:
         return None
-    return run_dora_hop(n)
+    results = run_dora_hop(n)
+    if results is None:
+        return None
+    return {("dora", kind): stats(samples) for kind, samples in results.items()}
 
 
 if __name__ == "__main__":
