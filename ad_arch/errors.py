@@ -188,3 +188,7 @@ class TeachingError(ADError):
 
 class DemoFailed(ADError):
     """A demonstration (``ad demo fusion|sequence|reflex``) did not see what it shows; the message says what."""
+
+
+class UnknownSensor(SkillContractError):
+    """A sensor name the robot does not have (the message names the ones it has)."""

@@ -52,18 +52,7 @@ from ad_arch.zenoh_config import ZenohOptions, open_session
 from schemas import Message, encode
 from schemas.codec import DecodeError
 from schemas.control import Event
-from schemas.robot import (
-    ActuatorClaim,
-    ActuatorState,
-    BumperState,
-    CameraImage,
-    GroundTruth,
-    Odometry,
-    RangeScan,
-    SimClock,
-    TurretState,
-    WheelEncoders,
-)
+from schemas.robot import ActuatorClaim, ActuatorState, GroundTruth, SimClock
 from schemas.sim import (
     MAX_STEPS_PER_REQUEST,
     SIM_EVENT_PAYLOADS,
@@ -87,20 +76,13 @@ from simulator.actuators import ACTUATORS, ActuatorChannel, ActuatorCommand, Ref
 from simulator.claims import ClaimBook, Released, decide_claim
 from simulator.pacing import LoopMeter, WallPacer
 from simulator.schedule import RateSchedule, steps_for
+from simulator.sensors import SENSORS, SensorSampler
 from simulator.settings import SimSettings
 from simulator.world import SimWorld
 from simulator.worlds import WORLDS
 
 log = logging.getLogger("ad.sim")
 
-SENSORS: dict[str, type[Message]] = {
-    "camera": CameraImage,
-    "turret": TurretState,
-    "wheels": WheelEncoders,
-    "odometry": Odometry,
-    "ranges": RangeScan,
-    "bumper": BumperState,
-}
 SERVICES: dict[str, type[Message]] = {
     "pause": NoArguments,
     "resume": NoArguments,
@@ -211,23 +193,18 @@ class SimServer:
         self._claim_queue: queue.Queue[tuple[str, zenoh.Query] | None] = queue.Queue()
         self._claim_thread: threading.Thread | None = None
         self._latest: dict[str, bytes] = {}
-        self._frame = 0
         self._event_seq = 0
         self._session: zenoh.Session | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._declared: list[Any] = []
         self._token: zenoh.LivelinessToken | None = None
         keys = self.keys
+        self._sensors = SensorSampler()
         self._outputs: dict[str, _Output] = {
-            "camera": _Output(keys.sensor("camera"), CameraImage, self._camera_frame),
-            "turret": _Output(keys.sensor("turret"), TurretState, lambda t: messages.turret_state(self.world, t)),
-            "wheels": _Output(keys.sensor("wheels"), WheelEncoders, lambda t: messages.wheel_encoders(self.world, t)),
-            "odometry": _Output(keys.sensor("odometry"), Odometry, lambda t: messages.odometry(self.world, t)),
-            "ranges": _Output(keys.sensor("ranges"), RangeScan, lambda t: messages.range_scan(self.world, t)),
-            "bumper": _Output(keys.sensor("bumper"), BumperState, lambda t: messages.bumper_state(self.world, t)),
-            "clock": _Output(keys.sim_clock(), SimClock, self._clock),
-            "truth": _Output(keys.sim_truth(), GroundTruth, lambda t: messages.ground_truth(self.world, t)),
+            name: _Output(keys.sensor(name), spec.schema, self._sensor_sample(name)) for name, spec in SENSORS.items()
         }
+        self._outputs["clock"] = _Output(keys.sim_clock(), SimClock, self._clock)
+        self._outputs["truth"] = _Output(keys.sim_truth(), GroundTruth, lambda t: messages.ground_truth(self.world, t))
 
     # ------------------------------------------------------------------ time
 
@@ -422,9 +399,8 @@ class SimServer:
     def _publish_states(self, *actuators: str) -> None:
         self._publish([(f"state:{a}", self._actuator_state(a)) for a in (actuators or ACTUATORS)])
 
-    def _camera_frame(self, stamp: float) -> CameraImage:
-        self._frame += 1
-        return messages.camera_image(self.world, stamp, self._frame)
+    def _sensor_sample(self, name: str) -> Callable[[float], Message]:
+        return lambda stamp: self._sensors.sample(self.world, name, stamp)
 
     def _clock(self, stamp: float) -> SimClock:
         return SimClock(time=stamp, real_time_factor=self._meter.real_time_factor(), paused=self._paused)
