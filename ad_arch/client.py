@@ -41,7 +41,7 @@ from schemas.control import (
 from .errors import ActivationRefused, RemoteError, RequestTimeout, SchemaError, SkillNotFound
 from .keys import KeyLayout
 from .security.diagnostics import ACCESS_DENIED_HINT
-from .wire import decode_any, decode_as, decode_sample_as, encode, encoding_of, error_of, payload_bytes
+from .wire import SampleRejections, decode_any, decode_sample_as, encode, encoding_of, error_of, subscribe_typed
 from .zenoh_config import ZenohOptions, open_session
 
 M = TypeVar("M", bound=Message)
@@ -66,7 +66,7 @@ class Client:
             self._token = session.liveliness().declare_token(self.keys.alive_client(self.requester.name))
 
     @classmethod
-    def connect(cls, options: ZenohOptions, *, requester: Requester | None = None) -> "Client":
+    def connect(cls, options: ZenohOptions, *, requester: Requester | None = None) -> Client:
         return cls(open_session(options), options.robot, requester=requester, owns_session=True)
 
     def close(self) -> None:
@@ -76,7 +76,7 @@ class Client:
         if self._owns_session:
             self.session.close()
 
-    def __enter__(self) -> "Client":
+    def __enter__(self) -> Client:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -154,29 +154,30 @@ class Client:
             raise SchemaError(f"{ref} holds {type(value).__name__}, not {cls.__name__}")
         return value
 
-    def subscribe(self, ref: str, callback: Callable[[str, Message | object], None]) -> zenoh.Subscriber:
+    def subscribe(self, ref: str, callback: Callable[[str, Message | object], None], *,
+                  on_error: Callable[[str, DecodeError], None] | None = None) -> zenoh.Subscriber[None]:
+        """Call ``callback(key, value)`` with each sample on ``ref``, decoded by the schema its
+        encoding names (a plain map or text for an unknown schema). A sample that does not decode
+        goes to ``on_error(key, error)`` if given, else it is logged once per key and counted."""
         key = self.keys.resolve(ref)
+        rejected = on_error if on_error is not None else SampleRejections(f"subscriber of {key}").reject
 
         def on_sample(sample: zenoh.Sample) -> None:
+            sample_key = str(sample.key_expr)
             try:
                 value = decode_any(sample.payload, sample.encoding)
             except DecodeError as exc:
-                value = exc
-            callback(str(sample.key_expr), value)
+                rejected(sample_key, exc)
+                return
+            callback(sample_key, value)
         return self.session.declare_subscriber(key, on_sample)
 
     # ------------------------------------------------------------------ events
     def events(self, skill: str, callback: Callable[[Event], None], *, event: str = "*",
-               timeout: float = 2.0) -> "EventSubscription":
+               timeout: float = 2.0) -> EventSubscription:
         """Register with the skill's event manager and receive its events."""
         key = self.keys.events(skill) if event == "*" else self.keys.event(skill, event)
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                callback(decode_sample_as(sample, Event))
-            except DecodeError:
-                pass  # only an Event is ever published under events/; anything else is not ours
-        sub = self.session.declare_subscriber(key, on_sample)
+        sub = subscribe_typed(self.session, key, Event, lambda _key, message: callback(message))
         self._one(skill, self.keys.ctl(skill, "listeners", self.requester.name),
                   EventRegistration(listener=self.requester.name, subscribe=True), Ack, timeout)
         return EventSubscription(self, skill, sub)
@@ -184,7 +185,7 @@ class Client:
     # ------------------------------------------------------------------ activation
     def activate(self, skill: str, params: Message | Mapping[str, Any] | None = None, *,
                  timeout: float = 2.0, on_final: Callable[[SkillReport], None] | None = None,
-                 chain: list[str] | None = None) -> "ActivationHandle":
+                 chain: list[str] | None = None) -> ActivationHandle:
         if isinstance(params, Message):
             values = params.model_dump(mode="json")
         else:
@@ -210,7 +211,7 @@ class Client:
 
 
 class EventSubscription:
-    def __init__(self, client: Client, skill: str, sub: zenoh.Subscriber) -> None:
+    def __init__(self, client: Client, skill: str, sub: zenoh.Subscriber[None]) -> None:
         self._client, self._skill, self._sub = client, skill, sub
 
     def close(self) -> None:
@@ -238,19 +239,16 @@ class ActivationHandle:
         self._done = threading.Event()
         self._lock = threading.Lock()
         keys = client.keys
-        self._sub: zenoh.Subscriber | None = client.session.declare_subscriber(keys.report(skill), self._on_report)
-        self._alive: zenoh.Subscriber | None = client.session.liveliness().declare_subscriber(
+        self._sub: zenoh.Subscriber[None] | None = subscribe_typed(client.session, keys.report(skill), SkillReport,
+                                                             self._on_report)
+        self._alive: zenoh.Subscriber[None] | None = client.session.liveliness().declare_subscriber(
             keys.alive_skill(skill), self._on_alive)
 
     def _accepted(self, answer: ActivationReply) -> None:
         self.reparameterised = answer.reparameterised
         self.activation_id = answer.activation_id
 
-    def _on_report(self, sample: zenoh.Sample) -> None:
-        try:
-            report = decode_as(payload_bytes(sample.payload), SkillReport)
-        except DecodeError:
-            return  # only SkillReport is published on report/; a bad one is the sender's bug, logged there
+    def _on_report(self, key: str, report: SkillReport) -> None:
         if report.activation_id != self.activation_id:
             return
         self._deliver(report)

@@ -14,11 +14,12 @@ from typing import Protocol
 
 import zenoh
 
+from schemas.codec import DecodeError
 from schemas.robot import SimClock as SimClockMessage
 
 from .errors import ConfigError
 from .keys import KeyLayout
-from .wire import decode_sample_as
+from .wire import subscribe_typed
 
 log = logging.getLogger("ad.clock")
 
@@ -53,15 +54,13 @@ class SimTimeClock:
     def __init__(self, session: zenoh.Session, keys: KeyLayout) -> None:
         self._time = 0.0
         self._changed = threading.Condition()
-        self._sub = session.declare_subscriber(keys.sim_clock(), self._on_clock)
+        self._sub = subscribe_typed(session, keys.sim_clock(), SimClockMessage, self._on_clock,
+                                    on_error=self._on_rejected)
 
-    def _on_clock(self, sample: zenoh.Sample) -> None:
-        try:
-            message = decode_sample_as(sample, SimClockMessage)
-        except ValueError as exc:
-            log.warning("sim clock sample on %s rejected, the clock stays at %.3f s: %s", sample.key_expr,
-                        self._time, exc)
-            return
+    def _on_rejected(self, key: str, exc: DecodeError) -> None:
+        log.warning("sim clock sample on %s rejected, the clock stays at %.3f s: %s", key, self._time, exc)
+
+    def _on_clock(self, key: str, message: SimClockMessage) -> None:
         with self._changed:
             self._time = message.time
             self._changed.notify_all()

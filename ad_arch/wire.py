@@ -1,8 +1,11 @@
-"""Typed messages over zenoh: encodings, puts, replies and decoding of samples and queries."""
+"""Typed messages over zenoh: encodings, typed subscribers, replies and decoding of samples and queries."""
 
 from __future__ import annotations
 
-from typing import TypeVar
+import logging
+import threading
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import zenoh
 
@@ -11,6 +14,8 @@ from schemas.codec import MSGPACK_MIME, DecodeError, split_mime
 from schemas.control import ErrorReply
 
 M = TypeVar("M", bound=Message)
+
+log = logging.getLogger("ad.wire")
 
 _ENCODINGS: dict[str, zenoh.Encoding] = {}
 
@@ -72,3 +77,59 @@ def error_of(reply_err: zenoh.ReplyError) -> ErrorReply:
         return decode_as(payload_bytes(reply_err.payload), ErrorReply)
     except DecodeError:
         return ErrorReply(code="remote", message=payload_bytes(reply_err.payload).decode(errors="replace"))
+
+
+class SampleRejections:
+    """Samples that did not decode, counted per key; the first on each key is logged as a warning.
+
+    A subscriber must not log every bad sample (a fuzzer or a wrong publisher would flood the log)
+    nor drop them silently: the first says which key and why, the count says how many followed.
+    """
+
+    def __init__(self, what: str) -> None:
+        self.what = what
+        self._counts: dict[str, int] = {}
+        self._lock = threading.Lock()
+
+    def reject(self, key: str, error: DecodeError) -> None:
+        with self._lock:
+            count = self._counts.get(key, 0) + 1
+            self._counts[key] = count
+        if count == 1:
+            log.warning("%s: a sample on %s was rejected and dropped (later ones on this key are only "
+                        "counted): %s", self.what, key, error)
+        else:
+            log.debug("%s: sample %d rejected on %s: %s", self.what, count, key, error)
+
+    def count(self, key: str | None = None) -> int:
+        """Rejected samples on ``key``, or on every key."""
+        with self._lock:
+            return sum(self._counts.values()) if key is None else self._counts.get(key, 0)
+
+    def counts(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._counts)
+
+
+def subscribe_typed(session: zenoh.Session, key: str, schema: type[M], callback: Callable[[str, M], None], *,
+                    on_error: Callable[[str, DecodeError], None] | None = None,
+                    **kwargs: Any) -> zenoh.Subscriber[None]:
+    """Subscribe to ``key`` and call ``callback(sample_key, message)`` with each sample decoded as ``schema``.
+
+    A sample that does not decode never reaches ``callback``: it goes to ``on_error(sample_key,
+    error)`` if given, else to a :class:`SampleRejections` (logged once per key, then counted).
+    ``kwargs`` go to ``declare_subscriber``.
+    """
+    if on_error is None:
+        on_error = SampleRejections(f"subscriber of {key} ({schema.schema_name})").reject
+    rejected = on_error
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        sample_key = str(sample.key_expr)
+        try:
+            message = decode_as(sample.payload.to_bytes(), schema)
+        except DecodeError as exc:
+            rejected(sample_key, exc)
+            return
+        callback(sample_key, message)
+    return session.declare_subscriber(key, on_sample, **kwargs)
