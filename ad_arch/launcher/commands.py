@@ -27,6 +27,14 @@ from pathlib import Path
 from types import FrameType
 from typing import TextIO
 
+from ad_arch.errors import (
+    LauncherError,
+    ProjectAlreadyRunning,
+    ProjectNotRunning,
+    ProjectStartFailed,
+    ProjectStopFailed,
+    ServiceSelectionError,
+)
 from ad_arch.launcher.compose import (
     LoadedCompose,
     active_profiles,
@@ -36,14 +44,6 @@ from ad_arch.launcher.compose import (
     select_services,
 )
 from ad_arch.launcher.daemon import reap_if_exited, spawn_supervisor_daemon
-from ad_arch.launcher.errors import (
-    LauncherError,
-    ProjectAlreadyRunning,
-    ProjectNotRunning,
-    ProjectStartFailed,
-    ProjectStopFailed,
-    ServiceSelectionError,
-)
 from ad_arch.launcher.logs import LogFollower, format_log_tail
 from ad_arch.launcher.model import LaunchPlan
 from ad_arch.launcher.state import (

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ad_arch.launcher.errors import (
+from ad_arch.errors import (
     ComposeFileInvalid,
     ComposeFileNotFound,
     ComposeInterpolationError,

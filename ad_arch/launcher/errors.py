@@ -1,6 +1,6 @@
-"""The launcher's errors live in ``ad_arch.errors``; re-exported here for the launcher modules."""
+"""The launcher's errors, re-exported from ``ad_arch.errors`` (where every error lives) for older imports."""
 
-from ad_arch.errors import (  # noqa: F401
+from ad_arch.errors import (
     ComposeFileInvalid,
     ComposeFileNotFound,
     ComposeInterpolationError,
@@ -13,3 +13,17 @@ from ad_arch.errors import (  # noqa: F401
     ServiceSelectionError,
     UnsupportedComposeFeature,
 )
+
+__all__ = [
+    "ComposeFileInvalid",
+    "ComposeFileNotFound",
+    "ComposeInterpolationError",
+    "LauncherError",
+    "ProcessStartError",
+    "ProjectAlreadyRunning",
+    "ProjectNotRunning",
+    "ProjectStartFailed",
+    "ProjectStopFailed",
+    "ServiceSelectionError",
+    "UnsupportedComposeFeature",
+]

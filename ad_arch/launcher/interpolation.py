@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ad_arch.launcher.errors import ComposeFileInvalid, ComposeInterpolationError
+from ad_arch.errors import ComposeFileInvalid, ComposeInterpolationError
 
 _NAME = re.compile(r"[_A-Za-z][_A-Za-z0-9]*")
 _OPERATORS = (":-", ":?", ":+", "-", "?", "+")

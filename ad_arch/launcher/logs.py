@@ -34,7 +34,7 @@ class LogFollower:
         self.prefix = prefix
         self.width = prefix_width(list(self.sources))
         self._offsets: dict[str, int] = {}
-        self._partial: dict[str, bytes] = {name: b"" for name in self.sources}
+        self._partial: dict[str, bytes] = dict.fromkeys(self.sources, b"")
         for name, path in self.sources.items():
             if tail is None:
                 self._offsets[name] = 0

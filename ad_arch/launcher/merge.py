@@ -36,7 +36,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from ad_arch.launcher.errors import ComposeFileInvalid
+from ad_arch.errors import ComposeFileInvalid
 
 # (where, earlier value, later value, earlier files, later file) -> merged value
 _Merger = Callable[[str, Any, Any, str, str], Any]

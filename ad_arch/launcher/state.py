@@ -28,7 +28,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from ad_arch.launcher.errors import LauncherError
+from ad_arch.errors import LauncherError
 from ad_arch.launcher.model import LaunchPlan
 
 STATE_DIR_VARIABLE = "AD_STATE_DIR"

@@ -25,7 +25,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from ad_arch.launcher.errors import ProcessStartError
+from ad_arch.errors import ProcessStartError
 from ad_arch.launcher.healthcheck import Health, HealthMonitor
 from ad_arch.launcher.model import DependencyCondition, DependencyConfig, LaunchPlan, ServiceConfig
 from ad_arch.launcher.state import (

@@ -14,7 +14,7 @@ from typing import Any
 
 import yaml
 
-from ad_arch.launcher.errors import ComposeFileInvalid
+from ad_arch.errors import ComposeFileInvalid
 
 _BOOL = "tag:yaml.org,2002:bool"
 _INT = "tag:yaml.org,2002:int"
