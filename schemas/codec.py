@@ -12,7 +12,7 @@ around the pixels costs more than copying 230 KB (see bench/bench_hop.py).
 from __future__ import annotations
 
 import threading
-from typing import TypeVar
+from typing import Protocol, TypeVar
 
 import msgpack
 from pydantic import ValidationError
@@ -33,10 +33,16 @@ class DecodeError(ValueError):
 _packers = threading.local()
 
 
+class _Packer(Protocol):
+    """What msgpack.Packer is (msgpack ships no types)."""
+
+    def pack(self, value: object) -> bytes: ...
+
+
 def pack(value: object) -> bytes:
     """``msgpack.packb(value, use_bin_type=True)``, with this thread's packer."""
     try:
-        packer = _packers.packer
+        packer: _Packer = _packers.packer
     except AttributeError:
         packer = _packers.packer = msgpack.Packer(use_bin_type=True)
     return packer.pack(value)
@@ -65,7 +71,9 @@ def decode_as(payload: bytes, cls: type[M]) -> M:
             f"{cls.schema_name} payload must be a msgpack map, got {type(data).__name__}"
         )
     try:
-        return cls.__pydantic_validator__.validate_python(data)  # model_validate, one frame less
+        # model_validate, one frame less; the model's validator returns an instance of the model
+        message: M = cls.__pydantic_validator__.validate_python(data)
+        return message
     except ValidationError as exc:
         raise DecodeError(f"invalid {cls.schema_name}: {describe_validation_error(exc)}") from exc
 

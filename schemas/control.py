@@ -121,7 +121,7 @@ class SkillStatus(Message):
     params: dict[str, Any] | None = None
     inputs: list[IOInfo] = Field(default_factory=list)
     outputs: list[IOInfo] = Field(default_factory=list)
-    actuators: list["ActuatorUse"] = Field(default_factory=list)
+    actuators: list[ActuatorUse] = Field(default_factory=list)
     events: list[IOInfo] = Field(default_factory=list)
     listeners: list[str] = Field(default_factory=list)
     children: list[str] = Field(default_factory=list)

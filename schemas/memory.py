@@ -23,7 +23,7 @@ class MemoryWrite(Message):
         return resolve_typed_payload(data, "value", "value_schema")
 
     @model_validator(mode="after")
-    def _value_unless_delete(self) -> "MemoryWrite":
+    def _value_unless_delete(self) -> MemoryWrite:
         if not self.delete and self.value is None:
             raise ValueError("a write needs a value (or delete=true)")
         return self

@@ -35,7 +35,7 @@ class CameraImage(Message):
     data: Binary
 
     @model_validator(mode="after")
-    def _size_matches(self) -> "CameraImage":
+    def _size_matches(self) -> CameraImage:
         expected = self.width * self.height * self.encoding.channels
         if len(self.data) != expected:
             raise ValueError(
@@ -45,7 +45,7 @@ class CameraImage(Message):
         return self
 
     @classmethod
-    def from_array(cls, pixels: np.ndarray, *, stamp: float, frame: int = 0) -> "CameraImage":
+    def from_array(cls, pixels: np.ndarray, *, stamp: float, frame: int = 0) -> CameraImage:
         if pixels.dtype != np.uint8 or pixels.ndim not in (2, 3):
             raise ValueError(f"expected a uint8 HxW or HxWx3 array, got {pixels.dtype} {pixels.shape}")
         encoding = PixelEncoding.MONO8 if pixels.ndim == 2 else PixelEncoding.RGB8
