@@ -22,19 +22,36 @@ within the reflex timeout of the last, the latest one is in force, whoever holds
 (or nobody); the owner's commands go on being received and the latest is kept back. When the
 override lapses, the owner's latest command applies again (and the watchdog judges its age),
 or the actuator stops if nobody holds it. Two reflexes on one actuator: the latest command wins.
+
+``ActuatorControl`` is all of that for the server's loop: it decides what arrives (on the zenoh
+callbacks' threads, against the claim book), puts it in force, and enforces the watchdog and
+the reflex timeout as sim time or the wall clock passes; it knows nothing of zenoh.
 """
 
 from __future__ import annotations
 
+import logging
 import math
+import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import ClassVar
 
+from ad_arch.errors import KeyLayoutError
+from ad_arch.keys import KeyLayout
+from schemas import Message
 from schemas.codec import DecodeError, decode_as, decode_map
-from schemas.robot import BaseVelocityCommand, TurretVelocityCommand
+from schemas.robot import ActuatorState, BaseVelocityCommand, TurretVelocityCommand
+from schemas.sim import ClaimReleased, CommandRejected, RejectionCause, Saturation, WatchdogStop
+from simulator.claims import ClaimBook, ClaimChanged
 from simulator.robot import RobotLimits
+from simulator.schedule import steps_for
+from simulator.settings import SimSettings
+from simulator.timeline import Timeline
 from simulator.world import SimWorld
+
+log = logging.getLogger("ad.sim")
 
 # A turret joint this close to its range limit (rad) counts as at the limit: MuJoCo's soft joint
 # limits let a joint pushed by its servo stop a little short of, or a little past, the range.
@@ -198,6 +215,276 @@ class ActuatorChannel:
     def forget(self) -> None:
         self.forget_owner()
         self.reflex = None
+
+
+@dataclass(frozen=True)
+class OwnerCommand:
+    """A decoded command from the actuator's owner at arrival; its range is checked on applying."""
+
+    actuator: str
+    command: ActuatorCommand
+
+
+@dataclass(frozen=True)
+class ReflexCommand:
+    """A decoded command from a live reflex; its range is checked on applying."""
+
+    actuator: str
+    command: ActuatorCommand
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """A command refused at arrival; the loop publishes why."""
+
+    payload: CommandRejected
+
+
+class ActuatorControl:
+    """The commands in force on every actuator: the owner's, a reflex's override, the watchdog's stops.
+
+    ``emit`` publishes a sim event; ``state_changed`` publishes an actuator's ActuatorState.
+    """
+
+    def __init__(self, settings: SimSettings, keys: KeyLayout, claims: ClaimBook, timeline: Timeline,
+                 emit: Callable[[str, Message], None], state_changed: Callable[[str], None]) -> None:
+        self._settings = settings
+        self._keys = keys
+        self._claims = claims
+        self._timeline = timeline
+        self._emit = emit
+        self._state_changed = state_changed
+        self.channels = {name: ActuatorChannel(actuator) for name, actuator in ACTUATORS.items()}
+
+    def command_clock(self) -> float:
+        return time.monotonic() if self._settings.watchdog_clock == "wall" else self._timeline.time
+
+    def forget(self) -> None:
+        """A new episode: no command, owner's or reflex's, is remembered."""
+        for channel in self.channels.values():
+            channel.forget()
+
+    def state(self, actuator: str) -> ActuatorState:
+        channel = self.channels[actuator]
+        holder = self._claims.holder(actuator)
+        last = channel.last_valid_at
+        return ActuatorState(
+            actuator=actuator, stamp=self._timeline.time, owner=holder.owner if holder else None,
+            last_command_age=None if last is None else max(0.0, self.command_clock() - last),
+            stopped_by_watchdog=channel.stopped_by_watchdog, saturated=bool(channel.saturated),
+            reflex=channel.reflex.sender if channel.reflex is not None else None)
+
+    # ------------------------------------------------------------------ arrival (zenoh's threads)
+
+    def receive_command(self, actuator: str, payload: bytes) -> OwnerCommand | Rejection:
+        """A payload on ``actuators/<actuator>/cmd``, decided at arrival against the claim book."""
+        decoded = ACTUATORS[actuator].decode(payload)
+        if decoded.command is None:
+            holder = self._claims.holder(actuator)
+            return Rejection(CommandRejected(
+                actuator=actuator, sender=decoded.sender, holder=holder.owner if holder else None,
+                cause=RejectionCause.INVALID,
+                reason=f"{decoded.problem}; {actuator} keeps its last valid command"))
+        # The owner is checked now, in arrival order with claims and releases: an owner's last
+        # command sent just before its release is still its own.
+        refusal = self.owner_refusal(actuator, decoded.sender)
+        return OwnerCommand(actuator, decoded.command) if refusal is None else Rejection(refusal)
+
+    def receive_reflex(self, actuator: str, payload: bytes) -> ReflexCommand | Rejection:
+        """A payload on ``actuators/<actuator>/reflex``: taken from any sender with a live token."""
+        decoded = ACTUATORS[actuator].decode(payload)
+        holder = self._claims.holder(actuator)
+        if decoded.command is None:
+            return Rejection(CommandRejected(
+                actuator=actuator, sender=decoded.sender, holder=holder.owner if holder else None,
+                cause=RejectionCause.INVALID,
+                reason=f"reflex command: {decoded.problem}; {actuator} keeps the command in force"))
+        if not self._sender_is_live(decoded.sender):
+            return Rejection(CommandRejected(
+                actuator=actuator, sender=decoded.sender, holder=holder.owner if holder else None,
+                cause=RejectionCause.NOT_LIVE, reason=(
+                    f"reflex command from {decoded.sender or '(no sender)'!r}, which has no live token at "
+                    f"{self._keys.prefix}/alive/skills/<sender> or alive/clients/<sender>; a reflex names "
+                    "itself in `sender` and runs as a skill (ad_arch.reflex.Reflex does both)")))
+        return ReflexCommand(actuator, decoded.command)
+
+    def owner_refusal(self, actuator: str, sender: str) -> CommandRejected | None:
+        """Why a decoded command from ``sender`` may not drive ``actuator`` now, or None."""
+        holder = self._claims.holder(actuator)
+        if holder is None:
+            return CommandRejected(actuator=actuator, sender=sender, holder=None, cause=RejectionCause.NOT_CLAIMED,
+                                   reason=f"nobody holds {actuator}; claim it on "
+                                          f"{self._keys.actuator(actuator, 'claim')} before commanding it")
+        if sender != holder.owner:
+            return CommandRejected(actuator=actuator, sender=sender, holder=holder.owner,
+                                   cause=RejectionCause.NOT_OWNER, reason=(
+                f"{actuator} is held by {holder.owner!r}, so the command from {sender or '(no sender)'!r} "
+                f"was ignored; set sender to the owner's name, or have {holder.owner!r} release it"))
+        return None
+
+    def _sender_is_live(self, sender: str) -> bool:
+        try:
+            candidates = (self._keys.alive_skill(sender), self._keys.alive_client(sender))
+        except KeyLayoutError:
+            return False
+        return any(self._claims.token_live(key) for key in candidates)
+
+    # ------------------------------------------------------------------ in force (the loop)
+
+    def range_refusal(self, world: SimWorld, item: OwnerCommand) -> CommandRejected | None:
+        problem = self.channels[item.actuator].actuator.check_limits(world.limits, item.command)
+        if problem is None:
+            return None
+        holder = self._claims.holder(item.actuator)
+        return CommandRejected(
+            actuator=item.actuator, sender=item.command.sender,
+            holder=holder.owner if holder else None, cause=RejectionCause.OUT_OF_RANGE,
+            reason=f"{problem}; {item.actuator} keeps its last valid command (see sim/ctl/info for the limits)")
+
+    def apply_command(self, world: SimWorld, item: OwnerCommand) -> None:
+        """Put a command from the owner in force (kept back while a reflex overrides it), or
+        publish why not (beyond the limits)."""
+        rejection = self.range_refusal(world, item)
+        if rejection is not None:
+            self._emit("command_rejected", rejection)
+            return
+        channel = self.channels[item.actuator]
+        channel.owner_command = item.command
+        channel.last_valid_at = self.command_clock()
+        if channel.reflex is not None:
+            return
+        channel.actuator.apply(world, item.command)
+        if channel.stopped_by_watchdog:
+            channel.stopped_by_watchdog = False
+            self._state_changed(item.actuator)
+        self.update_saturation(world, item.actuator)
+
+    def apply_together(self, world: SimWorld, commands: list[OwnerCommand]) -> CommandRejected | None:
+        """All of ``commands``, or (publishing and returning the first refusal) none of them."""
+        for item in commands:
+            refusal = self.owner_refusal(item.actuator, item.command.sender) or self.range_refusal(world, item)
+            if refusal is not None:
+                self._emit("command_rejected", refusal)
+                return refusal
+        for item in commands:
+            self.apply_command(world, item)
+        return None
+
+    def apply_reflex(self, world: SimWorld, item: ReflexCommand) -> None:
+        """Put a reflex's command in force over the owner's, or publish why not (beyond the limits)."""
+        rejection = self.range_refusal(world, OwnerCommand(item.actuator, item.command))
+        if rejection is not None:
+            self._emit("command_rejected", rejection.model_copy(
+                update={"reason": f"reflex command: {rejection.reason}"}))
+            return
+        channel = self.channels[item.actuator]
+        before = channel.reflex
+        channel.reflex = ReflexOverride(item.command.sender, item.command, self.command_clock())
+        channel.actuator.apply(world, item.command)
+        channel.stopped_by_watchdog = False
+        if before is None or before.sender != item.command.sender:
+            log.info("%s: reflex override by %s", item.actuator, item.command.sender)
+            self._state_changed(item.actuator)
+        self.update_saturation(world, item.actuator)
+
+    def claim_changed(self, world: SimWorld, item: ClaimChanged) -> None:
+        """Ownership changed: publish the state; if the actuator was freed, stop it and say why."""
+        if item.released is not None and item.cause is not None:
+            channel = self.channels[item.actuator]
+            channel.actuator.stop(world)
+            channel.forget_owner()
+            if channel.reflex is not None:
+                channel.actuator.apply(world, channel.reflex.command)
+            self._emit("claim_released", ClaimReleased(
+                actuator=item.actuator, owner=item.released.claim.owner, cause=item.cause,
+                detail=f"{item.detail}; {item.actuator} stopped"))
+        self._state_changed(item.actuator)
+
+    # ------------------------------------------------------------------ reflex timeout and watchdog
+
+    def reflex_deadline(self) -> int | None:
+        """The episode step at which a sim-time reflex override lapses, if one is in force."""
+        if self._settings.watchdog_clock != "sim":
+            return None
+        deadlines = [self._reflex_lapse_total(c.reflex) - self._timeline.episode_start
+                     for c in self.channels.values() if c.reflex is not None]
+        return min(deadlines) if deadlines else None
+
+    def _reflex_lapse_total(self, override: ReflexOverride) -> int:
+        timeline = self._timeline
+        return timeline.step_at(override.received_at) + steps_for(self._settings.reflex_timeout, timeline.timestep)
+
+    def enforce_reflexes(self, world: SimWorld) -> None:
+        """End the overrides whose reflex went quiet: the owner's latest command applies again."""
+        for name, channel in self.channels.items():
+            override = channel.reflex
+            if override is None:
+                continue
+            if self._settings.watchdog_clock == "sim":
+                expired = self._timeline.total_steps >= self._reflex_lapse_total(override)
+            else:
+                expired = time.monotonic() - override.received_at >= self._settings.reflex_timeout
+            if not expired:
+                continue
+            channel.reflex = None
+            if channel.owner_command is not None and self._claims.holder(name) is not None:
+                # The watchdog, enforced next, stops it if the owner itself has gone quiet.
+                channel.actuator.apply(world, channel.owner_command)
+            else:
+                channel.actuator.stop(world)
+            log.info("%s: reflex override by %s ended", name, override.sender)
+            self._state_changed(name)
+            self.update_saturation(world, name)
+
+    def watchdog_deadline(self, world: SimWorld) -> int | None:
+        """The episode step at which the sim-time watchdog stops something, if it will."""
+        if self._settings.watchdog_clock != "sim":
+            return None
+        deadlines = [self._sim_deadline_total(c) - self._timeline.episode_start for c in self.channels.values()
+                     if c.last_valid_at is not None and c.reflex is None and c.actuator.is_moving(world)]
+        return min(deadlines) if deadlines else None
+
+    def _sim_deadline_total(self, channel: ActuatorChannel) -> int:
+        assert channel.last_valid_at is not None
+        timeline = self._timeline
+        return timeline.step_at(channel.last_valid_at) + steps_for(self._settings.watchdog_timeout, timeline.timestep)
+
+    def enforce_watchdog(self, world: SimWorld) -> None:
+        timeout = self._settings.watchdog_timeout
+        for name, channel in self.channels.items():
+            # A reflex in force answers to the reflex timeout, not to the owner's watchdog.
+            if channel.last_valid_at is None or channel.reflex is not None or not channel.actuator.is_moving(world):
+                continue
+            if self._settings.watchdog_clock == "sim":
+                expired = self._timeline.total_steps >= self._sim_deadline_total(channel)
+            else:
+                expired = time.monotonic() - channel.last_valid_at >= timeout
+            if not expired:
+                continue
+            channel.actuator.stop(world)
+            channel.stopped_by_watchdog = True
+            channel.saturated = frozenset()
+            holder = self._claims.holder(name)
+            self._emit("watchdog_stop", WatchdogStop(
+                actuator=name, owner=holder.owner if holder else None, timeout=timeout,
+                last_command_age=self.command_clock() - channel.last_valid_at,
+                clock=self._settings.watchdog_clock))
+            self._state_changed(name)
+
+    def update_saturation(self, world: SimWorld, *actuators: str) -> None:
+        names: Iterable[str] = actuators or ACTUATORS
+        for name in names:
+            channel = self.channels[name]
+            found = channel.actuator.saturation(world)
+            axes = frozenset(f.axis for f in found)
+            if axes == channel.saturated:
+                continue
+            for axis in found:
+                if axis.axis not in channel.saturated:
+                    self._emit("saturation", Saturation(actuator=name, axis=axis.axis, command=axis.command,
+                                                        limit=axis.limit, detail=axis.detail))
+            channel.saturated = axes
+            self._state_changed(name)
 
 
 def _beyond(name: str, value: float, limit: float, unit: str) -> str | None:

@@ -8,17 +8,33 @@ keeps an actuator.
 ``ClaimBook`` is shared between the claim thread (which decides claims), the liveliness
 subscriber (which drops the claims of vanished tokens) and the simulation loop (which checks the
 sender of every command), so every method takes its lock.
+
+``ClaimDesk`` serves the ``actuators/<name>/claim`` queryables: claims wait on a liveliness
+query, so they are decided on a thread of their own, and every change of ownership goes to the
+simulation loop as a ``ClaimChanged``.
 """
 
 from __future__ import annotations
 
+import logging
+import queue
 import threading
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
+import zenoh
+
 from ad_arch.errors import KeyLayoutError
 from ad_arch.keys import KeyLayout, check_name
+from ad_arch.wire import decode_query_as, reply, reply_error
+from schemas.codec import DecodeError
 from schemas.robot import ActuatorClaim, ClaimReply
+from schemas.sim import ReleaseCause
+
+log = logging.getLogger("ad.sim")
+
+_TOKEN_CHECK_TIMEOUT_S = 1.0
+_TOKEN_PROPAGATION_S = 1.0  # how long a claim waits for a just-declared token to be seen
 
 
 @dataclass(frozen=True)
@@ -39,7 +55,7 @@ class ClaimBook:
     def __init__(self, actuators: Iterable[str]) -> None:
         self._lock = threading.Lock()
         self._token_arrived = threading.Condition(self._lock)
-        self._holders: dict[str, Claim | None] = {name: None for name in actuators}
+        self._holders: dict[str, Claim | None] = dict.fromkeys(actuators)
         # Tokens the liveliness subscriber has seen appear and not yet disappear.
         self._live: set[str] = set()
         # How often each token was seen to disappear: a claim whose token vanished while its
@@ -179,3 +195,95 @@ def _held_by(actuator: str, holder: Claim) -> ClaimReply:
     return ClaimReply(actuator=actuator, granted=False, holder=holder.owner, reason=(
         f"{actuator} is held by {holder.owner!r}; it must release it (or stop) before anyone else "
         "may claim it"))
+
+
+@dataclass(frozen=True)
+class ClaimChanged:
+    """Ownership changed: publish the state; if it was freed, stop it and say why."""
+
+    actuator: str
+    released: Released | None = None
+    cause: ReleaseCause | None = None
+    detail: str = ""
+
+
+class ClaimDesk:
+    """Decides the claims that arrive over zenoh, one at a time on its own thread.
+
+    ``changed`` hands every change of ownership to the simulation loop.
+    """
+
+    def __init__(self, book: ClaimBook, keys: KeyLayout, changed: Callable[[ClaimChanged], None]) -> None:
+        self.book = book
+        self._keys = keys
+        self._changed = changed
+        self._queue: queue.Queue[tuple[str, zenoh.Query] | None] = queue.Queue()
+        self._thread: threading.Thread | None = None
+        self._session: zenoh.Session | None = None
+
+    def start(self, session: zenoh.Session) -> None:
+        self._session = session
+        self._thread = threading.Thread(target=self._work, name="sim-claims", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def receiver(self, actuator: str) -> Callable[[zenoh.Query], None]:
+        """The callback of ``actuators/<actuator>/claim``."""
+        def on_query(query: zenoh.Query) -> None:
+            self._queue.put((actuator, query))
+        return on_query
+
+    def on_liveliness(self, sample: zenoh.Sample) -> None:
+        """The callback of the liveliness subscriber: a token appeared or disappeared."""
+        key = str(sample.key_expr)
+        if sample.kind != zenoh.SampleKind.DELETE:
+            self.book.token_seen(key)
+            return
+        for released in self.book.token_gone(key):
+            self._changed(ClaimChanged(released.actuator, released, ReleaseCause.OWNER_LOST,
+                                       f"the liveliness token {key} of {released.claim.owner!r} disappeared"))
+
+    def _work(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            actuator, query = item
+            try:
+                self._decide(actuator, query)
+            except Exception as exc:  # a bug here must not stop the claim thread
+                log.exception("claim of %s failed", actuator)
+                reply_error(query, "internal", f"{type(exc).__name__}: {exc}")
+            finally:
+                query.drop()
+
+    def _decide(self, actuator: str, query: zenoh.Query) -> None:
+        key = self._keys.actuator(actuator, "claim")
+        try:
+            request = decode_query_as(query, ActuatorClaim)
+        except DecodeError as exc:
+            reply_error(query, "bad_request", f"{key}: {exc}")
+            return
+        answer, released = decide_claim(self.book, self._keys, actuator, request, self._token_exists)
+        if released is not None:
+            self._changed(ClaimChanged(actuator, released, ReleaseCause.RELEASED, f"released by {request.owner}"))
+        elif answer.granted and not request.release:
+            self._changed(ClaimChanged(actuator))
+        reply(query, key, answer)
+
+    def _token_exists(self, liveliness_key: str) -> bool:
+        # A token declared a few milliseconds ago can be missing from a liveliness query's
+        # answer (its declaration is still on its way through the router), so the history
+        # subscriber's view counts too, and a short wait lets a fresh token arrive.
+        if self.book.token_live(liveliness_key):
+            return True
+        assert self._session is not None
+        replies = self._session.liveliness().get(liveliness_key, timeout=_TOKEN_CHECK_TIMEOUT_S)
+        if any(r.ok is not None for r in replies):
+            return True
+        return self.book.wait_for_token(liveliness_key, _TOKEN_PROPAGATION_S)

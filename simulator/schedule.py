@@ -47,8 +47,8 @@ class RateSchedule:
 
     def restart(self) -> None:
         """A new episode: everything is due at step 0."""
-        self._count = {name: 0 for name in self._periods}
-        self._next = {name: 0 for name in self._periods}
+        self._count = dict.fromkeys(self._periods, 0)
+        self._next = dict.fromkeys(self._periods, 0)
 
     def next_due(self) -> int | None:
         """The earliest step at which something is due; None when every output is off."""
