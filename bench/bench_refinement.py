@@ -32,13 +32,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from ad_arch.refinement.coordination import write_fig11
+from ad_arch.refinement.coordination import run_fig11
 from experiments.refinement_figures import (
     DEFAULT_FIG11,
     DEFAULT_TABLE1,
     format_fig11,
     format_table1_result,
     run_table1,
+    write_fig11,
     write_table1,
 )
 from ad_arch.refinement.integration import RouteCoordination
@@ -176,9 +177,9 @@ def main() -> int:
         print(f"wrote {write_table1(result, args.table1_png)} ({time.time() - started:.1f} s)\n")
     if args.part in ("all", "fig11"):
         started = time.time()
-        fig = write_fig11(args.fig11_png, runs=args.runs)
+        fig = run_fig11(runs=args.runs)
         print(format_fig11(fig.learning_rate_sweep, fig.skill_count_sweep, fig.temperature))
-        print(f"wrote {fig.path} ({time.time() - started:.1f} s)\n")
+        print(f"wrote {write_fig11(fig, args.fig11_png)} ({time.time() - started:.1f} s)\n")
     if args.part in ("all", "routes"):
         routes(args.loops, args.probe_loops, args.seeds or 3)
     return 0

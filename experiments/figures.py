@@ -19,19 +19,21 @@ import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ad_arch.learning.messages import NetworkSource
-from skills.approach import ApproachParams, goal_distance
-
-from experiments.plotting import Axes, Figure, FigureGrid
 from ad_arch.testing import System
+from experiments.plots import GREY, new_figure, save
 from experiments.training.cycles import CycleOutcome, CycleResult, evaluate_watch, train_orientation, train_watch
 from experiments.training.episodes import ApproachResult, run_approach
 from experiments.training.harness import InProcessPipeline
 from experiments.training.launch import ALL_SKILLS, start_training_system
 from experiments.training.lockstep import LockstepPipeline
 from experiments.training.pipeline import Pipeline
+from skills.approach import ApproachParams, goal_distance
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 IMAGE_SIZE = (320, 240)
 NEW_START_SEEDS = (500, 501, 502)  # the simulator's random start: three other positions in the image
@@ -46,48 +48,67 @@ def _describe(result: CycleResult, goal: str = "centred") -> str:
     return f"not {goal} in {result.steps} steps"
 
 
-def _image_axes(axes: Axes, result: CycleResult, label: str | None = None) -> None:
+def _image_panel(axes: Axes, title: str) -> None:
+    width, height = IMAGE_SIZE
+    axes.set(title=title, xlabel="x (px)", ylabel="y (px)", xlim=(-width / 2, width / 2),
+             ylim=(-height / 2, height / 2))
+    axes.grid(True, alpha=0.3)
+    # The image centre, drawn over the traces.
+    axes.plot([0.0], [0.0], marker="+", markersize=12, markeredgewidth=2, color=GREY, linestyle="none", zorder=3)
+
+
+def _image_trace(axes: Axes, result: CycleResult, label: str | None = None) -> None:
     xs = [p[0] for p in result.trace]
     ys = [-p[1] for p in result.trace]  # image y points down; the plot's y up
     if xs:
-        axes.line(xs, ys, label=label, marker="circle")
-        axes.scatter(xs[:1], ys[:1], marker="square", size=11, color=(0, 0, 0))
+        (line,) = axes.plot(xs, ys, marker="o", markersize=3, label=label)
+        # The start: a square in the line's colour, outlined in black.
+        axes.plot(xs[:1], ys[:1], marker="s", markersize=8, color=line.get_color(), markeredgecolor="black",
+                  markeredgewidth=2, linestyle="none")
 
 
 def watch_figure(learning: Sequence[CycleResult], greedy: Sequence[CycleResult], path: Path) -> Path:
-    """Fig. 12: one panel per learning cycle (up to six), and one of greedy runs after training."""
-    width, height = IMAGE_SIZE
-    xlim, ylim = (-width / 2, width / 2), (-height / 2, height / 2)
+    """Fig. 12: one panel per learning cycle (up to seven), and one of greedy runs after training."""
     panels = list(learning[:WATCH_PANELS])
     cols = 4
     rows = math.ceil((len(panels) + 1) / cols)
-    grid = FigureGrid(rows, cols, width=1600, height=440 * rows,
-                      title="Fig. 12: the target in the image while watch learns (x right, y up, px from the centre)")
+    figure = new_figure(1600, 440 * rows)
+    figure.suptitle("Fig. 12: the target in the image while watch learns (x right, y up, px from the centre)",
+                    fontsize="x-large", fontweight="bold")
+    grid = figure.subplots(rows, cols, squeeze=False)
     for position, result in enumerate(panels):
-        axes = grid.axes(position // cols, position % cols, title=f"cycle {result.index}: {_describe(result)}",
-                         xlabel="x (px)", ylabel="y (px)", xlim=xlim, ylim=ylim, legend=False)
-        _image_axes(axes, result)
-        axes.scatter([0.0], [0.0], marker="cross", size=12, color=(120, 120, 120))
+        axes = grid[position // cols][position % cols]
+        _image_panel(axes, f"cycle {result.index}: {_describe(result)}")
+        _image_trace(axes, result)
     last = len(panels)
-    axes = grid.axes(last // cols, last % cols, title="after training: greedy, new starts", xlabel="x (px)",
-                     ylabel="y (px)", xlim=xlim, ylim=ylim)
+    axes = grid[last // cols][last % cols]
+    _image_panel(axes, "after training: greedy, new starts")
     for result in greedy:
         name = "paper start" if result.start == "paper" else f"new start {result.seed}"
-        _image_axes(axes, result, label=f"{name}: {_describe(result)}")
-    axes.scatter([0.0], [0.0], marker="cross", size=12, color=(120, 120, 120))
-    return grid.save(path)
+        _image_trace(axes, result, label=f"{name}: {_describe(result)}")
+    if greedy:
+        axes.legend(loc="best", fontsize="small")
+    for unused in range(last + 1, rows * cols):
+        grid[unused // cols][unused % cols].set_visible(False)
+    return save(figure, path)
 
 
 def orientation_figure(learning: Sequence[CycleResult], path: Path) -> Path:
     """Fig. 13: the body-turret angle against the learning steps, one line per cycle."""
-    figure = Figure("Fig. 13: orientation learning, robot angle per cycle", "learning steps",
-                    "body - turret angle (rad)", width=1000, height=620)
+    figure = new_figure(1000, 620)
+    axes = figure.add_subplot()
+    axes.set(title="Fig. 13: orientation learning, robot angle per cycle", xlabel="learning steps",
+             ylabel="body − turret angle (rad)")
+    axes.title.set_fontweight("bold")
+    axes.grid(True, alpha=0.3)
+    axes.axhline(0.0, color=GREY, linewidth=1)
     for result in learning:
         angles = [p[0] for p in result.trace]
-        figure.line(list(range(len(angles))), angles, label=f"cycle {result.index}: {_describe(result, 'aligned')}")
-    figure.line([0.0, max((len(r.trace) for r in learning), default=1)], [0.0, 0.0], color=(150, 150, 150),
-                thickness=1)
-    return figure.save(path)
+        label = f"cycle {result.index}: {_describe(result, 'aligned')}"
+        axes.plot(range(len(angles)), angles, linewidth=2, label=label)
+    if learning:
+        axes.legend(loc="best")
+    return save(figure, path)
 
 
 def approach_figure(result: ApproachResult, path: Path) -> Path:
@@ -99,26 +120,28 @@ def approach_figure(result: ApproachResult, path: Path) -> Path:
     distance = f"{result.true_distance:.2f} m" if result.true_distance is not None else "? m"
     tx, ty, tz = result.target
     goal = goal_distance(tz, ApproachParams()) if math.isfinite(tz) else None
-    circle = [(tx + goal * math.cos(a), ty + goal * math.sin(a))
-              for a in (2.0 * math.pi * k / 90 for k in range(91))] if goal is not None else []
-    points = [*result.truth, *odometry, (x0, y0), (tx, ty), *circle]
-    xs, ys = [p[0] for p in points if math.isfinite(p[0])], [p[1] for p in points if math.isfinite(p[1])]
-    # Equal scales on both axes (a square plot, equal spans), so the goal circle looks round.
-    span = max(max(xs) - min(xs), max(ys) - min(ys)) * 1.1
-    cx, cy = (max(xs) + min(xs)) / 2.0, (max(ys) + min(ys)) / 2.0
-    figure = Figure(f"Fig. 14: approach, {outcome} in {result.duration:.1f} s",
-                    "X (m)", "Y (m)", width=900, height=880, xlim=(cx - span / 2, cx + span / 2),
-                    ylim=(cy - span / 2, cy + span / 2))
+    figure = new_figure(900, 880)
+    from matplotlib.patches import Circle  # matplotlib is there: new_figure required it
+
+    axes = figure.add_subplot()
+    axes.set(title=f"Fig. 14: approach, {outcome} in {result.duration:.1f} s", xlabel="X (m)", ylabel="Y (m)")
+    axes.title.set_fontweight("bold")
+    axes.grid(True, alpha=0.3)
+    # Equal scales on both axes, so the goal circle looks round.
+    axes.set_aspect("equal", adjustable="datalim")
     if result.truth:
-        figure.line([p[0] for p in result.truth], [p[1] for p in result.truth], label="truth", thickness=3)
+        axes.plot(*zip(*result.truth, strict=True), linewidth=3, label="truth")
     if odometry:
-        figure.line([p[0] for p in odometry], [p[1] for p in odometry], label="odometry", thickness=2)
-    if circle:
-        figure.line([p[0] for p in circle], [p[1] for p in circle], label=f"goal {goal:.2f} m, ended {distance}",
-                    color=(160, 160, 160), thickness=1)
-    figure.scatter([x0], [y0], marker="circle", size=14, color=(0, 0, 0), label="robot start")
-    figure.scatter([tx], [ty], marker="x", size=16, color=(200, 0, 0), label="target")
-    return figure.save(path)
+        axes.plot(*zip(*odometry, strict=True), linewidth=2, label="odometry")
+    if goal is not None:
+        axes.add_patch(Circle((tx, ty), goal, fill=False, color=GREY, linewidth=1,
+                              label=f"goal {goal:.2f} m, ended {distance}"))
+    axes.plot([x0], [y0], marker="o", markersize=10, color="black", linestyle="none", label="robot start")
+    axes.plot([tx], [ty], marker="x", markersize=12, markeredgewidth=2.5, color="#c80000", linestyle="none",
+              label="target")
+    axes.margins(0.05)
+    axes.legend(loc="best")
+    return save(figure, path)
 
 
 @contextmanager
@@ -158,8 +181,9 @@ def make_figures(out: Path, *, seed: int = 0, watch_cycles: int = 7, orientation
 
 
 def add_figures_arguments(subparsers: Any) -> argparse.ArgumentParser:
-    parser: argparse.ArgumentParser = subparsers.add_parser("figures", help="write the paper's Figs. 12-14 from real runs",
-                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        "figures", help="write the paper's Figs. 12-14 from real runs", description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("docs/img"), help="directory for the PNGs (default docs/img)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--in-process", action="store_true", help="run the skill classes in this process")

@@ -6,12 +6,12 @@
 (``ad figures`` already draws the AD paper's Figs. 12-14; :func:`write_refinement_figure` is the
 one call an ``ad figures fig11`` / ``ad figures table1`` would make.)
 
-Fig. 11 is :func:`ad_arch.refinement.coordination.write_fig11`. Table 1 runs the docking
-experiment in this process against a SimWorld (``experiments.teaching.WorldBackend``: the docking
-skill's own hooks, the scripted teacher, memory in a dictionary): two demonstrations, then four
-applications with refinement from different starts, repeated for several seeds of the
-exploration noise; the PNG shows the insertions per trial of the first seed and the success rate
-per trial over all seeds.
+Fig. 11 is computed by :func:`ad_arch.refinement.coordination.run_fig11` and drawn by
+:func:`write_fig11`. Table 1 runs the docking experiment in this process against a SimWorld
+(``experiments.teaching.WorldBackend``: the docking skill's own hooks, the scripted teacher,
+memory in a dictionary): two demonstrations, then four applications with refinement from
+different starts, repeated for several seeds of the exploration noise; the PNG shows the
+insertions per trial of the first seed and the success rate per trial over all seeds.
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from experiments.plotting import FigureGrid
+from ad_arch.refinement.coordination import Fig11Result, run_fig11
+from experiments.plots import new_figure, save
 from schemas.refinement import RefinementTrial
 
 DEFAULT_FIG11 = Path("docs/img/fig11_coordination.png")
@@ -54,10 +55,9 @@ class Table1Result:
 
 def run_table1(seeds: int = 5, world_seed: int = 0) -> Table1Result:
     """The docking experiment of section 3.1.1, in this process (see the module docstring)."""
+    from experiments.teaching import TeachingSession, WorldBackend
     from simulator.world import SimConfig, SimWorld
     from skills.docking import CONTROL_HZ, Docking, build_docking_model, docking_task
-
-    from experiments.teaching import TeachingSession, WorldBackend
 
     if seeds < 1:
         raise ValueError(f"seeds: run at least one, got {seeds}")
@@ -84,26 +84,59 @@ def run_table1(seeds: int = 5, world_seed: int = 0) -> Table1Result:
 
 
 def write_table1(result: Table1Result, path: str | Path = DEFAULT_TABLE1) -> Path:
+    """Seed 0's insertions per trial as grouped bars; the means and rates over all seeds as lines."""
     trials = list(range(1, result.trial_count + 1))
-    labels = [f"T{t}" for t in trials]
     first = result.trials[0]
-    grid = FigureGrid(1, 2, width=1300, height=520,
-                      title=f"Docking, Table 1 analogue ({len(result.trials)} seeds; "
-                            f"{len(result.selected_sonars)} of 24 sonars selected)")
-    left = grid.axes(0, 0, "Seed 0: inserted per trial", "trial", "count")
-    left.bar([t - 0.3 for t in trials], [r.control_clusters_inserted for r in first], label="C_s clusters", width=0.2)
-    left.bar([t - 0.1 for t in trials], [r.evaluation_clusters_inserted for r in first], label="r_s clusters",
-             width=0.2)
-    left.bar([t + 0.1 for t in trials], [r.termination_regions_added for r in first], label="t_s regions", width=0.2)
-    left.bar([t + 0.3 for t in trials], [int(r.success) for r in first], label="success", width=0.2)
-    left.set_xticks(trials, labels)
-    right = grid.axes(0, 1, "All seeds: mean insertions and success rate", "trial", "mean / rate")
-    right.line(trials, result.mean("control_clusters_inserted"), label="C_s clusters (mean)", marker="circle")
-    right.line(trials, result.mean("evaluation_clusters_inserted"), label="r_s clusters (mean)", marker="square")
-    right.line(trials, [10.0 * r for r in result.rate("success")], label="success rate x 10", marker="triangle")
-    right.line(trials, [10.0 * r for r in result.rate("goal_reached")], label="goal reached x 10", marker="diamond")
-    right.set_xticks(trials, labels)
-    return grid.save(path)
+    figure = new_figure(1300, 520)
+    figure.suptitle(f"Docking, Table 1 analogue ({len(result.trials)} seeds; "
+                    f"{len(result.selected_sonars)} of 24 sonars selected)", fontsize="x-large", fontweight="bold")
+    left, right = figure.subplots(1, 2)
+    left.set(title="Seed 0: inserted per trial", xlabel="trial", ylabel="count")
+    bars = [("$C_s$ clusters", [r.control_clusters_inserted for r in first]),
+            ("$r_s$ clusters", [r.evaluation_clusters_inserted for r in first]),
+            ("$t_s$ regions", [r.termination_regions_added for r in first]),
+            ("success", [int(r.success) for r in first])]
+    for offset, (label, heights) in zip((-0.3, -0.1, 0.1, 0.3), bars, strict=True):
+        left.bar([t + offset for t in trials], heights, width=0.2, label=label, edgecolor="black", linewidth=0.8)
+    right.set(title="All seeds: mean insertions and success rate", xlabel="trial", ylabel="mean / rate")
+    lines = [("$C_s$ clusters (mean)", "o", result.mean("control_clusters_inserted")),
+             ("$r_s$ clusters (mean)", "s", result.mean("evaluation_clusters_inserted")),
+             ("success rate × 10", "^", [10.0 * r for r in result.rate("success")]),
+             ("goal reached × 10", "D", [10.0 * r for r in result.rate("goal_reached")])]
+    for label, marker, values in lines:
+        right.plot(trials, values, marker=marker, label=label)
+    for axes in (left, right):
+        axes.set_xticks(trials, [f"T{t}" for t in trials])
+        axes.grid(True, alpha=0.3)
+    left.legend(loc="best")
+    # The rates sit at the top once learned: room above them for the legend, so it hides no line.
+    top = max(max(values) for _, _, values in lines) or 1.0
+    right.set_ylim(-0.05 * top, 1.35 * top)
+    right.legend(loc="upper center", ncols=2)
+    return save(figure, path)
+
+
+def write_fig11(result: Fig11Result, path: str | Path = DEFAULT_FIG11) -> Path:
+    """Fig. 11 side by side: trials against alpha per number of skills; trials against the number
+    of skills (alpha = 1), on log axes."""
+    figure = new_figure(1400, 560)
+    figure.suptitle(f"Trials until $P(s_\\mathrm{{opt}}) > 0.9$ ({result.runs} runs per point, "
+                    f"T = {result.temperature:g})", fontsize="x-large", fontweight="bold")
+    left, right = figure.subplots(1, 2)
+    left.set(title="Influence of the learning rate", xlabel="learning rate α", ylabel="number of trials")
+    for n in sorted({p.skill_count for p in result.learning_rate_sweep}):
+        points = [p for p in result.learning_rate_sweep if p.skill_count == n]
+        left.plot([p.learning_rate for p in points], [p.mean_trials for p in points], marker="o",
+                  label=f"{n} skills available")
+    by_count = result.skill_count_sweep
+    right.set(title="Influence of the number of skills (α = 1)", xlabel="number of available skills",
+              ylabel="number of trials", xscale="log", yscale="log")
+    right.plot([p.skill_count for p in by_count], [p.mean_trials for p in by_count], marker="s",
+               label="number of trials")
+    for axes in (left, right):
+        axes.grid(True, alpha=0.3)
+        axes.legend(loc="best")
+    return save(figure, path)
 
 
 def format_table1_result(result: Table1Result) -> str:
@@ -131,14 +164,12 @@ def format_table1_result(result: Table1Result) -> str:
 
 def write_refinement_figure(figure: str, out: Path | None = None, runs: int = 100, seeds: int = 5) -> Path:
     """Compute and write ``fig11`` or ``table1``, printing its numbers; return the PNG's path."""
-    from ad_arch.refinement.coordination import write_fig11
-
     if figure == "fig11":
         if runs < 1:
             raise ValueError(f"runs: must be >= 1, got {runs}")
-        result = write_fig11(out or DEFAULT_FIG11, runs=runs)
+        result = run_fig11(runs=runs)
         print(format_fig11(result.learning_rate_sweep, result.skill_count_sweep, result.temperature))
-        return result.path
+        return write_fig11(result, out or DEFAULT_FIG11)
     if figure == "table1":
         table = run_table1(seeds=seeds)
         print(format_table1_result(table))

@@ -1,4 +1,4 @@
-"""Tests of the skill-refinement core (Kaiser & Dillmann 1997) and of the plot writer."""
+"""Tests of the skill-refinement core (Kaiser & Dillmann 1997) and of its Fig. 11."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ import cv2
 import numpy as np
 import pytest
 
-from experiments.plotting import PALETTE, Figure, FigureGrid
 from ad_arch.refinement.cloning import IntegrationAction, SkillEvaluation, clone_skill, plan_integration
 from ad_arch.refinement.coordination import (
     FIG11_TEMPERATURE,
@@ -18,8 +17,8 @@ from ad_arch.refinement.coordination import (
     boltzmann_probabilities,
     fig11_learning_rate_sweep,
     fig11_skill_count_sweep,
+    run_fig11,
     trials_to_find_optimal_skill,
-    write_fig11,
 )
 from ad_arch.refinement.point_robot import (
     PointReachingTask,
@@ -64,6 +63,8 @@ from ad_arch.refinement.tdrbf import (
     TimeDelayRBFNetwork,
     delay_embedding,
 )
+from experiments.plots import new_figure, save
+from experiments.refinement_figures import write_fig11
 
 # ---- region lists ---------------------------------------------------------------------------
 
@@ -383,8 +384,8 @@ def test_inverse_temperature_reading_locks_out_the_optimal_skill_in_some_runs() 
 
 
 def test_write_fig11_writes_a_two_panel_png(tmp_path: Path) -> None:
-    result = write_fig11(tmp_path / "fig11.png", runs=5)
-    image = cv2.imread(str(result.path))
+    result = run_fig11(runs=5)
+    image = cv2.imread(str(write_fig11(result, tmp_path / "fig11.png")))
     assert image is not None and image.shape == (560, 1400, 3)
     assert len(result.learning_rate_sweep) == 30
 
@@ -597,45 +598,23 @@ def test_refinement_config_rejects_bad_values() -> None:
         RefinementConfig(max_actions=10, control_rate=0.5, critic_rate=0.3, discount=0.9, reward_minimum=1.0)
 
 
-# ---- plotting -------------------------------------------------------------------------------
+# ---- the figures' frame ----------------------------------------------------------------------
 
 
-def test_figure_writes_a_png_with_the_series_drawn(tmp_path: Path) -> None:
-    xs = np.arange(50.0)
-    for legend in (True, False):
-        figure = Figure("angle vs steps", "step", "angle [deg]", width=640, height=480, legend=legend)
-        figure.line(xs, np.sin(xs / 8.0), label="odometry", marker="circle")
-        figure.line(xs, np.cos(xs / 8.0), label="truth")
-        figure.scatter(xs[::10], np.zeros(5), label="samples", marker="square")
-        path = figure.save(tmp_path / "nested" / f"figure_{legend}.png")
-        image = cv2.imread(str(path))
-        assert image is not None
-        assert image.shape == (480, 640, 3)
-        non_white = np.any(image < 250, axis=2).mean()
-        assert 0.01 < non_white < 0.5
-        for rgb in PALETTE[:3]:
-            bgr = np.array(rgb[::-1])
-            drawn = np.all(np.abs(image.astype(int) - bgr) <= 10, axis=2).sum()
-            assert drawn > 100, f"colour {rgb} drawn on only {drawn} pixels"
+def test_a_figure_is_written_as_a_png_of_its_pixel_size(tmp_path: Path) -> None:
+    figure = new_figure(640, 480)
+    axes = figure.add_subplot()
+    axes.plot(np.arange(50.0), np.sin(np.arange(50.0) / 8.0), label="odometry")
+    axes.legend()
+    image = cv2.imread(str(save(figure, tmp_path / "nested" / "figure.png")))
+    assert image is not None and image.shape == (480, 640, 3)
+    non_white = np.any(image < 250, axis=2).mean()
+    assert 0.01 < non_white < 0.5
 
 
-def test_figure_grid_with_log_axes_and_bars(tmp_path: Path) -> None:
-    grid = FigureGrid(1, 2, width=1000, height=400, title="grid")
-    grid.axes(0, 0, "log", "n", "trials", xscale="log", yscale="log").line([2, 10, 100], [3, 30, 400], label="a=1")
-    bars = grid.axes(0, 1, "Table 1", "trial", "neurons inserted")
-    bars.bar([0, 1, 2, 3], [11, 3, 0, 0], label="C_s", width=0.4).set_xticks([0, 1, 2, 3], ["T1", "T2", "T3", "T4"])
-    image = cv2.imread(str(grid.save(tmp_path / "grid.png")))
-    assert image is not None and image.shape == (400, 1000, 3)
-    assert np.any(image < 250, axis=2).mean() > 0.01
-    with pytest.raises(ValueError, match="already has axes"):
-        grid.axes(0, 0)
-
-
-def test_plotting_rejects_bad_input(tmp_path: Path) -> None:
-    figure = Figure("t", "x", "y")
-    with pytest.raises(ValueError, match="NaN"):
-        figure.line([0.0, 1.0], [0.0, float("nan")], label="broken")
-    with pytest.raises(ValueError, match="logarithmic"):
-        Figure(yscale="log").line([1.0, 2.0], [0.0, 1.0])
+def test_the_figures_frame_rejects_bad_input(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="too small"):
+        new_figure(50, 400)
     with pytest.raises(ValueError, match=r"\.png"):
-        figure.line([0.0, 1.0], [0.0, 1.0]).save(tmp_path / "figure.jpg")
+        save(new_figure(200, 200), tmp_path / "figure.jpg")
+    assert not (tmp_path / "figure.jpg").exists()

@@ -31,9 +31,9 @@ from ad_arch.refinement.coordination import (
     FIG11_TEMPERATURE,
     CoordinationSkill,
     boltzmann_probabilities,
+    run_fig11,
     simple_q_update,
     watkins_q_update,
-    write_fig11,
 )
 from ad_arch.refinement.region_list import (
     ExclusionStrategy,
@@ -111,8 +111,8 @@ __all__ = [
     "error_regions_from_demonstrations",
     "plan_integration",
     "refine_after_application",
+    "run_fig11",
     "simple_q_update",
     "termination_regions_from_demonstrations",
     "watkins_q_update",
-    "write_fig11",
 ]

@@ -43,12 +43,10 @@ import difflib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
-from experiments.plotting import FigureGrid
 from ad_arch.refinement._validation import FloatArray, as_vector
 
 FIG11_TEMPERATURE = 0.1
@@ -281,45 +279,21 @@ def fig11_skill_count_sweep(
 
 @dataclass(frozen=True)
 class Fig11Result:
+    """Both sweeps of Fig. 11 (``experiments.refinement_figures.write_fig11`` draws them)."""
+
     learning_rate_sweep: tuple[ConvergencePoint, ...]
     skill_count_sweep: tuple[ConvergencePoint, ...]
     temperature: float
-    path: Path
+    runs: int
 
 
-def write_fig11(
-    path: str | Path,
+def run_fig11(
     runs: int = 100,
     seed: int = 0,
     temperature: float = FIG11_TEMPERATURE,
     max_trials: int = 20_000,
 ) -> Fig11Result:
-    """Run both sweeps of Fig. 11 and write them side by side as a PNG."""
+    """Run both sweeps of Fig. 11 with their default points, ``runs`` runs per point."""
     by_rate = fig11_learning_rate_sweep(runs=runs, seed=seed, temperature=temperature, max_trials=max_trials)
     by_count = fig11_skill_count_sweep(runs=runs, seed=seed, temperature=temperature, max_trials=max_trials)
-    grid = FigureGrid(
-        1, 2, width=1400, height=560, title=f"Trials until P(s_opt) > 0.9 ({runs} runs per point, T = {temperature:g})"
-    )
-    left = grid.axes(0, 0, "Influence of the learning rate", "learning rate alpha", "number of trials")
-    for n in sorted({p.skill_count for p in by_rate}):
-        points = [p for p in by_rate if p.skill_count == n]
-        left.line(
-            [p.learning_rate for p in points],
-            [p.mean_trials for p in points],
-            label=f"{n} skills available",
-            marker="circle",
-        )
-    right = grid.axes(
-        0,
-        1,
-        "Influence of the number of skills (alpha = 1)",
-        "number of available skills",
-        "number of trials",
-        xscale="log",
-        yscale="log",
-    )
-    right.line(
-        [p.skill_count for p in by_count], [p.mean_trials for p in by_count], label="number of trials", marker="square"
-    )
-    written = grid.save(path)
-    return Fig11Result(by_rate, by_count, temperature, written)
+    return Fig11Result(by_rate, by_count, temperature, runs)
