@@ -22,9 +22,9 @@ import argparse
 import json
 import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Literal, TypedDict, Unpack
 
 import zenoh
 
@@ -37,6 +37,17 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_ROBOT = "b21"  # compose.yaml's default too, so `ad up -d` then `ad list` meet (the paper's robot)
 RECONNECT_INITIAL_MS = 50
 RECONNECT_MAX_MS = 250
+
+
+class ZenohOverrides(TypedDict, total=False):
+    """The fields of :class:`ZenohOptions` that ``with_overrides`` may change."""
+
+    mode: Mode
+    connect: tuple[str, ...]
+    listen: tuple[str, ...]
+    robot: str
+    config_file: str | None
+    extra: tuple[tuple[str, str], ...]
 
 
 @dataclass(frozen=True)
@@ -62,7 +73,7 @@ class ZenohOptions:
             raise ConfigError(f"{exc} (set with --robot or AD_ROBOT)") from None
 
     @classmethod
-    def from_env(cls, environ: Mapping[str, str] | None = None, *, mode: Mode | None = None) -> "ZenohOptions":
+    def from_env(cls, environ: Mapping[str, str] | None = None, *, mode: Mode | None = None) -> ZenohOptions:
         env = os.environ if environ is None else environ
         return cls(
             mode=_mode(env.get("AD_ZENOH_MODE") or mode or "client", "AD_ZENOH_MODE"),
@@ -74,7 +85,7 @@ class ZenohOptions:
 
     @classmethod
     def from_args(cls, args: argparse.Namespace, environ: Mapping[str, str] | None = None,
-                  *, mode: Mode | None = None) -> "ZenohOptions":
+                  *, mode: Mode | None = None) -> ZenohOptions:
         base = cls.from_env(environ, mode=mode)
         return replace(
             base,
@@ -85,8 +96,8 @@ class ZenohOptions:
             config_file=args.zenoh_config or base.config_file,
         )
 
-    def with_overrides(self, **changes: object) -> "ZenohOptions":
-        return replace(self, **changes)  # type: ignore[arg-type]
+    def with_overrides(self, **changes: Unpack[ZenohOverrides]) -> ZenohOptions:
+        return replace(self, **changes)
 
     def effective_connect(self) -> tuple[str, ...]:
         if self.connect or self.mode == "router":
@@ -178,6 +189,6 @@ def _split(value: str) -> tuple[str, ...]:
 def _mode(value: str, source: str) -> Mode:
     if value not in MODES:
         raise ConfigError(f"{source}={value!r} is not a zenoh mode; use one of {', '.join(MODES)}")
-    return value  # type: ignore[return-value]
+    return value
 
 

@@ -307,10 +307,7 @@ class StochasticRBFNetwork:
         normalised = raw / raw.sum()
         recommended = normalised @ self._weights
         sigma = float(normalised @ self._node_sigmas())
-        if explore:
-            final = self._rng.normal(recommended, sigma)
-        else:
-            final = recommended.copy()
+        final = self._rng.normal(recommended, sigma) if explore else recommended.copy()
         recommended.flags.writeable = False
         final.flags.writeable = False
         action = Action(final=final, recommended=recommended, sigma=sigma)

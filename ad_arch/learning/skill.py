@@ -10,10 +10,10 @@ A subclass declares its inputs, trigger and one actuator, and writes three small
 The loop is this class's: each step it first gives the action of the previous step its
 reinforcement (eq. 10 of the error observed now; 0 when the target was lost), then acts on the
 new observation (eqs. 1-4); with the network's ``reward_delay`` d it is the action d steps
-older that is reinforced, once its effect can be seen. An action is limited to ``limits()`` before it is sent, because the
-actuator refuses commands beyond its range; the network's exploration is unchanged (the
-``LearningStep`` data object shows both). With ``learn=False`` the skill acts greedily and
-leaves the network as it is.
+older that is reinforced, once its effect can be seen. An action is limited to ``limits()``
+before it is sent, because the actuator refuses commands beyond its range; the network's
+exploration is unchanged (the ``LearningStep`` data object shows both). With ``learn=False``
+the skill acts greedily and leaves the network as it is.
 
 Persistence: on activation the network comes from long-term memory (``skills/<name>/network``),
 else from the one this process used last (memory unreachable), else from the weights shipped
@@ -100,7 +100,9 @@ class LearningSkill(Skill):
     def network_params(self, seed: int) -> NetworkParams:
         raise NotImplementedError(f"skill {self.name!r} must implement network_params(seed)")
 
-    def observe(self, **inputs: Any) -> Observation | None:
+    # Called with the step's inputs as keywords, never positionally: the ``*_`` only lets a subclass
+    # name its inputs (``observe(self, target)``), which mypy accepts against ``(*Any, **Any)``.
+    def observe(self, *_: Any, **inputs: Any) -> Observation | None:
         raise NotImplementedError(f"skill {self.name!r} must implement observe(**inputs)")
 
     def command(self, values: FloatArray) -> Message:
@@ -127,7 +129,8 @@ class LearningSkill(Skill):
     def on_activate(self, params: Any) -> None:
         assert isinstance(params, LearningParams)
         state, self.origin = self._initial_state(params)
-        network = StochasticRBFNetwork.from_state(state) if state else StochasticRBFNetwork(self.network_params(params.seed))
+        network = (StochasticRBFNetwork.from_state(state) if state
+                   else StochasticRBFNetwork(self.network_params(params.seed)))
         expected = self.network_params(params.seed)
         if (network.params.n_inputs, network.params.n_outputs) != (expected.n_inputs, expected.n_outputs):
             raise SkillContractError(

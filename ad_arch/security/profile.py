@@ -177,7 +177,9 @@ def _common(tls: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
-def router_config(profile: SecurityProfile, *, tls: Mapping[str, Any], dictionary: str, password: str) -> dict[str, Any]:
+def router_config(
+    profile: SecurityProfile, *, tls: Mapping[str, Any], dictionary: str, password: str
+) -> dict[str, Any]:
     config = _common(tls)
     config["mode"] = "router"
     config["transport"]["auth"] = {"usrpwd": {"user": ROUTER, "password": password, "dictionary_file": dictionary}}
