@@ -31,19 +31,18 @@ import threading
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
 import numpy as np
 import zenoh
-from hop_messages import TYPED_KINDS, SmallSample
 
 from ad_arch.keys import KeyLayout
 from ad_arch.testing import System
 from ad_arch.wire import decode_sample_as, encode, encoding_of
 from ad_arch.zenoh_config import ZenohOptions, open_session
+from hop_messages import TYPED_KINDS, SmallSample
 from schemas.control import SkillState
 from schemas.robot import CameraImage
+
+HERE = Path(__file__).resolve().parent
 
 
 class PingPong:
@@ -165,8 +164,8 @@ def main() -> int:
                       "raw typed": (codec_pp["image"], make_frame), "ad_arch": (typed_pp["image"], make_frame)},
         }
         for size, by_path in paths.items():
-            results.update({(path, size): value
-                            for path, value in measure_interleaved(by_path, args.n if size == "small" else args.n // 4).items()})
+            n = args.n if size == "small" else args.n // 4
+            results.update({(path, size): value for path, value in measure_interleaved(by_path, n).items()})
         for pp in (raw_pp, bytes_pp, *codec_pp.values(), *typed_pp.values()):
             pp.close()
 

@@ -286,8 +286,9 @@ def print_table(report: Report) -> None:
         print("  ".join(str(c).ljust(w) for c, w in zip(row[:4], widths, strict=True)) + f"  {met}")
     print("\nper seed (watch cycles as outcome:steps; done:reached/for good):")
     for s in seeds:
-        print(f"  seed {s.seed:>2}: watch learned {s.watch_learned}, {' '.join(s.watch_cycles)} | greedy {s.watch_steps}"
-              f" | orientation learned {s.orientation_learned}, greedy {s.orientation_steps} | {s.seconds:.1f} s")
+        print(f"  seed {s.seed:>2}: watch learned {s.watch_learned}, {' '.join(s.watch_cycles)}"
+              f" | greedy {s.watch_steps} | orientation learned {s.orientation_learned},"
+              f" greedy {s.orientation_steps} | {s.seconds:.1f} s")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -309,7 +310,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             report.seeds.append(bench_seed(pipeline, memory, seed, args))
             last = report.seeds[-1]
-            _progress(f"seed {seed}: watch learned {last.watch_learned}, orientation learned {last.orientation_learned}")
+            _progress(f"seed {seed}: watch learned {last.watch_learned}, "
+                      f"orientation learned {last.orientation_learned}")
         report.approach = bench_approach(pipeline, memory, args)
     sys.stderr.write("\n")
     print_table(report)

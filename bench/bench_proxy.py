@@ -39,9 +39,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
 import zenoh
 
 from ad_arch.client import Client
@@ -53,6 +50,7 @@ from schemas.composition import FusionTiming
 from schemas.robot import BaseVelocityCommand
 from simulator.remote import SimRemote
 
+HERE = Path(__file__).resolve().parent
 TARGET_RATIO = 1.5
 
 
@@ -93,7 +91,7 @@ class Figures:
     p99: float
 
     @classmethod
-    def of(cls, samples: list[float]) -> "Figures":
+    def of(cls, samples: list[float]) -> Figures:
         ordered = sorted(samples)
         return cls(statistics.median(ordered), statistics.fmean(ordered), ordered[int(0.99 * (len(ordered) - 1))])
 
@@ -188,14 +186,16 @@ def main() -> int:
             print(f"{measurement:<10} {names[path]:<32} {f.median * 1e6:>10.1f} {f.mean * 1e6:>9.1f} "
                   f"{f.p99 * 1e6:>9.1f} {f.median / base:>9.2f}")
     for measurement in ("command", "stimulus"):
-        tick = results[(measurement, FusionTiming.RATE.value)].mean - results[(measurement, FusionTiming.CHILD_COMMAND.value)].mean
+        tick = (results[(measurement, FusionTiming.RATE.value)].mean
+                - results[(measurement, FusionTiming.CHILD_COMMAND.value)].mean)
         print(f"tick-phase component ({measurement}): mean {tick * 1e3:.2f} ms (half a {period_ms:g} ms period "
               f"is {period_ms / 2:g} ms)")
     proxy_hop = results[("command", FusionTiming.CHILD_COMMAND.value)].median - results[("command", "direct")].median
     relay_hop = results[("command", "relay")].median - results[("command", "direct")].median
     print(f"extra hop (command, medians): complex skill +{proxy_hop * 1e6:.0f} us, raw relay +{relay_hop * 1e6:.0f} us")
     for measurement in ("command", "stimulus"):
-        ratio = results[(measurement, FusionTiming.CHILD_COMMAND.value)].median / results[(measurement, "direct")].median
+        ratio = (results[(measurement, FusionTiming.CHILD_COMMAND.value)].median
+                 / results[(measurement, "direct")].median)
         verdict = "meets" if ratio < TARGET_RATIO else "misses"
         print(f"target < {TARGET_RATIO}x direct ({measurement}, on child command): {ratio:.2f}x, {verdict} it")
     return 0

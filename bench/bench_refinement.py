@@ -29,10 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
 from ad_arch.refinement.coordination import run_fig11
+from ad_arch.refinement.integration import RouteCoordination
 from experiments.refinement_figures import (
     DEFAULT_FIG11,
     DEFAULT_TABLE1,
@@ -42,8 +40,8 @@ from experiments.refinement_figures import (
     write_fig11,
     write_table1,
 )
-from ad_arch.refinement.integration import RouteCoordination
 
+ROOT = Path(__file__).resolve().parent.parent
 TOUR = (
     ("corridor_south", "room_2"),
     ("room_2", "corridor_east"),
@@ -144,7 +142,8 @@ def routes(loops: int, probe_loops: int, seeds: int) -> None:
         for row in rows:
             per_context[row.context].append(row.first_settled)
             at_end[row.context].append(row.settled_at_end)
-        decisions = ", ".join(f"{d.context}: {d.step.value} {d.variant}" + (f" -> {d.new_variant}" if d.new_variant else "")
+        decisions = ", ".join(f"{d.context}: {d.step.value} {d.variant}"
+                              + (f" -> {d.new_variant}" if d.new_variant else "")
                               for d in coordination.decisions) or "none"
         print(f"  seed {seed}: decisions {decisions}")
     for context in sorted(per_context):

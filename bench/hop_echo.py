@@ -6,17 +6,14 @@ import argparse
 import signal
 import sys
 import threading
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import zenoh
-from hop_messages import TYPED_KINDS
 
 from ad_arch import Level, Skill, SkillKind, from_skill
 from ad_arch.server import SkillServer
 from ad_arch.wire import decode_sample_as, encode, encoding_of
 from ad_arch.zenoh_config import ZenohOptions, open_session
+from hop_messages import TYPED_KINDS
 
 
 def echo_skill(schema: type, name: str) -> type[Skill]:
@@ -50,12 +47,15 @@ def main() -> int:
         # those, as any code that reads the data must.
         path = args.kind.replace("-", "_")
         session = open_session(options)
-        pub = session.declare_publisher(f"bench/{args.robot}/{path}/pong", congestion_control=zenoh.CongestionControl.BLOCK)
+        pub = session.declare_publisher(f"bench/{args.robot}/{path}/pong",
+                                        congestion_control=zenoh.CongestionControl.BLOCK)
         forward = (lambda s: pub.put(s.payload)) if args.kind == "raw" else (lambda s: pub.put(s.payload.to_bytes()))
         sub = session.declare_subscriber(f"bench/{args.robot}/{path}/ping", forward)
         token = session.liveliness().declare_token(f"bench/{args.robot}/alive/{path}")
         done.wait()
-        token.undeclare(); sub.undeclare(); session.close()
+        token.undeclare()
+        sub.undeclare()
+        session.close()
         return 0
     if args.kind == "raw-typed":
         # The codec alone, without the skill server: decode and validate, encode, publish.
