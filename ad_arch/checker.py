@@ -11,6 +11,7 @@ import math
 from schemas import Message
 from schemas.control import Level, SkillKind
 
+from .composition import ComplexSkill
 from .errors import SkillContractError
 from .keys import check_name
 from .skill import Input, Params, Skill
@@ -71,14 +72,14 @@ def skill_problems(skill_cls: type[Skill]) -> list[str]:
             bad(f"{actuator!r} is both an output and an actuator; an actuator is already a data object")
         if not (isinstance(schema, type) and issubclass(schema, Message)) or "sender" not in schema.model_fields:
             bad(f"actuator {actuator!r} must map to a command Message with a `sender` field")
-    for event, schema in skill_cls.events.items():
+    for event, payload in skill_cls.events.items():
         if event in RESERVED_EVENTS:
             bad(f"event name {event!r} is reserved by the framework")
         try:
             check_name(event, "event name")
         except ValueError as exc:
             bad(str(exc))
-        if schema is not None and not (isinstance(schema, type) and issubclass(schema, Message)):
+        if payload is not None and not (isinstance(payload, type) and issubclass(payload, Message)):
             bad(f"event {event!r} payload must be a Message subclass or None")
     rate, trigger = skill_cls.rate_hz, skill_cls.trigger
     if (rate is None) == (trigger is None):
@@ -98,8 +99,6 @@ def skill_problems(skill_cls: type[Skill]) -> list[str]:
     overrides = skill_cls.overrides
     if skill_cls.kind is SkillKind.SENSORIMOTOR and not skill_cls.actuators and not overrides:
         bad("a sensorimotor skill must declare the actuators it commands (`actuators = {...}`)")
-    from .composition import ComplexSkill
-
     if issubclass(skill_cls, ComplexSkill):
         if not skill_cls.actuators:
             bad("a complex skill declares the actuators it owns (`actuators = {...}`)")

@@ -65,6 +65,16 @@ def reply_error(query: zenoh.Query, code: str, message: str) -> None:
     query.reply_err(encode(ErrorReply(code=code, message=message)), encoding=encoding_of(ErrorReply))
 
 
+def refuse_payload(query: zenoh.Query, what: str) -> bool:
+    """Queries that read take no payload; one that sends something has the wrong key or message
+    and gets an error reply. True if ``query`` was refused."""
+    if query.payload is None or not payload_bytes(query.payload):
+        return False
+    reply_error(query, "bad_request", f"{what} takes no payload (got {len(payload_bytes(query.payload))} bytes); "
+                "send an empty query (`ad get`/`ad status`)")
+    return True
+
+
 def decode_query_as(query: zenoh.Query, cls: type[M]) -> M:
     """The query's payload as ``cls``; a missing payload is a DecodeError that says what to send."""
     if query.payload is None:

@@ -1,0 +1,198 @@
+"""The skills a skill activates for its activation, and, for a complex skill, the combination of
+their commands on the actuators it owns (Fig. 8 of the AD paper).
+
+A complex skill combines and sends at its rate (each step); with a rule whose ``timing`` is
+``child_command`` it also combines and sends on each child command, on that command's delivery
+thread (:meth:`Children.send_combined`). Every send of its actuator commands holds the send lock,
+so that they leave in the order they were combined.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import traceback
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import zenoh
+
+from schemas import Message
+from schemas.codec import DecodeError
+from schemas.control import InputRejected, SkillReport, SkillState
+
+from ..client import ActivationHandle, Client
+from ..clock import Clock
+from ..composition import Combiner, ComplexSkill, Selection
+from ..errors import ADError, CompositionError, SkillContractError
+from ..skill import Outcome, Params
+from ..wire import subscribe_typed
+from .activation import Activation
+from .events import EventManager
+from .inputs import Inputs
+from .outputs import DataObjects
+
+log = logging.getLogger("ad.server")
+
+
+class Children:
+    """Child activations (released with the parent's activation) and the combiners of a complex skill."""
+
+    def __init__(self, session: zenoh.Session, client: Client, skill: str, activation: Activation, clock: Clock, *,
+                 inputs: Inputs, outputs: DataObjects, events: EventManager,
+                 on_stopped: Callable[[str, SkillReport], None], request_finish: Callable[[Outcome], None]) -> None:
+        self._session = session
+        self._client = client
+        self._skill = skill
+        self._activation = activation
+        self._clock = clock
+        self._inputs = inputs
+        self._outputs = outputs
+        self._events = events
+        self._on_stopped = on_stopped
+        self._request_finish = request_finish
+        self._handles: dict[str, ActivationHandle] = {}
+        self._combiners: dict[str, Combiner] = {}
+        self._command_subs: dict[str, list[zenoh.Subscriber[None]]] = {}
+        # Combining and sending the actuator commands (steps and child commands).
+        self._send_lock = threading.Lock()
+
+    def names(self) -> list[str]:
+        return sorted(self._handles)
+
+    # ------------------------------------------------------------------ activations
+    def activate(self, skill: str, params: Message | Mapping[str, Any] | None, *, timeout: float) -> ActivationHandle:
+        activation = self._activation
+        generation = activation.generation
+
+        def on_stopped(report: SkillReport) -> None:
+            # A zenoh callback: drop the child's commands now, tell the skill on its own thread.
+            if activation.generation != generation or self._handles.get(skill) is not handle:
+                return
+            self._handles.pop(skill, None)
+            for combiner in list(self._combiners.values()):
+                combiner.forget(skill)
+            self._on_stopped(skill, report)
+
+        self._inputs.forget_from(skill)
+        handle = self._client.activate(skill, params, timeout=timeout, on_final=on_stopped, chain=activation.chain)
+        with activation.lock:
+            self._handles[skill] = handle
+        if self._combiners:
+            try:
+                self._route_commands(skill, handle, timeout)
+            except (CompositionError, ADError):
+                with activation.lock:
+                    self._handles.pop(skill, None)
+                handle.deactivate(reason=f"{self._skill} cannot combine its commands")
+                handle.close()
+                raise
+        return handle
+
+    def deactivate(self, skill: str) -> None:
+        with self._activation.lock:
+            handle = self._handles.pop(skill, None)
+        if handle is None:
+            raise SkillContractError(f"{self._skill} has not activated {skill!r}; children: {self.names()}")
+        handle.deactivate(reason=f"released by {self._skill}")
+        handle.close()
+
+    def stop_routing(self) -> None:
+        """No more child commands into the combiners (the activation is ending)."""
+        for subs in self._command_subs.values():
+            for sub in subs:
+                sub.undeclare()
+        self._command_subs = {}
+
+    def deactivate_all(self) -> None:
+        handles, self._handles = self._handles, {}
+        for child, handle in handles.items():
+            try:
+                handle.deactivate(reason=f"parent {self._skill} stopped")
+            except ADError as exc:
+                log.warning("could not deactivate child %s: %s", child, exc)
+            handle.close()
+
+    # ------------------------------------------------------------------ combining
+    def set_rules(self, skill: ComplexSkill, actuators: Mapping[str, type[Message]], params: Params) -> None:
+        """The combiner of each actuator, by the rule the complex skill gives for these parameters."""
+        self._combiners = {a: Combiner(a, schema, skill.combination(a, params), self._skill)
+                           for a, schema in actuators.items()}
+
+    def drop_rules(self) -> None:
+        with self._send_lock:
+            self._combiners = {}
+
+    def _route_commands(self, child: str, handle: ActivationHandle, timeout: float) -> None:
+        """Feed the child's commands for our actuators into their combiners."""
+        status = self._client.status(child, timeout=timeout)
+        subs = []
+        for use in status.actuators:
+            combiner = self._combiners.get(use.actuator)
+            if combiner is None:
+                continue
+            if not combiner.allows(child):
+                raise CompositionError(
+                    f"{self._skill} activated {child!r}, which commands {use.actuator!r}, but the combination "
+                    f"rule for {use.actuator!r} has no weight or priority for {child!r}; add one")
+
+            def on_command(sample_key: str, command: Message, combiner: Combiner = combiner) -> None:
+                # A command still in flight when the child stopped is not its contribution any more.
+                if self._handles.get(child) is not handle:
+                    return
+                combiner.offer(child, command, self._clock.now())
+                if combiner.on_child_command:
+                    self.send_combined(combiner)
+
+            def on_bad_command(sample_key: str, exc: DecodeError) -> None:
+                if self._handles.get(child) is handle:
+                    self._events.emit("input_rejected", InputRejected(input=child, key=sample_key, reason=str(exc)))
+            subs.append(subscribe_typed(self._session, use.data_key, combiner.schema, on_command,
+                                        on_error=on_bad_command))
+        self._command_subs[child] = subs
+
+    def send_combined(self, combiner: Combiner) -> None:
+        """A child's command goes out at once, combined with the latest of the others (a zenoh callback)."""
+        with self._send_lock:
+            if not self._activation.ready or self._combiners.get(combiner.actuator) is not combiner:
+                return
+            try:
+                selection = combiner.select(self._clock.now())
+            except CompositionError as exc:
+                log.error("%s: %s", self._skill, exc)
+                self._request_finish(Outcome(SkillState.FAILED, detail=str(exc)))
+                return
+            self._outputs.send({combiner.actuator: selection.command})
+            self._outputs.send({f"fusion_{combiner.actuator}": combiner.decision(selection)})
+
+    def send_step(self, outputs: Mapping[str, Message]) -> Outcome | None:
+        """A step's outputs, its actuator commands combined with the children's; the failure, if combining failed."""
+        with self._send_lock:
+            try:
+                combined, selections = self._combine(outputs)
+            except Exception as exc:
+                log.error("%s combining failed:\n%s", self._skill, traceback.format_exc())
+                return Outcome(SkillState.FAILED, detail=f"combining raised {type(exc).__name__}: {exc}")
+            self._outputs.send(combined)
+            self._outputs.send({f"fusion_{combiner.actuator}": combiner.decision(selection)
+                                for combiner, selection in selections})
+        return None
+
+    def _combine(self, outputs: Mapping[str, Message]) -> tuple[dict[str, Message], list[tuple[Combiner, Selection]]]:
+        """The complex skill's own commands join its children's; each actuator gets the combination
+        (the FusionDecisions are built from the selections once the commands are out)."""
+        now = self._clock.now()
+        combined = dict(outputs)
+        selections = []
+        for actuator, combiner in self._combiners.items():
+            own = outputs.get(actuator)
+            if own is not None:
+                if not combiner.allows(self._skill):
+                    raise CompositionError(
+                        f"{self._skill} commanded {actuator!r} itself but its combination rule has no entry for "
+                        f"{self._skill!r}; add one (weight or priority) or stop returning {actuator!r}")
+                combiner.offer(self._skill, own, now)
+            selection = combiner.select(now)
+            combined[actuator] = selection.command
+            selections.append((combiner, selection))
+        return combined, selections

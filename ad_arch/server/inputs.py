@@ -1,0 +1,133 @@
+"""A skill's inputs while it is active: a typed subscription per input, and each input's latest value."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+
+import zenoh
+
+from schemas import Message
+from schemas.codec import DecodeError
+from schemas.control import InputRejected
+
+from ..keys import KeyLayout
+from ..skill import Input, Skill
+from ..wire import decode_sample_as, subscribe_typed
+from .activation import WakeUp
+from .events import EventManager
+
+log = logging.getLogger("ad.server")
+
+
+def input_key(keys: KeyLayout, spec: Input) -> str:
+    """Where an input is read: its sensor, or its skill's data object."""
+    return keys.sensor(spec.sensor) if spec.sensor else keys.data(spec.skill or "", spec.obj or "")
+
+
+class Latest:
+    """The latest value of an input and how many samples arrived (the active object waits on it)."""
+
+    __slots__ = ("count", "value")
+
+    def __init__(self) -> None:
+        self.value: Message | None = None
+        self.count = 0
+
+
+class Inputs:
+    """Subscribes to the inputs for an activation; a sample that does not decode is rejected
+    (logged, and the ``input_rejected`` event) and the input keeps its last good value."""
+
+    def __init__(self, session: zenoh.Session, keys: KeyLayout, skill_cls: type[Skill], wake: WakeUp,
+                 events: EventManager) -> None:
+        self._session = session
+        self._keys = keys
+        self._specs = skill_cls.inputs
+        self._trigger = skill_cls.trigger
+        self._wake = wake
+        self._events = events
+        self.latest: dict[str, Latest] = {name: Latest() for name in skill_cls.inputs}
+        # The trigger's sample count at the last step: a step is due when the count is past it.
+        self.stepped_count = 0
+        self._subs: list[zenoh.Subscriber[None]] = []
+
+    def reset(self) -> None:
+        """A new activation starts with no value on any input."""
+        with self._wake.condition:
+            for latest in self.latest.values():
+                latest.value, latest.count = None, 0
+            self.stepped_count = 0
+
+    def connect(self, on_trigger: Callable[[], None]) -> None:
+        """Subscribe to every input; ``on_trigger`` runs on the delivery thread after each trigger sample."""
+        for name, spec in self._specs.items():
+            key = input_key(self._keys, spec)
+            self._subs.append(subscribe_typed(
+                self._session, key, spec.schema, self._receiver(name, on_trigger if name == self._trigger else None),
+                on_error=self._rejecter(name, key)))
+            # A late joiner starts from the data object's latest value rather than waiting;
+            # the first step sees it once on_activate has run.
+            for answer in self._session.get(key, timeout=0.5):
+                if answer.ok is not None:
+                    try:
+                        value = decode_sample_as(answer.ok, spec.schema)
+                    except DecodeError as exc:
+                        self._reject(name, key, str(answer.ok.key_expr), exc)
+                    else:
+                        self._store(self.latest[name], value)
+                    break
+
+    def _receiver(self, name: str, on_trigger: Callable[[], None] | None) -> Callable[[str, Message], None]:
+        latest = self.latest[name]
+        lock = self._wake.lock
+        if on_trigger is None:
+            def store(sample_key: str, value: Message) -> None:
+                with lock:
+                    latest.value, latest.count = value, latest.count + 1
+            return store
+
+        def store_and_trigger(sample_key: str, value: Message) -> None:
+            with lock:
+                latest.value, latest.count = value, latest.count + 1
+            on_trigger()
+        return store_and_trigger
+
+    def _rejecter(self, name: str, key: str) -> Callable[[str, DecodeError], None]:
+        def on_error(sample_key: str, exc: DecodeError) -> None:
+            self._reject(name, key, sample_key, exc)
+        return on_error
+
+    def _store(self, latest: Latest, value: Message) -> None:
+        with self._wake.lock:
+            latest.value, latest.count = value, latest.count + 1
+
+    def _reject(self, name: str, key: str, sample_key: str, exc: DecodeError) -> None:
+        log.warning("input %s on %s rejected: %s", name, key, exc)
+        self._events.emit("input_rejected", InputRejected(input=name, key=sample_key, reason=str(exc)))
+
+    def take(self) -> dict[str, Message | None]:
+        """The latest value of every input, for a step (which consumes the trigger's samples so far)."""
+        with self._wake.lock:
+            values = {name: latest.value for name, latest in self.latest.items()}
+            if self._trigger is not None:
+                self.stepped_count = self.latest[self._trigger].count
+        return values
+
+    def trigger_due(self) -> bool:
+        """Whether a trigger sample arrived since the last step (read under the wake-up lock)."""
+        return self.latest[self._trigger or ""].count > self.stepped_count
+
+    def forget_from(self, skill: str) -> None:
+        """A skill that is (re)activated starts afresh: its data from an earlier activation is stale."""
+        with self._wake.condition:
+            for name, spec in self._specs.items():
+                if spec.skill == skill:
+                    self.latest[name].value = None
+                    if name == self._trigger:
+                        self.stepped_count = self.latest[name].count
+
+    def release(self) -> None:
+        subs, self._subs = self._subs, []
+        for sub in subs:
+            sub.undeclare()

@@ -1,0 +1,113 @@
+"""A skill's data objects: a publication per output, each answering ``get`` with its latest value,
+and where the skill's actuator commands go (its actuator links and reflex keys)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+import zenoh
+
+from schemas import Message, encode
+from schemas.composition import FusionDecision
+
+from ..actuation import ActuatorLink
+from ..errors import SkillContractError
+from ..keys import KeyLayout
+from ..skill import Skill
+from ..wire import encoding_of, refuse_payload, reply, reply_error
+from .activation import Undeclarable
+
+
+class DataObjects:
+    """The outputs, actuator commands (and a complex skill's ``fusion_<actuator>``) as data objects."""
+
+    def __init__(self, session: zenoh.Session, keys: KeyLayout, skill_cls: type[Skill], *, is_complex: bool,
+                 declared: list[Undeclarable]) -> None:
+        name = self._skill = skill_cls.name
+        self.links: dict[str, ActuatorLink] = {}
+        self._reflex_pubs: dict[str, zenoh.Publisher] = {}
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._latest: dict[str, Message] = {}
+        self._step_outputs: dict[str, type[Message]] = {
+            **skill_cls.outputs, **skill_cls.actuators, **skill_cls.overrides}
+        # One output: step's message is checked by its type alone (the common case, on the hot path).
+        self._single_output: str | None = None
+        self._single_output_schema: type[Message] | None = None
+        if len(self._step_outputs) == 1:
+            self._single_output, self._single_output_schema = next(iter(self._step_outputs.items()))
+        data_objects = dict(skill_cls.outputs)
+        for actuator, schema in skill_cls.overrides.items():
+            data_objects[actuator] = schema
+            self._reflex_pubs[actuator] = session.declare_publisher(
+                keys.actuator(actuator, "reflex"), encoding=encoding_of(schema),
+                congestion_control=zenoh.CongestionControl.DROP, express=True)
+        for actuator, schema in skill_cls.actuators.items():
+            data_objects[actuator] = schema
+            self.links[actuator] = ActuatorLink(session, keys, name, actuator, schema)
+            if is_complex:
+                data_objects[f"fusion_{actuator}"] = FusionDecision
+        for out, schema in data_objects.items():
+            key = keys.data(name, out)
+            self._publishers[out] = session.declare_publisher(key, encoding=encoding_of(schema))
+            declared.append(session.declare_queryable(key, self._latest_replier(out, key), complete=True))
+
+    def _latest_replier(self, out: str, key: str) -> Callable[[zenoh.Query], None]:
+        def on_query(query: zenoh.Query) -> None:
+            if refuse_payload(query, f"data object {key}"):
+                return
+            value = self._latest.get(out)
+            if value is None:
+                reply_error(query, "no_value",
+                            f"skill {self._skill!r} has not published {out!r} yet; activate it "
+                            f"(`ad activate {self._skill}`) or subscribe to wait for the first value")
+            else:
+                reply(query, key, value)
+        return on_query
+
+    def validate(self, result: object) -> Mapping[str, Message]:
+        """What ``step`` returned, as ``{output: message}``; a SkillContractError if it is not that."""
+        declared = self._step_outputs
+        if result is None:
+            return {}
+        if type(result) is self._single_output_schema:  # the common case, without the checks below
+            return {self._single_output: result}  # type: ignore[dict-item]
+        if isinstance(result, Message):
+            if len(declared) != 1:
+                raise SkillContractError(
+                    f"{self._skill}.step returned one {type(result).__name__} but the skill declares "
+                    f"{len(declared)} outputs {sorted(declared)}; return a mapping {{output: message}}")
+            result = {next(iter(declared)): result}
+        if not isinstance(result, Mapping):
+            raise SkillContractError(
+                f"{self._skill}.step returned {type(result).__name__}; return a message, a mapping "
+                "{output: message}, or None")
+        for out, message in result.items():
+            schema = declared.get(out)
+            if schema is None:
+                raise SkillContractError(
+                    f"{self._skill}.step returned unknown output {out!r}; declared: {sorted(declared)}")
+            if not isinstance(message, schema):
+                raise SkillContractError(
+                    f"{self._skill}.step returned {type(message).__name__} for output {out!r}; "
+                    f"expected {schema.__name__}")
+        return dict(result)
+
+    def send(self, outputs: Mapping[str, Message]) -> None:
+        """Publish the outputs; actuator commands also go to the actuator (or reflex) key."""
+        for out, message in outputs.items():
+            link = self.links.get(out)
+            reflex = self._reflex_pubs.get(out)
+            if link is not None or reflex is not None:
+                message = message.model_copy(update={"sender": self._skill})
+            wire = encode(message)
+            if link is not None:
+                link.send(wire)
+            if reflex is not None:
+                reflex.put(wire)
+            self._latest[out] = message
+            self._publishers[out].put(wire)
+
+    def release_actuators(self) -> None:
+        """Stop and give back every actuator this skill claimed."""
+        for link in self.links.values():
+            link.release()
