@@ -44,7 +44,8 @@ from ad_arch.learning.messages import NetworkSource
 from schemas.composition import ChildWeight, FusionTiming
 from schemas.robot import BaseVelocityCommand, BumperState, TurretState, TurretVelocityCommand
 from schemas.vision import ApproachPhase, ApproachStatus, ObjectCenter, TargetColour
-from skills.orientation import body_turret_angle
+from skills.orientation import OrientationParams, body_turret_angle
+from skills.watch import WatchParams
 
 CAMERA_AHEAD_OF_AXIS_M = 0.05  # the B21-like robot's optical centre leads the turret axis by this much
 VIEW_MARGIN_M = 0.05
@@ -126,9 +127,9 @@ class Approach(ComplexSkill):
         self.arrived_since: float | None = None
         self.error: float | None = None
         self.tag = uuid.uuid4().hex[:12]
-        learning = {"learn": params.learn, "network": params.network.value}
-        self.activate("watch", {**learning, "colour": params.colour.value, "tag": self.tag})
-        self.activate("orientation", learning)
+        self.activate("watch", WatchParams(learn=params.learn, network=params.network, colour=params.colour,
+                                           tag=self.tag))
+        self.activate("orientation", OrientationParams(learn=params.learn, network=params.network))
 
     def step(self, target: ObjectCenter | None, turret: TurretState | None,
              bumper: BumperState | None) -> dict[str, BaseVelocityCommand | ApproachStatus]:

@@ -15,8 +15,8 @@ from ad_arch import Level, Params, Skill, SkillKind, SkillState, from_sensor, re
 from ad_arch.client import ActivationHandle
 from ad_arch.errors import MemoryError_, RemoteError, RequestTimeout
 from ad_arch.keys import check_name
-from ad_arch.memory import MemoryClient
 from schemas.robot import Odometry, Pose2D
+from skills.navigate import NavigateParams
 
 MEMORY_TIMEOUT_S = 2.0
 
@@ -32,10 +32,6 @@ class PlaceParams(Params):
 
 class GoToPlaceParams(PlaceParams):
     tolerance: float = Field(default=0.15, gt=0.0, le=2.0, description="success within this distance, m")
-
-
-def _memory(skill: Skill) -> MemoryClient:
-    return skill.memory
 
 
 @register
@@ -56,7 +52,7 @@ class RememberPlace(Skill):
             return
         pose = Pose2D(x=odometry.x, y=odometry.y, theta=odometry.theta)
         try:
-            record = _memory(self).store(place_path(self.place), pose, timeout=MEMORY_TIMEOUT_S)
+            record = self.memory.store(place_path(self.place), pose, timeout=MEMORY_TIMEOUT_S)
         except (MemoryError_, RemoteError, RequestTimeout) as exc:
             self.fail(f"could not store place {self.place!r} in long-term memory: {exc}")
             return
@@ -74,7 +70,7 @@ class GoToPlace(Skill):
 
     def on_activate(self, params: GoToPlaceParams) -> None:
         try:
-            pose = _memory(self).load(place_path(params.name), Pose2D, timeout=MEMORY_TIMEOUT_S)
+            pose = self.memory.load(place_path(params.name), Pose2D, timeout=MEMORY_TIMEOUT_S)
         except (RemoteError, RequestTimeout) as exc:
             raise MemoryError_(f"long-term memory did not answer for place {params.name!r}: {exc}; "
                                "start it with `ad memory --dir DIR`") from exc
@@ -82,8 +78,8 @@ class GoToPlace(Skill):
             raise MemoryError_(f"no place {params.name!r} in long-term memory; learn it first with "
                                f"remember_place name={params.name}")
         self.target = pose
-        self.navigation: ActivationHandle = self.activate("navigate", {"x": pose.x, "y": pose.y,
-                                                                       "tolerance": params.tolerance})
+        self.navigation: ActivationHandle = self.activate(
+            "navigate", NavigateParams(x=pose.x, y=pose.y, tolerance=params.tolerance))
         self.report(detail=f"going to {params.name!r} at ({pose.x:.3f}, {pose.y:.3f})")
 
     def step(self) -> None:

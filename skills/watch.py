@@ -22,6 +22,7 @@ from ad_arch.learning.network import NetworkParams, watch_network_params
 from ad_arch.learning.skill import FloatArray, LearningParams, LearningSkill, Observation
 from schemas.robot import TurretVelocityCommand
 from schemas.vision import ObjectCenter, TargetColour
+from skills.object_center import ObjectCenterParams
 
 
 class WatchParams(LearningParams):
@@ -44,7 +45,7 @@ class Watch(LearningSkill):
         self.max_rate = params.max_rate
         self.tag = params.tag or uuid.uuid4().hex[:12]
         super().on_activate(params)
-        self.activate("object_center", {"colour": params.colour.value, "tag": self.tag})
+        self.activate("object_center", ObjectCenterParams(colour=params.colour, tag=self.tag))
 
     def network_params(self, seed: int) -> NetworkParams:
         return watch_network_params(seed)

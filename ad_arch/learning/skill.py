@@ -38,7 +38,6 @@ from schemas import Message
 from schemas.codec import DecodeError, decode_as, encode
 
 from ..errors import MemoryError_, RemoteError, RequestTimeout, SkillContractError
-from ..memory import MemoryClient
 from ..skill import Params, Skill
 from .messages import LearningStep, NetworkOrigin, NetworkSource, NetworkSummary
 from .network import NetworkParams, NetworkState, StochasticRBFNetwork, reward
@@ -208,18 +207,15 @@ class LearningSkill(Skill):
             self._memory_store(state)
 
     # long-term memory
-    def _memory(self) -> MemoryClient:
-        return self.memory
-
     def _memory_load(self) -> NetworkState | None:
         try:
-            return self._memory().load(memory_key(self.name), NetworkState, timeout=MEMORY_TIMEOUT_S)
+            return self.memory.load(memory_key(self.name), NetworkState, timeout=MEMORY_TIMEOUT_S)
         except (MemoryError_, RemoteError, RequestTimeout) as exc:
             log.warning("%s: long-term memory did not answer (%s); not using it", self.name, exc)
             return None
 
     def _memory_store(self, state: NetworkState) -> None:
         try:
-            self._memory().store(memory_key(self.name), state, timeout=MEMORY_TIMEOUT_S)
+            self.memory.store(memory_key(self.name), state, timeout=MEMORY_TIMEOUT_S)
         except (MemoryError_, RemoteError, RequestTimeout) as exc:
             log.warning("%s: the learned network is kept in this process only: %s", self.name, exc)

@@ -23,6 +23,7 @@ from schemas.robot import BaseVelocityCommand, TurretState, TurretVelocityComman
 from schemas.vision import ObjectCenter
 
 from ad_arch.skill import Params, Skill, from_sensor, from_skill
+from skills.object_center import ObjectCenterParams
 
 WATCH_GAINS = (2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0)  # rad/s per rad of bearing
 ORIENTATION_GAINS = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0)  # rad/s per rad
@@ -53,7 +54,7 @@ class ProportionalWatch(Skill):
 
     def on_activate(self, params: ProportionalParams) -> None:
         self.config = params
-        self.activate("object_center", {})
+        self.activate("object_center", ObjectCenterParams())
 
     def step(self, target: ObjectCenter | None) -> dict[str, Message] | None:
         if target is None:
