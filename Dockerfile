@@ -10,5 +10,8 @@ COPY ad_arch ad_arch
 COPY schemas schemas
 COPY simulator simulator
 COPY skills skills
-RUN pip install --no-cache-dir .
+COPY experiments experiments
+# The services need the simulator (sim) and object_center (vision); certificates are made on the
+# host with `ad certs` (secure) and figures drawn there too, so neither is in the image.
+RUN pip install --no-cache-dir '.[sim,vision]'
 CMD ["ad", "--help"]

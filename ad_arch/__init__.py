@@ -3,10 +3,13 @@
 from schemas.control import Level, SkillKind, SkillState
 
 from .checker import check_skill
+from .client import Client
 from .registry import register
 from .skill import Input, NoParams, Outcome, Params, Skill, from_sensor, from_skill
+from .zenoh_config import ZenohOptions
 
 __all__ = [
+    "Client",
     "Input",
     "Level",
     "NoParams",
@@ -15,6 +18,7 @@ __all__ = [
     "Skill",
     "SkillKind",
     "SkillState",
+    "ZenohOptions",
     "check_skill",
     "from_sensor",
     "from_skill",

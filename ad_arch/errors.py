@@ -192,3 +192,8 @@ class DemoFailed(ADError):
 
 class UnknownSensor(SkillContractError):
     """A sensor name the robot does not have (the message names the ones it has)."""
+
+
+class CommandPluginError(ADError):
+    """An ``ad_arch.commands`` entry point that cannot be used: it does not load, is no command, or
+    names a command that another one already has."""

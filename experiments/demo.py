@@ -12,7 +12,7 @@ from pathlib import Path
 
 from schemas.control import SkillState
 
-from ad_arch.cli import _print_report
+from ad_arch.cli import print_report
 from ad_arch.testing import System, ad_command
 
 
@@ -28,7 +28,7 @@ def run_protocol_demo(*, target: int = 10) -> int:
         handle = system.client.activate("tally", {"target": target})
         final = None
         for report in handle.reports(timeout=10):
-            _print_report(report, False)
+            print_report(report, False)
             final = report
         handle.close()
     assert final is not None

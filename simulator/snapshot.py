@@ -10,13 +10,19 @@ Runs SimWorld in this process (no zenoh). File names:
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 
 from ad_arch.errors import ConfigError
+from ad_arch.extras import require
 from simulator.world import SimConfig, SimWorld
 from simulator.worlds import WORLDS
+
+if TYPE_CHECKING:
+    import cv2
+else:  # OpenCV (the vision extra) writes the PNG files
+    cv2 = require("cv2", "the simulator's snapshots (`ad sim-snapshot`)")
 
 DEFAULT_WORLD = "visual_target"
 

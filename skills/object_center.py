@@ -11,14 +11,20 @@ stepping, and on the change from seen to unseen it reports "not found" and emits
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 from pydantic import Field
 
 from ad_arch import Level, Params, Skill, SkillKind, from_sensor, register
+from ad_arch.extras import require
 from schemas.robot import CameraImage, PixelEncoding
 from schemas.vision import ObjectCenter, TargetColour
+
+if TYPE_CHECKING:
+    import cv2
+else:  # OpenCV is the vision extra: without it, loading this skill names the extra to install
+    cv2 = require("cv2", "skill object_center")
 
 # OpenCV hue runs 0-179; red wraps around 0, so it takes two bands.
 HUE_BANDS: dict[TargetColour, tuple[tuple[int, int], ...]] = {

@@ -15,10 +15,11 @@ def python_blocks() -> list[str]:
 def test_readme_starts_with_the_two_commands():
     first_block = re.search(r"```sh\n(.*?)```", README, flags=re.S).group(1).strip().splitlines()
     assert len(first_block) == 2
-    assert first_block[0].endswith("ad demo approach") and "pip install -e ." in first_block[0]
-    assert first_block[1].endswith("python -m pytest") and ".[test]" in first_block[1]
+    assert first_block[0] == "python3 -m venv .venv && .venv/bin/pip install -e '.[all]' && .venv/bin/ad demo approach"
+    assert first_block[1] == ("python3 -m venv .venv && .venv/bin/pip install -e '.[all,test]' "
+                              "&& .venv/bin/python -m pytest")
     ci = (Path(__file__).resolve().parent.parent / ".ci" / "run").read_text()
-    assert "pip install -q -e '.[test]'" in ci and "python -m pytest" in ci
+    assert "pip install -q -e '.[all,test]'" in ci and "python -m pytest" in ci
 
 
 def test_plain_zenoh_and_msgpack_client_snippet_decodes_status(system):

@@ -1,39 +1,40 @@
 """Validation of compose files against the official Compose specification schema.
 
-The schema is not written here: it is ``schema/compose-spec.json`` of the
-compose-spec/compose-spec repository, as vendored (with its checksum and
-license) by the maintained ``check-jsonschema`` package under the builtin
-name ``vendor.compose-spec``. Upgrading that package upgrades the schema.
+The schema is not written here: ``compose-spec.json`` beside this module is
+``schema/compose-spec.json`` of the compose-spec/compose-spec repository,
+shipped as package data with its license (``compose-spec.LICENSE``, Apache
+2.0); ``compose-spec.md`` says which version it is and how to upgrade it.
 """
 
 from __future__ import annotations
 
 import functools
+import json
 import re
 from collections import defaultdict
 from collections.abc import Iterable, Mapping
-from importlib.metadata import version
+from importlib.resources import files
 from typing import Any
 
 import jsonschema
-from check_jsonschema.builtin_schemas import get_builtin_schema  # type: ignore[import-untyped]
 from jsonschema.exceptions import ValidationError
 
 from ad_arch.launcher.errors import ComposeFileInvalid
 
-_SCHEMA_NAME = "vendor.compose-spec"
+_SCHEMA_FILE = "compose-spec.json"
 _MAX_REPORTED_ERRORS = 10
 
 
 @functools.cache
 def compose_schema() -> Mapping[str, Any]:
-    schema: Mapping[str, Any] = get_builtin_schema(_SCHEMA_NAME)
+    text = files("ad_arch.launcher").joinpath(_SCHEMA_FILE).read_text(encoding="utf-8")
+    schema: Mapping[str, Any] = json.loads(text)
     return schema
 
 
 def compose_schema_source() -> str:
     """Where the schema in use comes from, for messages and ``--version`` output."""
-    return f"compose-spec schema vendored by check-jsonschema {version('check-jsonschema')}"
+    return f"the Compose specification's schema, {_SCHEMA_FILE} shipped with ad_arch.launcher (see compose-spec.md)"
 
 
 @functools.cache

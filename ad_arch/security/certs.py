@@ -18,13 +18,24 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-
-from cryptography import x509
-from cryptography.hazmat.primitives import hashes, serialization
-from cryptography.hazmat.primitives.asymmetric import ec
-from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+from typing import TYPE_CHECKING
 
 from ..errors import ConfigError
+from ..extras import require
+
+if TYPE_CHECKING:
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+else:  # cryptography is the secure extra: without it, `ad certs` names the extra to install
+    _WHAT = "the secure profile's certificates (`ad certs`)"
+    x509 = require("cryptography.x509", _WHAT)
+    hashes = require("cryptography.hazmat.primitives.hashes", _WHAT)
+    serialization = require("cryptography.hazmat.primitives.serialization", _WHAT)
+    ec = require("cryptography.hazmat.primitives.asymmetric.ec", _WHAT)
+    ExtendedKeyUsageOID = require("cryptography.x509.oid", _WHAT).ExtendedKeyUsageOID
+    NameOID = require("cryptography.x509.oid", _WHAT).NameOID
 
 _ORGANISATION = "ad_arch development"
 

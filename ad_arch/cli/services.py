@@ -1,0 +1,163 @@
+"""``ad router|ping|alive|memory|run|schemas``: the processes of a system, and their healthchecks.
+
+``ad ping`` and ``ad alive`` are compose healthchecks, run every second per service: they import
+no more than a zenoh session needs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from ..zenoh_config import ZenohOptions, open_session
+from .command import Command, add_standard_arguments
+from .skills import wait_for_signal
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    # A router connects only where its --connect flags say (to chain routers): the
+    # AD_ZENOH_CONNECT that every other process shares names this very router.
+    options = ZenohOptions.from_args(args, mode="router").with_overrides(
+        mode="router", connect=tuple(args.connect or ()))
+    session = open_session(options)
+    print(f"zenoh router listening on {', '.join(options.effective_listen())}", flush=True)
+    try:
+        wait_for_signal()
+    finally:
+        session.close()
+    return 0
+
+
+def cmd_ping(args: argparse.Namespace) -> int:
+    options = ZenohOptions.from_args(args).with_overrides(mode="client")
+    session = open_session(options)
+    routers = list(session.info.routers_zid())
+    session.close()
+    if not routers:
+        print("connected, but no router answered", file=sys.stderr)
+        return 1
+    print(f"router {routers[0]} reachable")
+    return 0
+
+
+def cmd_alive(args: argparse.Namespace) -> int:
+    """Exit 0 if ``ad/<robot>/alive/<what>`` has a liveliness token: a compose healthcheck."""
+    from ..keys import KeyLayout
+
+    options = ZenohOptions.from_args(args)
+    key = f"{KeyLayout(options.robot).prefix}/alive/{args.what}"
+    session = open_session(options)
+    try:
+        found = any(r.ok is not None for r in session.liveliness().get(key, timeout=args.timeout))
+    finally:
+        session.close()
+    if not found:
+        print(f"{key}: not alive", file=sys.stderr)
+        return 1
+    print(f"{key}: alive")
+    return 0
+
+
+def cmd_memory(args: argparse.Namespace) -> int:
+    from ..keys import KeyLayout
+    from ..memory import run_memory
+
+    options = ZenohOptions.from_args(args)
+    session = open_session(options)
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    try:
+        run_memory(Path(args.dir), session, KeyLayout(options.robot), done)
+    finally:
+        session.close()
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ..registry import skill_class, skill_entries
+
+    if args.list or not args.name:
+        for entry in skill_entries():
+            if entry.skill_cls is None:
+                extra = entry.missing.extra if entry.missing is not None else "?"
+                print(f"{entry.name:<22} {'-':<13} {'-':<13} not installed: needs the {extra!r} extra "
+                      f"(pip install 'ad_arch[{extra}]')")
+                continue
+            cls = entry.skill_cls
+            print(f"{entry.name:<22} {cls.level.value:<13} {cls.kind.value:<13} {entry.summary}")
+        return 0
+    skill_cls = skill_class(args.name)
+    from ..server import run_skill
+
+    run_skill(skill_cls, ZenohOptions.from_args(args))
+    return 0
+
+
+def cmd_schemas_export(args: argparse.Namespace) -> int:
+    from schemas import registered_schemas
+
+    from ..registry import skill_entries
+
+    # Skills' parameter models register themselves when their modules load.
+    for entry in skill_entries():
+        if entry.missing is not None:
+            print(f"not exported: the parameters of skill {entry.name}, as {entry.missing}", file=sys.stderr)
+    out = Path(args.dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, cls in registered_schemas().items():
+        schema = cls.model_json_schema()
+        schema["$id"] = name
+        (out / f"{name}.json").write_text(json.dumps(schema, indent=2) + "\n")
+    print(f"wrote {len(registered_schemas())} schemas to {out}")
+    return 0
+
+
+def _router_arguments(parser: argparse.ArgumentParser) -> None:
+    add_standard_arguments(parser, timeout=None, json_flag=False)
+    parser.set_defaults(handler=cmd_router)
+
+
+def _ping_arguments(parser: argparse.ArgumentParser) -> None:
+    add_standard_arguments(parser, timeout=None, json_flag=False)
+    parser.set_defaults(handler=cmd_ping)
+
+
+def _alive_arguments(parser: argparse.ArgumentParser) -> None:
+    add_standard_arguments(parser, json_flag=False)
+    parser.add_argument("what", help="skills/NAME, sim, memory, clients/NAME")
+    parser.set_defaults(handler=cmd_alive)
+
+
+def _memory_arguments(parser: argparse.ArgumentParser) -> None:
+    add_standard_arguments(parser, timeout=None, json_flag=False)
+    parser.add_argument("--dir", default=".ad/memory", help="where records persist (default .ad/memory)")
+    parser.set_defaults(handler=cmd_memory)
+
+
+def _run_arguments(parser: argparse.ArgumentParser) -> None:
+    add_standard_arguments(parser, timeout=None, json_flag=False)
+    parser.add_argument("name", nargs="?")
+    parser.add_argument("--list", action="store_true", help="list registered skills")
+    parser.set_defaults(handler=cmd_run)
+
+
+def _schemas_arguments(parser: argparse.ArgumentParser) -> None:
+    schemas_sub = parser.add_subparsers(dest="schemas_command", required=True)
+    export = schemas_sub.add_parser("export", help="write one JSON Schema per message to DIR")
+    export.add_argument("dir")
+    export.set_defaults(handler=cmd_schemas_export)
+
+
+SERVICE_COMMANDS = (
+    Command("router", "run an embedded zenoh router", _router_arguments),
+    Command("ping", "check that a zenoh router is reachable", _ping_arguments),
+    Command("alive", "exit 0 if a liveliness token is present (healthchecks)", _alive_arguments),
+    Command("memory", "serve the long-term memory from a directory", _memory_arguments),
+    Command("run", "serve a registered skill (--list: every skill)", _run_arguments),
+    Command("schemas", "message schemas (export DIR: one JSON Schema per message)", _schemas_arguments),
+)

@@ -1,0 +1,225 @@
+"""``ad list|get|sub|activate|deactivate|status|events``: a running system's skills, through a client."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import threading
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+from ..errors import ADError
+from ..zenoh_config import ZenohOptions
+from .command import Command, add_standard_arguments
+from .output import exit_code, print_report, show
+
+if TYPE_CHECKING:
+    from ..client import Client
+
+
+def connect(args: argparse.Namespace) -> Client:
+    """A client with the zenoh options of the command line."""
+    from ..client import Client
+
+    return Client.connect(ZenohOptions.from_args(args))
+
+
+def wait_for_signal() -> None:
+    """Block until SIGINT or SIGTERM."""
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    while not done.wait(0.5):
+        pass
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    with connect(args) as client:
+        statuses = client.list_skills(timeout=args.timeout)
+    if args.json:
+        print(json.dumps([s.model_dump(mode="json") for s in statuses]))
+        return 0
+    if not statuses:
+        print(f"no skills running on robot {ZenohOptions.from_args(args).robot!r}")
+        return 0
+    rows = [("SKILL", "LEVEL", "KIND", "STATE", "ACTIVATED BY", "DATA OBJECTS")]
+    for s in statuses:
+        rows.append((s.skill, s.level.value, s.kind.value, s.state.value + (" (always)" if s.always_active else ""),
+                     s.activated_by or "-", " ".join(o.key for o in s.outputs) or "-"))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
+    for row in rows:
+        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=False)) + "  " + row[-1])
+    return 0
+
+
+def cmd_get(args: argparse.Namespace) -> int:
+    with connect(args) as client:
+        value = client.get(args.ref, timeout=args.timeout)
+    print(show(value, args.json))
+    return 0
+
+
+def cmd_sub(args: argparse.Namespace) -> int:
+    lock = threading.Lock()
+    remaining = [args.count]
+    done = threading.Event()
+
+    def on_sample(key: str, value: object) -> None:
+        with lock:
+            if args.json:
+                print(json.dumps({"key": key, "value": json.loads(show(value, True))}), flush=True)
+            else:
+                print(f"{key}: {show(value, True)}", flush=True)
+            if remaining[0] is not None:
+                remaining[0] -= 1
+                if remaining[0] <= 0:
+                    done.set()
+
+    with connect(args) as client:
+        sub = client.subscribe(args.ref, on_sample)
+        if args.count is not None:
+            done.wait(args.timeout)
+        else:
+            wait_for_signal()
+        sub.undeclare()
+    return 0 if args.count is None or done.is_set() else 1
+
+
+def parse_params(pairs: Sequence[str], params_json: str | None) -> dict[str, Any]:
+    """Activation parameters from ``key=value`` words (JSON values, else text) and ``--params-json``."""
+    params: dict[str, Any] = {}
+    if params_json:
+        loaded = json.loads(params_json)
+        if not isinstance(loaded, dict):
+            raise ADError(f"--params-json must be a JSON object, got {type(loaded).__name__}")
+        params.update(loaded)
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep or not key:
+            raise ADError(f"parameter {pair!r} is not key=value (e.g. target=5, or use --params-json)")
+        try:
+            params[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            params[key] = raw
+    return params
+
+
+def cmd_activate(args: argparse.Namespace) -> int:
+    params = parse_params(args.params, args.params_json)
+    with connect(args) as client:
+        handle = client.activate(args.skill, params, timeout=args.timeout)
+        if not args.wait:
+            verb = "re-parameterised" if handle.reparameterised else "activated"
+            print(f"{args.skill} {verb} (activation {handle.activation_id})")
+            handle.close()
+            return 0
+        try:
+            final = None
+            for report in handle.reports(timeout=args.report_timeout):
+                print_report(report, args.json)
+                final = report
+        except KeyboardInterrupt:
+            final = handle.deactivate(reason="interrupted from the command line")
+            print_report(final, args.json)
+        handle.close()
+    assert final is not None
+    return exit_code(final)
+
+
+def cmd_deactivate(args: argparse.Namespace) -> int:
+    with connect(args) as client:
+        report = client.deactivate(args.skill, timeout=args.timeout)
+    print_report(report, args.json)
+    return 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    with connect(args) as client:
+        status = client.status(args.skill, timeout=args.timeout)
+    print(show(status, args.json))
+    return 0
+
+
+def cmd_events(args: argparse.Namespace) -> int:
+    done = threading.Event()
+    seen = [0]
+
+    def on_event(event: Any) -> None:
+        print(event.model_dump_json() if args.json else
+              f"[{event.source}] #{event.seq} {event.name} {show(event.payload, True) if event.payload else ''}",
+              flush=True)
+        seen[0] += 1
+        if args.count is not None and seen[0] >= args.count:
+            done.set()
+
+    with connect(args) as client:
+        sub = client.events(args.skill, on_event, event=args.event, timeout=args.timeout)
+        if args.count is not None:
+            done.wait(args.timeout_events)
+        else:
+            wait_for_signal()
+        sub.close()
+    return 0 if args.count is None or done.is_set() else 1
+
+
+def _list_arguments(parser: argparse.ArgumentParser) -> None:
+    add_standard_arguments(parser)
+    parser.set_defaults(handler=cmd_list)
+
+
+def _get_arguments(parser: argparse.ArgumentParser) -> None:
+    add_standard_arguments(parser)
+    parser.add_argument("ref", help="SKILL/OBJECT, sensors/NAME or a full key")
+    parser.set_defaults(handler=cmd_get)
+
+
+def _sub_arguments(parser: argparse.ArgumentParser) -> None:
+    add_standard_arguments(parser, timeout=10.0)
+    parser.add_argument("ref", help="SKILL/OBJECT, sensors/NAME or a key expression")
+    parser.add_argument("--count", type=int, default=None,
+                        help="exit after N samples (non-zero if fewer within --timeout)")
+    parser.set_defaults(handler=cmd_sub)
+
+
+def _activate_arguments(parser: argparse.ArgumentParser) -> None:
+    add_standard_arguments(parser)
+    parser.add_argument("skill")
+    parser.add_argument("params", nargs="*", metavar="key=value", help="values are JSON (5, true, \"x\") or plain text")
+    parser.add_argument("--params-json", default=None, help="parameters as one JSON object")
+    parser.add_argument("--wait", action="store_true", help="print reports until the final one; exit 1 if it failed")
+    parser.add_argument("--report-timeout", type=float, default=60.0,
+                        help="with --wait: longest silence between reports")
+    parser.set_defaults(handler=cmd_activate)
+
+
+def _deactivate_arguments(parser: argparse.ArgumentParser) -> None:
+    add_standard_arguments(parser)
+    parser.add_argument("skill")
+    parser.set_defaults(handler=cmd_deactivate)
+
+
+def _status_arguments(parser: argparse.ArgumentParser) -> None:
+    add_standard_arguments(parser)
+    parser.add_argument("skill")
+    parser.set_defaults(handler=cmd_status)
+
+
+def _events_arguments(parser: argparse.ArgumentParser) -> None:
+    add_standard_arguments(parser)
+    parser.add_argument("skill")
+    parser.add_argument("--event", default="*", help="only this event")
+    parser.add_argument("--count", type=int, default=None, help="exit after N events")
+    parser.add_argument("--timeout-events", type=float, default=30.0, help="with --count: give up after this long")
+    parser.set_defaults(handler=cmd_events)
+
+
+SKILL_COMMANDS = (
+    Command("list", "list live skills", _list_arguments),
+    Command("get", "latest value of a data object, sensor or key", _get_arguments),
+    Command("sub", "follow a data object, sensor or key", _sub_arguments),
+    Command("activate", "activate a skill with parameters", _activate_arguments),
+    Command("deactivate", "deactivate a skill", _deactivate_arguments),
+    Command("status", "status of a skill", _status_arguments),
+    Command("events", "follow a skill's events", _events_arguments),
+)
