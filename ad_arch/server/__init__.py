@@ -5,7 +5,7 @@ the inputs, the data objects, the event manager, the children and their combinat
 protocol and the reports.
 """
 
+from ..contract import BUILTIN_EVENTS
 from .core import SkillServer, run_skill
-from .events import BUILTIN_EVENTS
 
 __all__ = ["BUILTIN_EVENTS", "SkillServer", "run_skill"]

@@ -12,6 +12,7 @@ from typing import Protocol
 from schemas import Message
 from schemas.control import SkillState
 
+from ..contract import hook_error
 from ..skill import Outcome
 
 log = logging.getLogger("ad.server")
@@ -69,5 +70,5 @@ def run_hook(skill: str, fn: Callable[[], object], hook: str) -> str | None:
         fn()
     except Exception as exc:
         log.error("%s.%s raised:\n%s", skill, hook, traceback.format_exc())
-        return f"{hook} raised {type(exc).__name__}: {exc}"
+        return hook_error(hook, exc)
     return None

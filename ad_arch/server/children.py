@@ -24,6 +24,7 @@ from schemas.control import InputRejected, SkillReport, SkillState
 from ..client import ActivationHandle, Client
 from ..clock import Clock
 from ..composition import Combiner, ComplexSkill, Selection
+from ..contract import combine_own_commands
 from ..errors import ADError, CompositionError, SkillContractError
 from ..skill import Outcome, Params
 from ..wire import subscribe_typed
@@ -181,18 +182,4 @@ class Children:
     def _combine(self, outputs: Mapping[str, Message]) -> tuple[dict[str, Message], list[tuple[Combiner, Selection]]]:
         """The complex skill's own commands join its children's; each actuator gets the combination
         (the FusionDecisions are built from the selections once the commands are out)."""
-        now = self._clock.now()
-        combined = dict(outputs)
-        selections = []
-        for actuator, combiner in self._combiners.items():
-            own = outputs.get(actuator)
-            if own is not None:
-                if not combiner.allows(self._skill):
-                    raise CompositionError(
-                        f"{self._skill} commanded {actuator!r} itself but its combination rule has no entry for "
-                        f"{self._skill!r}; add one (weight or priority) or stop returning {actuator!r}")
-                combiner.offer(self._skill, own, now)
-            selection = combiner.select(now)
-            combined[actuator] = selection.command
-            selections.append((combiner, selection))
-        return combined, selections
+        return combine_own_commands(self._skill, self._combiners, outputs, self._clock.now())

@@ -54,6 +54,7 @@ from ..checker import check_skill
 from ..client import ActivationHandle, Client
 from ..clock import Clock, clock_from_env
 from ..composition import ComplexSkill
+from ..contract import BUILTIN_EVENTS, deactivation_outcome, finish_outcome
 from ..errors import ActuatorUnavailable, CompositionError, RemoteError, SkillAlreadyRunning, SkillContractError
 from ..host import bind, release
 from ..keys import KeyLayout
@@ -63,7 +64,7 @@ from ..zenoh_config import ZenohOptions, open_session
 from .activation import Activation, Undeclarable, WakeUp, run_hook
 from .active_object import ActiveObject
 from .children import Children
-from .events import BUILTIN_EVENTS, EventManager, ListenedEvents
+from .events import EventManager, ListenedEvents
 from .inputs import Inputs, input_key
 from .outputs import DataObjects
 from .protocol import ControlProtocol
@@ -230,16 +231,8 @@ class SkillServer:
             nonlocal outcome
             outcome = self.skill.on_deactivate()
 
-        hook_error = run_hook(self.name, call, "on_deactivate")
-        if hook_error:
-            outcome = Outcome(SkillState.FAILED, detail=hook_error)
-        elif outcome is None:
-            why = f": {reason}" if reason else ""
-            outcome = Outcome(SkillState.IDLE, detail=f"deactivated by {requester.name}{why}")
-        elif not isinstance(outcome, Outcome):
-            outcome = Outcome(SkillState.FAILED, detail=(
-                f"on_deactivate returned {type(outcome).__name__}; it must return an Outcome or None"))
-        return self.finish(outcome, call_hook=False)
+        error = run_hook(self.name, call, "on_deactivate")
+        return self.finish(deactivation_outcome(outcome, error, requester.name, reason), call_hook=False)
 
     def _acquire_actuators(self, requester: Requester, chain: list[str], params: Message) -> str | None:
         acquired: list[ActuatorLink] = []
@@ -260,9 +253,7 @@ class SkillServer:
     def finish(self, outcome: Outcome, *, call_hook: bool = True) -> SkillReport:
         """End the current activation (lock held): hook, inputs, children, final report."""
         if call_hook:
-            error = run_hook(self.name, self.skill.on_deactivate, "on_deactivate")
-            if error and outcome.state is not SkillState.FAILED:
-                outcome = Outcome(SkillState.FAILED, outcome.error, f"{outcome.detail}; {error}".strip("; "))
+            outcome = finish_outcome(outcome, run_hook(self.name, self.skill.on_deactivate, "on_deactivate"))
         self._inputs.release()
         self._children.stop_routing()
         self._listened.close_all()

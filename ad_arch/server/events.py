@@ -9,15 +9,13 @@ from collections.abc import Callable, Mapping
 import zenoh
 
 from schemas import Message, encode
-from schemas.control import ChildLost, Event, InputRejected
+from schemas.control import Event
 
 from ..client import Client, EventSubscription
 from ..clock import Clock
-from ..errors import SkillContractError
+from ..contract import BUILTIN_EVENTS, check_event
 from ..keys import KeyLayout
 from ..wire import encoding_of
-
-BUILTIN_EVENTS: dict[str, type[Message]] = {"input_rejected": InputRejected, "child_lost": ChildLost}
 
 
 class EventManager:
@@ -39,13 +37,7 @@ class EventManager:
         self._listeners_lock = threading.Lock()
 
     def emit(self, event: str, payload: Message | None = None) -> None:
-        declared = self.declared
-        if event not in declared:
-            raise SkillContractError(f"{self._skill} emitted undeclared event {event!r}; declared: {sorted(declared)}")
-        schema = declared[event]
-        if schema is not None and not isinstance(payload, schema):
-            raise SkillContractError(
-                f"event {event!r} of {self._skill} carries {schema.__name__}, got {type(payload).__name__}")
+        check_event(self._skill, self.declared, event, payload)
         with self._lock:
             self._seq += 1
             message = Event(name=event, source=self._skill, seq=self._seq, stamp=self._clock.now(), payload=payload)

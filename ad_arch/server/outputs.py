@@ -11,7 +11,7 @@ from schemas import Message, encode
 from schemas.composition import FusionDecision
 
 from ..actuation import ActuatorLink
-from ..errors import SkillContractError
+from ..contract import validate_step_result
 from ..keys import KeyLayout
 from ..skill import Skill
 from ..wire import encoding_of, refuse_payload, reply, reply_error
@@ -71,26 +71,7 @@ class DataObjects:
             return {}
         if type(result) is self._single_output_schema:  # the common case, without the checks below
             return {self._single_output: result}  # type: ignore[dict-item]
-        if isinstance(result, Message):
-            if len(declared) != 1:
-                raise SkillContractError(
-                    f"{self._skill}.step returned one {type(result).__name__} but the skill declares "
-                    f"{len(declared)} outputs {sorted(declared)}; return a mapping {{output: message}}")
-            result = {next(iter(declared)): result}
-        if not isinstance(result, Mapping):
-            raise SkillContractError(
-                f"{self._skill}.step returned {type(result).__name__}; return a message, a mapping "
-                "{output: message}, or None")
-        for out, message in result.items():
-            schema = declared.get(out)
-            if schema is None:
-                raise SkillContractError(
-                    f"{self._skill}.step returned unknown output {out!r}; declared: {sorted(declared)}")
-            if not isinstance(message, schema):
-                raise SkillContractError(
-                    f"{self._skill}.step returned {type(message).__name__} for output {out!r}; "
-                    f"expected {schema.__name__}")
-        return dict(result)
+        return validate_step_result(self._skill, declared, result)
 
     def send(self, outputs: Mapping[str, Message]) -> None:
         """Publish the outputs; actuator commands also go to the actuator (or reflex) key."""

@@ -17,7 +17,7 @@ import zenoh
 from pydantic import ValidationError
 
 from schemas import Message
-from schemas.codec import DecodeError, describe_validation_error
+from schemas.codec import DecodeError
 from schemas.control import (
     Ack,
     ActivationReply,
@@ -30,6 +30,7 @@ from schemas.control import (
     SkillStatus,
 )
 
+from ..contract import invalid_params_reason
 from ..errors import RegistryError
 from ..keys import KeyLayout
 from ..registry import level_of_registered
@@ -175,9 +176,7 @@ class ControlProtocol:
         try:
             params = params_model.model_validate(request.params)
         except ValidationError as exc:
-            reply(query, key, self._answer(request, accepted=False, reason=(
-                f"invalid parameters for {self._name}: {describe_validation_error(exc)}; "
-                f"see `ad status {self._name}` for the parameter schema {params_model.schema_name}")))
+            reply(query, key, self._answer(request, accepted=False, reason=invalid_params_reason(self._skill_cls, exc)))
             return
         activation = self._activation
         with activation.lock:
