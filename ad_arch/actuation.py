@@ -16,18 +16,19 @@ The skill's code is the same in every case; :class:`ActuatorLink` makes the choi
 
 from __future__ import annotations
 
+import contextlib
 from typing import TypeVar
 
 import zenoh
 
-from schemas import Message
+from schemas import Message, encode
 from schemas.control import ActuatorMode, Requester
 from schemas.robot import ActuatorClaim, ActuatorState, ClaimReply
 
 from .errors import ActuatorUnavailable, RemoteError
 from .keys import KeyLayout
 from .security.diagnostics import ACCESS_DENIED_HINT
-from .wire import decode_sample_as, encode, encoding_of, error_of
+from .wire import decode_sample_as, encoding_of, error_of
 
 M = TypeVar("M", bound=Message)
 
@@ -112,10 +113,9 @@ class ActuatorLink:
         """Stop the actuator and give the claim back (only if we hold it)."""
         if self.mode is ActuatorMode.DIRECT:
             self._cmd.put(encode(zero_command(self.schema, self.owner)))
-            try:
+            # The server gone or restarted holds no claim of ours any more.
+            with contextlib.suppress(ActuatorUnavailable, RemoteError):
                 self._claim(release=True, timeout=1.0)
-            except (ActuatorUnavailable, RemoteError):
-                pass  # the server is gone or restarted: it holds no claim of ours any more
         self.mode, self.holder = None, None
 
     def close(self) -> None:

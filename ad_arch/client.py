@@ -11,6 +11,7 @@ synthesised ``failed`` final report at once, so an activator never waits on a de
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import queue
@@ -22,9 +23,10 @@ from collections.abc import Callable, Iterator, Mapping
 from typing import Any, TypeVar
 
 import zenoh
+from pydantic import ValidationError
 
-from schemas import Message
-from schemas.codec import DecodeError
+from schemas import Message, encode
+from schemas.codec import DecodeError, describe_validation_error
 from schemas.control import (
     Ack,
     ActivationReply,
@@ -38,10 +40,11 @@ from schemas.control import (
     SkillStatus,
 )
 
-from .errors import ActivationRefused, RemoteError, RequestTimeout, SchemaError, SkillNotFound
+from .errors import ActivationRefused, InvalidParameters, RemoteError, RequestTimeout, SchemaError, SkillNotFound
 from .keys import KeyLayout
+from .registry import loaded_class
 from .security.diagnostics import ACCESS_DENIED_HINT
-from .wire import SampleRejections, decode_any, decode_sample_as, encode, encoding_of, error_of, subscribe_typed
+from .wire import SampleRejections, decode_any, decode_sample_as, encoding_of, error_of, subscribe_typed
 from .zenoh_config import ZenohOptions, open_session
 
 M = TypeVar("M", bound=Message)
@@ -51,6 +54,25 @@ _counter = itertools.count(1)
 def default_user_name() -> str:
     host = "".join(c if c.isalnum() or c in "-_." else "-" for c in socket.gethostname()) or "host"
     return f"user-{host}-{os.getpid()}-{next(_counter)}"
+
+
+def activation_values(skill: str, params: Message | Mapping[str, Any] | None) -> dict[str, Any]:
+    """The activation parameters for ``skill`` as sent: JSON values.
+
+    If the class of ``skill`` is loaded in this process (:func:`ad_arch.registry.loaded_class`;
+    nothing is loaded for it), ``params`` is validated against its parameter model here, and a
+    refused one raises :class:`~ad_arch.errors.InvalidParameters` naming the skill and the fields,
+    before anything is sent. Otherwise the skill validates them when it is activated, and refuses
+    them with the same reasons (:class:`~ad_arch.errors.ActivationRefused`).
+    """
+    values = params.model_dump(mode="json") if isinstance(params, Message) else dict(params or {})
+    skill_cls = loaded_class(skill)
+    if skill_cls is not None and not isinstance(params, skill_cls.params):
+        try:
+            skill_cls.params.model_validate(values)
+        except ValidationError as exc:
+            raise InvalidParameters(skill, describe_validation_error(exc), skill_cls.params.schema_name) from None
+    return values
 
 
 class Client:
@@ -186,10 +208,9 @@ class Client:
     def activate(self, skill: str, params: Message | Mapping[str, Any] | None = None, *,
                  timeout: float = 2.0, on_final: Callable[[SkillReport], None] | None = None,
                  chain: list[str] | None = None) -> ActivationHandle:
-        if isinstance(params, Message):
-            values = params.model_dump(mode="json")
-        else:
-            values = dict(params or {})
+        """Activate ``skill`` with ``params`` (its parameter model, or a mapping: see
+        :func:`activation_values`); the handle follows the activation to its final report."""
+        values = activation_values(skill, params)
         request = ActivationRequest(requester=self.requester, activation_id=uuid.uuid4().hex, params=values,
                                     chain=list(chain or []))
         handle = ActivationHandle(self, skill, request.activation_id, on_final)
@@ -216,12 +237,10 @@ class EventSubscription:
 
     def close(self) -> None:
         self._sub.undeclare()
-        try:
+        with contextlib.suppress(RemoteError):  # the skill is gone: no registration is left to remove
             self._client.query(self._client.keys.ctl(self._skill, "listeners", self._client.requester.name),
                                EventRegistration(listener=self._client.requester.name, subscribe=False),
                                Ack, timeout=1.0)
-        except RemoteError:
-            pass  # the skill is gone; there is no registration left to remove
 
 
 class ActivationHandle:

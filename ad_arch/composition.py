@@ -57,7 +57,7 @@ class WeightedSum(Params):
     method: FusionMethod = FusionMethod.WEIGHTED_SUM
 
     @model_validator(mode="after")
-    def _no_duplicates(self) -> "WeightedSum":
+    def _no_duplicates(self) -> WeightedSum:
         seen: set[tuple[str, str | None]] = set()
         for entry in self.weights:
             pair = (entry.child, entry.channel)
@@ -90,7 +90,7 @@ class Priority(Params):
     method: FusionMethod = FusionMethod.PRIORITY
 
     @model_validator(mode="after")
-    def _unique(self) -> "Priority":
+    def _unique(self) -> Priority:
         by_level: dict[int, str] = {}
         for entry in self.priorities:
             if entry.priority in by_level:
@@ -230,7 +230,7 @@ class Combiner:
 
     def _weighted(self, fresh: Mapping[str, Message]) -> Message:
         assert isinstance(self.rule, WeightedSum)
-        totals = {c: 0.0 for c in self.channels}
+        totals = dict.fromkeys(self.channels, 0.0)
         for child, message in fresh.items():
             for channel in self.channels:
                 weight = self.rule.weight(child, channel) or 0.0
@@ -251,8 +251,9 @@ class ComplexSkill(Skill):
 
     def combination(self, actuator: str, params: Params) -> Combination:
         rules = getattr(params, "combine", None)
-        if isinstance(rules, Mapping) and actuator in rules:
-            return rules[actuator]
+        rule = rules.get(actuator) if isinstance(rules, Mapping) else None
+        if isinstance(rule, (WeightedSum, Priority)):
+            return rule
         raise CompositionError(
             f"complex skill {self.name!r} has no combination rule for actuator {actuator!r}; override "
             "combination() or give a `combine` parameter mapping actuator -> WeightedSum/Priority")

@@ -8,6 +8,7 @@ Each message says what was wrong and what to do about it.
     ├── KeyLayoutError         a name that cannot be part of a key expression
     ├── SkillNotFound          no live skill with that name (with suggestions)
     ├── ActivationRefused      the skill answered no, with its reason
+    │   └── InvalidParameters  parameters the skill's model refuses, found before sending them
     ├── SkillContractError     a skill's declarations or returned values are wrong
     ├── SkillAlreadyRunning    a second process with the same skill name
     ├── RequestTimeout         no answer within the timeout
@@ -68,6 +69,17 @@ class ActivationRefused(ADError):
         self.skill = skill
         self.reason = reason
         super().__init__(f"skill {skill!r} refused activation: {reason}")
+
+
+class InvalidParameters(ActivationRefused, ValueError):
+    """Activation parameters that the skill's parameter model refuses, found by the activator
+    before sending them (the skill's class is loaded in its process); names the skill and fields."""
+
+    def __init__(self, skill: str, fields: str, schema: str) -> None:
+        self.skill = skill
+        self.reason = (f"invalid parameters for {skill}: {fields}; give values that {schema} accepts "
+                       f"(`ad status {skill}` shows the parameter schema)")
+        ADError.__init__(self, f"not activating skill {skill!r}: {self.reason}")
 
 
 class SkillContractError(ADError):

@@ -24,11 +24,13 @@ deliberative skill at a time and nothing else.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
+from typing import Any
 
 from pydantic import Field, model_validator
 
 from schemas.composition import SequenceProgress, SequenceStep
-from schemas.control import Level, SkillKind, SkillState
+from schemas.control import Event, Level, SkillKind, SkillState
 
 from .client import ActivationHandle
 from .errors import ADError, CompositionError
@@ -42,7 +44,7 @@ class SequenceParams(Params):
     start: str | None = None
 
     @model_validator(mode="after")
-    def _targets_exist(self) -> "SequenceParams":
+    def _targets_exist(self) -> SequenceParams:
         names = [s.name for s in self.steps]
         duplicates = sorted({n for n in names if names.count(n) > 1})
         if duplicates:
@@ -88,13 +90,16 @@ class Sequencer(Skill):
         for activation in step.skills:
             self.handles[activation.skill] = self.activate(activation.skill, activation.params)
         for transition in step.on_event:
-            self.listen(transition.skill, transition.event, lambda event, goto=transition.goto: self._fire(goto))
+            self.listen(transition.skill, transition.event, self._firer(transition.goto))
         self.emit("step_entered", SequenceProgress(step=name, index=index, entered=self.entered, reason=reason))
         self.report(progress=index / len(self.sequence.steps), detail=f"step {name!r} ({reason})")
 
-    def _fire(self, goto: str) -> None:
-        with self.lock:
-            self.fired.append(goto)
+    def _firer(self, goto: str) -> Callable[[Event], None]:
+        """An event listener that takes the transition to ``goto`` (at the next step)."""
+        def fire(event: Event) -> None:
+            with self.lock:
+                self.fired.append(goto)
+        return fire
 
     def check_step(self, step: SequenceStep) -> None:
         users: dict[str, str] = {}
@@ -111,7 +116,7 @@ class Sequencer(Skill):
                         f"both on actuator {use.actuator!r}; sequence them, or fuse them in a complex skill")
                 users[use.actuator] = activation.skill
 
-    def step(self) -> None:
+    def step(self, **inputs: Any) -> None:
         with self.lock:
             fired = self.fired[:1]
         if fired:

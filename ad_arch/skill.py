@@ -123,7 +123,7 @@ class Skill:
     # a step that makes blocking calls (activate, status, listen) must set this False.
     step_on_delivery: ClassVar[bool] = True
 
-    _host: "SkillHost | None" = None
+    _host: SkillHost | None = None
 
     # hooks
     def on_activate(self, params: Any) -> None:
@@ -145,13 +145,13 @@ class Skill:
     def log(self) -> logging.Logger:
         return logging.getLogger(f"ad.skill.{self.name}")
 
-    def _bind(self, host: "SkillHost | None") -> None:
+    def _bind(self, host: SkillHost | None) -> None:
         # Called by ad_arch.host only: the one place a skill is bound to what runs it.
         if host is not None and self._host is not None and self._host is not host:
             raise SkillContractError(f"skill {self.name!r} is already run by another host; release it first")
         self._host = host
 
-    def _running(self) -> "SkillHost":
+    def _running(self) -> SkillHost:
         if self._host is None:
             raise SkillContractError(
                 f"skill {self.name!r} used a framework service outside a running server; "
@@ -170,7 +170,7 @@ class Skill:
         return self._running().activation_id
 
     @property
-    def memory(self) -> "LongTermMemory":
+    def memory(self) -> LongTermMemory:
         """The long-term memory (``ad memory``): ``load``, ``store`` and list records."""
         return self._running().memory_for(self)
 
@@ -192,19 +192,28 @@ class Skill:
         self._running().request_finish(Outcome(SkillState.FAILED, error, detail))
 
     def activate(self, skill: str, params: Message | Mapping[str, Any] | None = None,
-                 *, timeout: float = 2.0) -> "ActivationHandle":
-        """Activate another skill for this activation (data flow); it is released with this one."""
+                 *, timeout: float = 2.0) -> ActivationHandle:
+        """Activate another skill for this activation (data flow); it is released with this one.
+
+        Give the child's own parameter model, ``self.activate("object_center",
+        ObjectCenterParams(colour=..., tag=...))``. A mapping is accepted too: if the child's class
+        is loaded in this process (``ad_arch.registry`` has it; nothing is loaded for this), the
+        mapping is validated against its model at once, and a field it refuses raises
+        :class:`~ad_arch.errors.InvalidParameters` naming the skill and the field; otherwise it is
+        sent as it is and the child validates it, refusing the activation with the same reasons
+        (:class:`~ad_arch.errors.ActivationRefused`). See :func:`ad_arch.client.activation_values`.
+        """
         return self._running().activate_child(skill, params, timeout=timeout)
 
     def deactivate(self, skill: str) -> None:
         """Deactivate a skill this one activated."""
         self._running().deactivate_child(skill)
 
-    def skill_status(self, skill: str) -> "SkillStatus":
+    def skill_status(self, skill: str) -> SkillStatus:
         """Another skill's status (level, actuators, state)."""
         return self._running().status_of(skill)
 
-    def listen(self, skill: str, event: str, callback: "Callable[[Event], None]") -> None:
+    def listen(self, skill: str, event: str, callback: Callable[[Event], None]) -> None:
         """Register with ``skill``'s event manager for ``event`` until ``unlisten`` or the end of
         this activation. The callback runs on a zenoh thread: keep it to setting a flag."""
         self._running().listen_events(skill, event, callback)

@@ -82,7 +82,10 @@ def decode_query_as(query: zenoh.Query, cls: type[M]) -> M:
     return decode_as(payload_bytes(query.payload), cls)
 
 
-def error_of(reply_err: zenoh.ReplyError) -> ErrorReply:
+def error_of(reply_err: zenoh.ReplyError | None) -> ErrorReply:
+    """The error a replier sent (its ErrorReply, or its text as a ``remote`` error)."""
+    if reply_err is None:  # a reply carries a value or an error; this is for the type checker
+        return ErrorReply(code="remote", message="the reply carried neither a value nor an error")
     try:
         return decode_as(payload_bytes(reply_err.payload), ErrorReply)
     except DecodeError:

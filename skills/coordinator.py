@@ -29,7 +29,6 @@ from pydantic import Field
 from ad_arch import Level, Params, Skill, SkillKind, register
 from ad_arch.client import ActivationHandle
 from ad_arch.errors import ActivationRefused, ADError, MemoryError_, RemoteError, RequestTimeout
-from ad_arch.memory import MemoryClient
 from ad_arch.refined_skill import ModelStore
 from ad_arch.refinement.integration import RouteCoordination, Selection, Variant, edge_evaluation
 from schemas import Message
@@ -146,16 +145,13 @@ class Coordinator(Skill):
         self.model_store: ModelStore | None = None
         self._published: list[Any] = []
 
-    def _memory(self) -> MemoryClient:
-        return self.memory
-
     def on_activate(self, params: CoordinatorParams) -> None:
         self.config = params
         self.leg = leg_from_params(params)
         self.rng = np.random.default_rng(params.seed)
         self.coordination = make_coordination(rule=params.rule)
         try:
-            stored = self._memory().load(params.memory_key, CoordinationState)
+            stored = self.memory.load(params.memory_key, CoordinationState)
         except (MemoryError_, RemoteError) as exc:
             self.log.warning("coordination state not loaded (%s); starting from random Q values", exc)
             stored = None
@@ -189,7 +185,7 @@ class Coordinator(Skill):
         conclude(coordination, leg, selection, evaluation, self.config.next_context, self.outcome)
         state = coordination.to_state()
         try:
-            self._memory().store(self.config.memory_key, state)
+            self.memory.store(self.config.memory_key, state)
         except (MemoryError_, RemoteError, RequestTimeout) as exc:
             self.log.warning("coordination state not stored (%s)", exc)
         outputs: dict[str, Message] = {"evaluation": evaluation, "state": state}
