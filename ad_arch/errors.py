@@ -19,6 +19,7 @@ Each message says what was wrong and what to do about it.
     ├── MemoryError_           long-term memory unreachable, or a value of another type
     ├── ProcessStartError      a local process could not be started
     ├── MissingExtra           an optional dependency is not installed (names the extra)
+    ├── HarnessError           the in-process harness asked for what it cannot do
     └── LauncherError          the local compose launcher (`ad up`, `ad down`, ...)
         ├── ComposeFileNotFound, ComposeFileInvalid, ComposeInterpolationError
         ├── UnsupportedComposeFeature, ServiceSelectionError
@@ -204,6 +205,11 @@ class DemoFailed(ADError):
 
 class UnknownSensor(SkillContractError):
     """A sensor name the robot does not have (the message names the ones it has)."""
+
+
+class HarnessError(ADError):
+    """The in-process harness was asked for something it cannot do: step an inactive skill, feed an
+    input the skill does not have, or a service that needs the skills as processes."""
 
 
 class CommandPluginError(ADError):

@@ -1,17 +1,17 @@
-"""The navigation skills' step() in-process, and the combiner they rely on (no processes, no zenoh)."""
+"""The navigation skills' step() in-process (``SkillHarness``), and the combiner they rely on (no processes,
+no zenoh)."""
 
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import pytest
 from pydantic import ValidationError
 
-from ad_arch import Skill, SkillState
+from ad_arch import SkillState
 from ad_arch.composition import Combiner, Priority, WeightedSum
-from ad_arch.host import bind
-from schemas import Message
+from ad_arch.reflex import ReflexEvent
+from ad_arch.testing import SkillHarness
 from schemas.composition import ChildPriority, ChildWeight, FusionTiming, InputUse
 from schemas.robot import BaseVelocityCommand, BumperState, Odometry, RangeScan
 from skills.avoid_obstacles import AvoidObstacles, AvoidObstaclesParams, WhenClear
@@ -22,36 +22,6 @@ from skills.stop_reflex import StopReflex, StopReflexParams
 from skills.turn_to_goal import TurnToGoal, TurnToGoalParams
 
 SONARS = 24
-
-
-class Hooks:
-    """The framework services a skill's hooks call (now, report, succeed/fail, emit), recorded."""
-
-    def __init__(self) -> None:
-        self.time = 0.0
-        self.clock = self
-        self.reports: list[dict[str, Any]] = []
-        self.finish: Any = None
-        self.events: list[tuple[str, Message | None]] = []
-
-    def now(self) -> float:
-        return self.time
-
-    def publish_report(self, **report: Any) -> None:
-        self.reports.append(report)
-
-    def request_finish(self, outcome: Any) -> None:
-        self.finish = self.finish or outcome
-
-    def emit(self, event: str, payload: Message | None = None) -> None:
-        self.events.append((event, payload))
-
-
-def attached(skill: Skill, params: Any) -> Hooks:
-    hooks = Hooks()
-    bind(skill, hooks)  # type: ignore[arg-type]
-    skill.on_activate(params)
-    return hooks
 
 
 def odometry(x: float = 0.0, y: float = 0.0, theta: float = 0.0) -> Odometry:
@@ -68,85 +38,94 @@ def scan(**echoes: float) -> RangeScan:
 
 
 def test_goto_goal_turns_toward_the_goal_drives_and_succeeds_within_tolerance() -> None:
-    skill = GotoGoal()
-    hooks = attached(skill, GotoGoalParams(x=2.0, y=0.0, tolerance=0.1))
-    ahead = skill.step(odometry=odometry(), bumper=None)
-    assert ahead == BaseVelocityCommand(v=0.5, omega=0.0)
-    assert hooks.reports[0]["error"] == pytest.approx(2.0) and hooks.reports[0]["progress"] == 0.0
-    left = skill.step(odometry=odometry(theta=-math.pi / 2), bumper=None)  # the goal is now to the robot's left
-    assert left is not None and left.omega > 0.0 and left.v == pytest.approx(0.0, abs=1e-9)
-    skill.step(odometry=odometry(x=1.95), bumper=None)
-    assert hooks.finish.state is SkillState.SUCCEEDED and hooks.finish.error == pytest.approx(0.05)
+    with SkillHarness(GotoGoal) as h:
+        h.activate(GotoGoalParams(x=2.0, y=0.0, tolerance=0.1))
+        ahead = h.step(odometry=odometry(), bumper=None)
+        assert ahead == {"base": BaseVelocityCommand(v=0.5, omega=0.0)}
+        assert h.reports[-1].error == pytest.approx(2.0) and h.reports[-1].progress == 0.0
+        h.step(odometry=odometry(theta=-math.pi / 2))  # the goal is now to the robot's left
+        left = h.actuator_commands["base"][-1]
+        assert isinstance(left, BaseVelocityCommand) and left.omega > 0.0 and left.v == pytest.approx(0.0, abs=1e-9)
+        h.step(odometry=odometry(x=1.95))
+        assert h.finish is not None and h.finish.state is SkillState.SUCCEEDED
+        assert h.finish.error == pytest.approx(0.05)
 
 
 def test_goto_goal_fails_when_blocked_and_reports_the_distance_on_deactivation() -> None:
-    skill = GotoGoal()
-    hooks = attached(skill, GotoGoalParams(x=2.0, y=0.0))
-    skill.step(odometry=odometry(x=0.5), bumper=None)
-    outcome = skill.on_deactivate()
-    assert outcome.state is SkillState.IDLE and outcome.error == pytest.approx(1.5)
-    assert "not reached: 1.500 m" in outcome.detail
-    skill.step(odometry=odometry(x=0.5), bumper=BumperState(stamp=0.0, pressed=True))
-    assert hooks.finish.state is SkillState.FAILED and "bumper is pressed" in hooks.finish.detail
+    with SkillHarness(GotoGoal) as h:
+        h.activate(GotoGoalParams(x=2.0, y=0.0))
+        h.step(odometry=odometry(x=0.5), bumper=None)
+        final = h.deactivate()
+        assert final.final and final.state is SkillState.IDLE and final.error == pytest.approx(1.5)
+        assert "not reached: 1.500 m" in final.detail
+        h.activate(GotoGoalParams(x=2.0, y=0.0))
+        h.step(odometry=odometry(x=0.5), bumper=BumperState(stamp=0.0, pressed=True))
+        assert h.finish is not None and h.finish.state is SkillState.FAILED and "bumper is pressed" in h.finish.detail
 
 
 def test_turn_to_goal_turns_the_short_way_and_succeeds_when_facing() -> None:
-    skill = TurnToGoal()
-    hooks = attached(skill, TurnToGoalParams(x=0.0, y=-1.0))
-    right = skill.step(odometry=odometry())
-    assert right is not None and right.v == 0.0 and right.omega == -1.0
-    near = skill.step(odometry=odometry(theta=-math.pi / 2 + 0.06))
-    assert near is not None and near.omega == pytest.approx(-0.15), "no slower than the minimum turn rate"
-    skill.step(odometry=odometry(theta=-math.pi / 2 + 0.01))
-    assert hooks.finish.state is SkillState.SUCCEEDED
-    with pytest.raises(ValidationError, match="min_turn_rate 2.0 is above max_turn_rate 1.0"):
+    with SkillHarness(TurnToGoal) as h:
+        h.activate(TurnToGoalParams(x=0.0, y=-1.0))
+        right = h.step(odometry=odometry())["base"]
+        assert isinstance(right, BaseVelocityCommand) and right.v == 0.0 and right.omega == -1.0
+        near = h.step(odometry=odometry(theta=-math.pi / 2 + 0.06))["base"]
+        assert isinstance(near, BaseVelocityCommand)
+        assert near.omega == pytest.approx(-0.15), "no slower than the minimum turn rate"
+        h.step(odometry=odometry(theta=-math.pi / 2 + 0.01))
+        assert h.finish is not None and h.finish.state is SkillState.SUCCEEDED
+    with pytest.raises(ValidationError, match=r"min_turn_rate 2.0 is above max_turn_rate 1.0"):
         TurnToGoalParams(x=1.0, y=0.0, min_turn_rate=2.0)
 
 
 def test_back_off_reverses_its_distance() -> None:
-    skill = BackOff()
-    hooks = attached(skill, BackOffParams(distance=0.3, speed=0.2))
-    assert skill.step(odometry=odometry(x=1.0)) == BaseVelocityCommand(v=-0.2, omega=0.0)
-    skill.step(odometry=odometry(x=0.75))
-    assert hooks.finish is None
-    skill.step(odometry=odometry(x=0.69))
-    assert hooks.finish.state is SkillState.SUCCEEDED
+    with SkillHarness(BackOff) as h:
+        h.activate(BackOffParams(distance=0.3, speed=0.2))
+        assert h.step(odometry=odometry(x=1.0)) == {"base": BaseVelocityCommand(v=-0.2, omega=0.0)}
+        h.step(odometry=odometry(x=0.75))
+        assert h.finish is None
+        h.step(odometry=odometry(x=0.69))
+        assert h.finish is not None and h.finish.state is SkillState.SUCCEEDED
 
 
 def test_avoid_obstacles_repels_from_what_is_in_the_path_only() -> None:
-    skill = AvoidObstacles()
-    attached(skill, AvoidObstaclesParams())
-    assert skill.step(ranges=scan()) == BaseVelocityCommand(v=0.0, omega=0.0)
-    assert skill.step(ranges=scan(s6=0.3, s18=0.3)) == BaseVelocityCommand(v=0.0, omega=0.0), "abeam is not in the path"
-    dead_ahead = skill.step(ranges=scan(s0=0.25))
-    assert dead_ahead == BaseVelocityCommand(v=-0.4, omega=1.0), "full strength, ties turn left"
-    left_front = skill.step(ranges=scan(s0=0.6, s1=0.5))
-    assert left_front is not None and left_front.omega == -1.0 and -0.4 < left_front.v < 0.0
-    right_front = skill.step(ranges=scan(s0=0.6, s23=0.5))
-    assert right_front is not None and right_front.omega == 1.0
-    grazing = skill.step(ranges=scan(s2=0.45))  # 30 deg left: 0.36 m off the axis, at the path's edge
-    assert grazing is not None and -0.05 < grazing.v < 0.0, "an edge only slows the robot"
-    quiet = AvoidObstacles()
-    attached(quiet, AvoidObstaclesParams(when_clear=WhenClear.NONE))
-    assert quiet.step(ranges=scan()) is None
-    with pytest.raises(ValidationError, match="full_distance 1.0 m must be below influence 0.8 m"):
+    def command(h: SkillHarness, ranges: RangeScan) -> BaseVelocityCommand:
+        sent = h.step(ranges=ranges)["base"]
+        assert isinstance(sent, BaseVelocityCommand)
+        return sent
+
+    with SkillHarness(AvoidObstacles) as h:
+        h.activate(AvoidObstaclesParams())
+        assert command(h, scan()) == BaseVelocityCommand(v=0.0, omega=0.0)
+        assert command(h, scan(s6=0.3, s18=0.3)) == BaseVelocityCommand(v=0.0, omega=0.0), "abeam is not in the path"
+        dead_ahead = command(h, scan(s0=0.25))
+        assert dead_ahead == BaseVelocityCommand(v=-0.4, omega=1.0), "full strength, ties turn left"
+        left_front = command(h, scan(s0=0.6, s1=0.5))
+        assert left_front.omega == -1.0 and -0.4 < left_front.v < 0.0
+        right_front = command(h, scan(s0=0.6, s23=0.5))
+        assert right_front.omega == 1.0
+        grazing = command(h, scan(s2=0.45))  # 30 deg left: 0.36 m off the axis, at the path's edge
+        assert -0.05 < grazing.v < 0.0, "an edge only slows the robot"
+    with SkillHarness(AvoidObstacles) as quiet:
+        quiet.activate(AvoidObstaclesParams(when_clear=WhenClear.NONE))
+        assert quiet.step(ranges=scan()) == {}
+    with pytest.raises(ValidationError, match=r"full_distance 1.0 m must be below influence 0.8 m"):
         AvoidObstaclesParams(full_distance=1.0)
 
 
 def test_stop_reflex_fires_ahead_holds_until_clear_and_follows_the_stimulus() -> None:
-    reflex = StopReflex()
-    hooks = attached(reflex, StopReflexParams())
-    assert reflex.step(ranges=scan(s0=0.5)) is None, "not yet below the stop distance"
-    assert reflex.step(ranges=scan(s6=0.1)) is None, "beside the robot is not ahead"
-    near = reflex.step(ranges=scan(s0=0.4))
-    nearer = reflex.step(ranges=scan(s0=0.25))
-    assert near is not None and nearer is not None
-    assert nearer["base"].v < near["base"].v < 0.0 and near["base"].omega == 0.0, "the nearer, the faster back"
-    assert reflex.step(ranges=scan(s0=0.5)) is not None, "keeps hold below the release distance"
-    assert reflex.step(ranges=scan(s0=0.6)) is None
-    assert [name for name, _ in hooks.events] == ["reflex_on", "reflex_off"]
-    on = hooks.events[0][1]
-    assert on is not None and getattr(on, "stimulus") == pytest.approx(0.4) and 0.0 < getattr(on, "intensity") < 1.0
+    with SkillHarness(StopReflex) as h:
+        h.activate(StopReflexParams())
+        assert h.step(ranges=scan(s0=0.5)) == {}, "not yet below the stop distance"
+        assert h.step(ranges=scan(s6=0.1)) == {}, "beside the robot is not ahead"
+        near = h.step(ranges=scan(s0=0.4))["base"]
+        nearer = h.step(ranges=scan(s0=0.25))["base"]
+        assert isinstance(near, BaseVelocityCommand) and isinstance(nearer, BaseVelocityCommand)
+        assert nearer.v < near.v < 0.0 and near.omega == 0.0, "the nearer, the faster back"
+        assert h.step(ranges=scan(s0=0.5)) != {}, "keeps hold below the release distance"
+        assert h.step(ranges=scan(s0=0.6)) == {}
+        assert [event.name for event in h.events] == ["reflex_on", "reflex_off"]
+        on = h.events[0].payload
+        assert isinstance(on, ReflexEvent) and on.stimulus == pytest.approx(0.4) and 0.0 < on.intensity < 1.0
     with pytest.raises(ValidationError, match="full_distance < stop_distance <= release_distance"):
         StopReflexParams(stop_distance=0.6, release_distance=0.5)
 

@@ -1,4 +1,4 @@
-"""Test support that ships with the package: real processes on free ports, waited on by readiness.
+"""Systems of real processes for tests: a router and skills on free ports, waited on by readiness.
 
 Two systems: :class:`System`, a router plus whatever processes a test starts, and
 :class:`ComposeSystem`, a compose file (or a subset of its services) brought up with the local
@@ -17,11 +17,11 @@ each process's log tail is printed.
 
 from __future__ import annotations
 
-import os
-import subprocess
-import signal
 import json
+import os
+import signal
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -32,12 +32,12 @@ from types import TracebackType
 
 import zenoh
 
-from .client import Client
-from .errors import ADError
-from .keys import KeyLayout
-from .launcher.state import ProjectState
-from .processes import ManagedProcess, ProcessGroup, process_alive
-from .zenoh_config import ZenohOptions
+from ..client import Client
+from ..errors import ADError
+from ..keys import KeyLayout
+from ..launcher.state import ProjectState, ServiceState
+from ..processes import ManagedProcess, ProcessGroup, process_alive
+from ..zenoh_config import ZenohOptions
 
 
 class NotReady(ADError):
@@ -78,7 +78,7 @@ class System:
         self._client: Client | None = None
 
     # lifecycle
-    def __enter__(self) -> "System":
+    def __enter__(self) -> System:
         try:
             self.start_router()
         except BaseException:
@@ -221,7 +221,7 @@ class ComposeSystem:
         return [arg for path in self.compose_files for arg in ("-f", str(path))]
 
     # lifecycle
-    def __enter__(self) -> "ComposeSystem":
+    def __enter__(self) -> ComposeSystem:
         try:
             self.up()
         except BaseException:
@@ -266,7 +266,7 @@ class ComposeSystem:
         document.pop("supervisor_running", None)
         return ProjectState.model_validate(document)
 
-    def service(self, name: str):  # type: ignore[no-untyped-def]
+    def service(self, name: str) -> ServiceState:
         for service in self.state().services:
             if service.name == name:
                 return service
@@ -313,8 +313,8 @@ class ComposeSystem:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             service = self.service(name)
-            if service.pid not in (None, old_pid) and service.status.value in ("healthy", "running"):
-                return service.pid  # type: ignore[return-value]
+            if service.pid is not None and service.pid != old_pid and service.status.value in ("healthy", "running"):
+                return service.pid
             time.sleep(0.05)
         raise ComposeSystemError(f"{name} was not restarted within {timeout}s:\n{self.log_tails()}")
 
