@@ -23,7 +23,7 @@ skill process) or against a :class:`~simulator.world.SimWorld` in this process
 (:class:`WorldBackend`, for the benchmark). The scripted teacher (:class:`SimTeacher`) sees the
 real pose (``sim/truth``) and the bumper, as a person watching the robot would; the skill never
 does. What is specific to a task (when the goal is reached, how to demonstrate) is a
-:class:`TaskJudge`; docking's is ``skills.docking.DockingJudge``.
+:class:`~ad_arch.refinement.teacher.TaskJudge`; docking's is ``skills.docking.DockingJudge``.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ from ad_arch.refined_skill import (
     application_key,
     demonstration_key,
 )
-from ad_arch.refinement._validation import FloatArray
+from ad_arch.refinement.arrays import FloatArray
 from ad_arch.refinement.persistence import skill_from_state, skill_to_state
 from ad_arch.refinement.region_list import RegionEditKind
 from ad_arch.refinement.srv import (
@@ -74,6 +74,7 @@ from ad_arch.refinement.srv import (
     TerminationCause,
     refine_after_application,
 )
+from ad_arch.refinement.teacher import TaskJudge, TeacherView
 
 if TYPE_CHECKING:
     import zenoh
@@ -86,41 +87,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("ad.teaching")
 
 
-# ---- what the teacher sees and judges ----------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class TeacherView:
-    """What a teacher watching the robot sees: where it really is, how fast it goes, if it bumped."""
-
-    time: float
-    pose: Pose2D
-    speed: float
-    bumper: bool
-
-
-class TaskJudge(Protocol):
-    """The task-specific part of a scripted teacher."""
-
-    def is_goal(self, view: TeacherView) -> bool: ...
-
-    def is_error(self, view: TeacherView) -> bool: ...
-
-    def should_abort(self, view: TeacherView) -> bool:
-        """Stop the robot now (the goal is reached and it stands, or it hit something)."""
-        ...
-
-    def demonstrate(self, view: TeacherView) -> FloatArray | None:
-        """The teacher's action while demonstrating; None once the demonstration is over."""
-        ...
-
-    def advise(self, view: TeacherView) -> FloatArray | None:
-        """The action the teacher suggests for a new situation (step 2), or None."""
-        ...
-
-    def overall_evaluation(self, actions: int, reached_goal: bool) -> float | None:
-        """r_start, the general evaluation of an application (step 10), or None."""
-        ...
+# ---- the teacher's feedback --------------------------------------------------------------------
 
 
 class SimTeacher:

@@ -13,8 +13,8 @@ import os
 # before mujoco is first imported, which picks its GL backend at import time.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import mujoco
+import numpy as np
 
 _EFFECTS_OFF = (
     mujoco.mjtRndFlag.mjRND_SHADOW,

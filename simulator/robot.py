@@ -22,12 +22,19 @@ Conventions (SI units, angles in radians unless a name says ``_deg``):
   Each measures from the skin (radius ``base_radius``) outwards, so range + ``base_radius`` is
   the distance from the robot's axis.
 * Bumper: a ring just outside and below the skin; its touch zone only sees contacts of the ring.
+
+The dimensions and limits that skills share with the simulator (radii, wheels, sonar count,
+speed, joint and sensing limits) come from the robot's description, ``schemas.robot_description``.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from schemas.robot_description import load_robot_description
+
+_B21 = load_robot_description("b21")
 
 # Names of the robot's MJCF elements; the world reads joints, sensors and the camera by them.
 BASE_BODY = "robot_base"
@@ -66,12 +73,12 @@ def sonar_sensor_name(index: int) -> str:
 class RobotGeometry:
     """Dimensions (m) and masses (kg) of the B21-like robot."""
 
-    base_radius: float = 0.26
+    base_radius: float = _B21.base_radius
     base_top_height: float = 0.95
     base_bottom_clearance: float = 0.07
     base_mass: float = 80.0
-    wheel_radius: float = 0.10
-    wheel_track: float = 0.40  # distance between the two wheel contact points
+    wheel_radius: float = _B21.wheel_radius
+    wheel_track: float = _B21.wheel_track  # distance between the two wheel contact points
     wheel_mass: float = 2.0
     caster_radius: float = 0.04
     caster_offset: float = 0.18  # casters sit this far ahead of and behind the wheel axle
@@ -81,10 +88,10 @@ class RobotGeometry:
     # low (batteries), so that the base does not tip back below about 2.4 m/s^2 of acceleration.
     com_ahead_of_axle: float = 0.06
     com_height: float = 0.25
-    bumper_radius: float = 0.27
+    bumper_radius: float = _B21.bumper_radius
     bumper_bottom: float = 0.06
     bumper_top: float = 0.20
-    sonar_count: int = 24
+    sonar_count: int = _B21.sonar_count
     sonar_height: float = 0.55
     pan_height: float = 0.95  # pan axis base, on the base's top
     tilt_above_pan: float = 0.12  # tilt axis height above the pan base
@@ -99,18 +106,18 @@ class RobotGeometry:
 class RobotLimits:
     """Command and sensing limits; commands beyond them are refused, never clipped."""
 
-    max_linear_speed: float = 0.8  # m/s, |v|
-    max_angular_speed: float = 2.0  # rad/s, |omega|
-    pan_min: float = -math.radians(170.0)
-    pan_max: float = math.radians(170.0)
-    tilt_min: float = -math.radians(45.0)
-    tilt_max: float = math.radians(45.0)
-    max_pan_rate: float = 1.5  # rad/s, |pan rate|
-    max_tilt_rate: float = 1.5  # rad/s, |tilt rate|
-    sonar_max_range: float = 5.0  # m; also the reading when no echo returns
-    camera_fovy_deg: float = 45.0  # vertical field of view
-    wheel_radius: float = 0.10
-    wheel_track: float = 0.40
+    max_linear_speed: float = _B21.max_linear_speed  # m/s, |v|
+    max_angular_speed: float = _B21.max_angular_speed  # rad/s, |omega|
+    pan_min: float = _B21.pan_min
+    pan_max: float = _B21.pan_max
+    tilt_min: float = _B21.tilt_min
+    tilt_max: float = _B21.tilt_max
+    max_pan_rate: float = _B21.max_pan_rate  # rad/s, |pan rate|
+    max_tilt_rate: float = _B21.max_tilt_rate  # rad/s, |tilt rate|
+    sonar_max_range: float = _B21.sonar_max_range  # m; also the reading when no echo returns
+    camera_fovy_deg: float = _B21.camera_fovy_deg  # vertical field of view
+    wheel_radius: float = _B21.wheel_radius
+    wheel_track: float = _B21.wheel_track
 
     @property
     def max_wheel_speed(self) -> float:

@@ -33,19 +33,19 @@ from typing import Self
 # See simulator/render.py: the GL backend is chosen when mujoco is first imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import mujoco
+import numpy as np
 
-from simulator import robot as rb  # noqa: E402
-from simulator.render import RendererPool, check_image_size  # noqa: E402
-from simulator.worlds import (  # noqa: E402
+from ad_arch.geometry import wrap_angle
+from simulator import robot as rb
+from simulator.render import RendererPool, check_image_size
+from simulator.worlds import (
     WALL_HEIGHT,
     WORLD_STARTS,
     WORLDS,
     Pose2D,
     StartState,
     WorldSpec,
-    wrap_angle,
 )
 
 BUMPER_FORCE_THRESHOLD = 1.0  # N of normal force on the bumper ring to count as a bump

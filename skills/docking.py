@@ -46,8 +46,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from ad_arch import Level, SkillKind, from_sensor, register
+from ad_arch.geometry import compose, offsets_in, wrap_angle
 from ad_arch.refined_skill import ADVICE_SENSOR, RefinedParams, RefinedSkill, bounded
-from ad_arch.refinement._validation import FloatArray
+from ad_arch.refinement.arrays import FloatArray
 from ad_arch.refinement.persistence import skill_to_state
 from ad_arch.refinement.region_list import error_regions_from_demonstrations, termination_regions_from_demonstrations
 from ad_arch.refinement.skill_model import (
@@ -60,28 +61,28 @@ from ad_arch.refinement.skill_model import (
 )
 from ad_arch.refinement.srv import RefinementConfig, demonstration_reinforcement, exploration_width_from_demonstration
 from ad_arch.refinement.tdrbf import ClusteringConfig, Demonstration, TimeDelayRBFNetwork
-from experiments.teaching import TeacherView
+from ad_arch.refinement.teacher import TeacherView
 from schemas import Message
+from schemas.maps import DockSpec, load_site_map
 from schemas.refinement import DemonstrationRecord, RefinableSkillState, TeacherAdvice
 from schemas.robot import BaseVelocityCommand, Odometry, Pose2D, RangeScan
-from simulator.robot import RobotGeometry, RobotLimits, build_robot_mjcf
-from simulator.worlds import WORLDS, DockSpec
-from simulator.worlds import Pose2D as WorldPose
+from schemas.robot_description import load_robot_description
 
-SONAR_COUNT = RobotGeometry().sonar_count
+ROBOT = load_robot_description()
+SONAR_COUNT = ROBOT.sonar_count
 OFFSETS = ("dock_along", "dock_lateral", "dock_heading")
 CANDIDATE_SITUATION = tuple(f"range_{i:02d}" for i in range(SONAR_COUNT)) + OFFSETS
 CONTROL_HZ = 10.0
-ACTION_BOUNDS = np.array([RobotLimits().max_linear_speed, RobotLimits().max_angular_speed])
+ACTION_BOUNDS = np.array([ROBOT.max_linear_speed, ROBOT.max_angular_speed])
 MODEL_KEY = "skills/docking/model"
 
 
 def dock_spec(world: str) -> DockSpec:
-    """The dock of a simulator world, from its map (no physics model is built)."""
-    spec = WORLDS[world](build_robot_mjcf(), RobotGeometry(), 0.002, (320, 240))
-    if spec.dock is None:
+    """The dock of a world, from its site map."""
+    dock = load_site_map(world).dock
+    if dock is None:
         raise ValueError(f"world {world!r} has no dock; docking needs the 'docking' or 'rooms' world")
-    return spec.dock
+    return dock
 
 
 def dock_pose(world: str) -> Pose2D:
@@ -93,25 +94,15 @@ def dock_pose(world: str) -> Pose2D:
 DOCKING_WORLD_DOCK = dock_pose("docking")
 
 
-def wrap_angle(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def map_pose(origin: Pose2D, odometry: Odometry) -> Pose2D:
     """The odometry pose on the map, given where on the map the odometry started."""
-    c, s = math.cos(origin.theta), math.sin(origin.theta)
-    return Pose2D(
-        x=origin.x + c * odometry.x - s * odometry.y,
-        y=origin.y + s * odometry.x + c * odometry.y,
-        theta=wrap_angle(origin.theta + odometry.theta),
-    )
+    x, y, theta = compose(origin, odometry)
+    return Pose2D(x=x, y=y, theta=theta)
 
 
 def dock_offsets(pose: Pose2D, dock: Pose2D) -> tuple[float, float, float]:
     """The robot in the dock's frame: along the recess axis (< 0 in front), across it, heading error."""
-    c, s = math.cos(dock.theta), math.sin(dock.theta)
-    dx, dy = pose.x - dock.x, pose.y - dock.y
-    return c * dx + s * dy, -s * dx + c * dy, wrap_angle(pose.theta - dock.theta)
+    return offsets_in(dock, pose)
 
 
 def situation_from(components: Sequence[str], ranges: RangeScan, odometry: Odometry, origin: Pose2D,
@@ -274,7 +265,8 @@ class DockingModel:
     relevance: tuple[float, ...]
 
 
-def select_sonars(states: FloatArray, actions: FloatArray, max_range: float, learning: DockingLearning) -> SensorSelection:
+def select_sonars(states: FloatArray, actions: FloatArray, max_range: float,
+                  learning: DockingLearning) -> SensorSelection:
     echo, correlation, selected = [], [], []
     for i in range(SONAR_COUNT):
         readings = states[:, i]
@@ -303,7 +295,7 @@ def _relevance(inputs: FloatArray, targets: FloatArray, spread: FloatArray, ridg
 
 
 DEFAULT_LEARNING = DockingLearning()
-SONAR_MAX_RANGE = RobotLimits().sonar_max_range
+SONAR_MAX_RANGE = ROBOT.sonar_max_range
 
 
 def build_docking_model(
@@ -381,7 +373,7 @@ def docking_context(place: str = "dock_front") -> list[dict[str, Any]]:
 class DockingJudge:
     """When the scripted teacher calls docking done or wrong (it sees the real pose and bumper).
 
-    Goal: the dock's docked region (simulator.worlds.DockSpec: 5 cm along and across, 0.12 rad).
+    Goal: the dock's docked region (schemas.maps.DockSpec: 5 cm along and across, 0.12 rad).
     Error: the bumper touches something outside it. The teacher stops the robot once it is
     docked and stands, or when it bumps. Overall evaluation (step 10): 1 - 0.5 T / budget for a
     docking in T actions (at least 0.05), -0.5 for a failure.
@@ -397,7 +389,7 @@ class DockingJudge:
         return Pose2D(x=self.dock.pose.x, y=self.dock.pose.y, theta=self.dock.pose.theta)
 
     def _docked(self, view: TeacherView) -> bool:
-        return self.dock.is_docked(WorldPose(view.pose.x, view.pose.y, view.pose.theta))
+        return self.dock.is_docked(view.pose)
 
     def is_goal(self, view: TeacherView) -> bool:
         return self._docked(view)

@@ -40,8 +40,9 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from ad_arch import Level, SkillKind, from_sensor, register
+from ad_arch.geometry import compose, wrap_angle
 from ad_arch.refined_skill import ModelledParams, ModelledSkill, bounded
-from ad_arch.refinement._validation import FloatArray
+from ad_arch.refinement.arrays import FloatArray
 from ad_arch.refinement.skill_model import (
     AttributeRequirement,
     ContextRequirements,
@@ -54,15 +55,16 @@ from ad_arch.refinement.skill_model import (
 from schemas import Message
 from schemas.base import Message as BaseMessage
 from schemas.robot import BaseVelocityCommand, BumperState, Odometry, Pose2D, RangeScan
-from simulator.robot import RobotLimits
+from schemas.robot_description import load_robot_description
 
+ROBOT = load_robot_description()
 CONTROL_HZ = 10.0
-ACTION_BOUNDS = np.array([RobotLimits().max_linear_speed, RobotLimits().max_angular_speed])
+ACTION_BOUNDS = np.array([ROBOT.max_linear_speed, ROBOT.max_angular_speed])
 # Sonar i points i * 15 deg counter-clockwise from forward: 6 is left, 18 right, 0 ahead.
 LEFT_SONARS = (3, 4, 5, 6, 7)
 RIGHT_SONARS = (17, 18, 19, 20, 21)
 FLANK_SONARS = (2, 3, 4, 5, 6, 7, 17, 18, 19, 20, 21, 22)
-BASE_RADIUS = 0.26  # m: the sonars measure from the skin
+BASE_RADIUS = ROBOT.base_radius  # m: the sonars measure from the skin
 SITUATION = ("x", "y", "theta", "left", "right", "clearance", "nearest_ahead", "bumper")
 
 
@@ -74,10 +76,6 @@ def lateral_room(readings: list[float], sonars: tuple[int, ...]) -> float:
         room.append((BASE_RADIUS + readings[i]) * abs(math.sin(angle)) - BASE_RADIUS)
     return min(room)
 PASSAGE_KINDS = frozenset({"door_passing", "turn", "docking"})
-
-
-def wrap_angle(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class Waypoint(BaseMessage):
@@ -283,9 +281,8 @@ class _NoEvaluation:
 
 
 def map_pose(origin: Pose2D, odometry: Odometry) -> tuple[float, float, float]:
-    c, s = math.cos(origin.theta), math.sin(origin.theta)
-    return (origin.x + c * odometry.x - s * odometry.y, origin.y + s * odometry.x + c * odometry.y,
-            wrap_angle(origin.theta + odometry.theta))
+    """(x, y, theta) on the map of the odometry pose, given where on the map the odometry started."""
+    return compose(origin, odometry)
 
 
 class PassageSkill(ModelledSkill):

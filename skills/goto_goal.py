@@ -15,8 +15,8 @@ import math
 from pydantic import Field
 
 from ad_arch import Level, Outcome, Params, Skill, SkillKind, SkillState, from_sensor, register
+from ad_arch.geometry import bearing, limited
 from schemas.robot import BaseVelocityCommand, BumperState, Odometry
-from skills.planar import bearing, limited
 
 REPORT_PERIOD_S = 0.2
 

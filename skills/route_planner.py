@@ -26,11 +26,12 @@ from pydantic import Field
 from ad_arch import Level, Params, Skill, SkillKind, register
 from ad_arch.client import ActivationHandle
 from ad_arch.errors import CompositionError
+from ad_arch.sequencing import SequenceParams
+from schemas.composition import SequenceStep, SkillActivation
 from schemas.control import SkillState
+from schemas.maps import ConnectivityGraph, EdgeSkill, PlaceKind, load_site_map
 from schemas.refinement import ContextFact, RoutePlan
 from schemas.robot import Pose2D
-from simulator.robot import RobotGeometry, build_robot_mjcf
-from simulator.worlds import WORLDS, ConnectivityGraph, EdgeSkill, PlaceKind
 
 from .door_passing import Opening, Waypoint
 
@@ -78,10 +79,11 @@ class Leg:
 
 
 def rooms_graph() -> ConnectivityGraph:
-    """The rooms world's connectivity graph, from its map (no physics model is built)."""
-    spec = WORLDS["rooms"](build_robot_mjcf(), RobotGeometry(), 0.002, (320, 240))
-    assert spec.graph is not None
-    return spec.graph
+    """The rooms world's connectivity graph, from its site map."""
+    graph = load_site_map("rooms").graph
+    if graph is None:
+        raise ValueError("the rooms site map has no connectivity graph")
+    return graph
 
 
 def plan_route(graph: ConnectivityGraph, start: str, goal: str) -> RoutePlan:
@@ -94,7 +96,8 @@ def plan_route(graph: ConnectivityGraph, start: str, goal: str) -> RoutePlan:
     path = graph.shortest_path(start, goal)
     if path is None:
         raise ValueError(f"no route from {start!r} to {goal!r} in the connectivity graph")
-    return RoutePlan(start=start, goal=goal, places=list(path), contexts=[leg.context for leg in route_legs(graph, path)])
+    contexts = [leg.context for leg in route_legs(graph, path)]
+    return RoutePlan(start=start, goal=goal, places=list(path), contexts=contexts)
 
 
 def _unit(dx: float, dy: float) -> tuple[float, float]:
@@ -107,7 +110,7 @@ def route_legs(graph: ConnectivityGraph, places: tuple[str, ...] | list[str]) ->
     i = 0
     while i < len(places) - 1:
         here, nxt = graph.place(places[i]), graph.place(places[i + 1])
-        skills = {n: s for n, s in graph.neighbours(here.name)}
+        skills = dict(graph.neighbours(here.name))
         if nxt.name not in skills:
             raise ValueError(f"places: {here.name!r} and {nxt.name!r} are not joined by an edge")
         if nxt.kind is PlaceKind.DOOR or nxt.kind is PlaceKind.CORNER:
@@ -118,9 +121,10 @@ def route_legs(graph: ConnectivityGraph, places: tuple[str, ...] | list[str]) ->
                 assert nxt.heading is not None and nxt.width is not None
                 ux, uy = math.cos(nxt.heading), math.sin(nxt.heading)
                 side = 1.0 if ux * (beyond.x - nxt.x) + uy * (beyond.y - nxt.y) > 0 else -1.0
-                points: tuple[tuple[float, float], ...] = ((nxt.x - side * DOOR_APPROACH * ux, nxt.y - side * DOOR_APPROACH * uy),
-                          (nxt.x - side * DOOR_ENTRY * ux, nxt.y - side * DOOR_ENTRY * uy), (nxt.x, nxt.y),
-                          (nxt.x + side * DOOR_EXIT * ux, nxt.y + side * DOOR_EXIT * uy))
+                points: tuple[tuple[float, float], ...] = (
+                    (nxt.x - side * DOOR_APPROACH * ux, nxt.y - side * DOOR_APPROACH * uy),
+                    (nxt.x - side * DOOR_ENTRY * ux, nxt.y - side * DOOR_ENTRY * uy), (nxt.x, nxt.y),
+                    (nxt.x + side * DOOR_EXIT * ux, nxt.y + side * DOOR_EXIT * uy))
                 legs.append(Leg(nxt.name, EdgeSkill.DOOR_PASSING.value, here.name, beyond.name, points,
                                 (nxt.x, nxt.y, nxt.heading, nxt.width)))
             else:
@@ -141,7 +145,8 @@ def route_legs(graph: ConnectivityGraph, places: tuple[str, ...] | list[str]) ->
                             (nxt.x, nxt.y, nxt.heading)))
             i += 1
         else:
-            raise ValueError(f"places: no leg kind for the edge {here.name!r} -> {nxt.name!r} ({skills[nxt.name].value})")
+            raise ValueError(f"places: no leg kind for the edge {here.name!r} -> {nxt.name!r} "
+                             f"({skills[nxt.name].value})")
     return legs
 
 
@@ -190,15 +195,12 @@ class RoutePlanner(Skill):
         steps = []
         for index, leg in enumerate(legs):
             following = legs[index + 1].context if index + 1 < len(legs) else None
-            steps.append({
-                "name": f"leg_{index}_{leg.context}",
-                "skills": [{"skill": "coordinator", "params": coordinator_params(leg, params.odometry_origin,
-                                                                                 following, params.seed + index)}],
-                "on_success": "next" if index + 1 < len(legs) else "succeed",
-                "on_failure": "fail",
-            })
+            coordination = SkillActivation(skill="coordinator", params=coordinator_params(
+                leg, params.odometry_origin, following, params.seed + index))
+            steps.append(SequenceStep(name=f"leg_{index}_{leg.context}", skills=[coordination],
+                                      on_success="next" if index + 1 < len(legs) else "succeed", on_failure="fail"))
         self.report(detail=f"route {' -> '.join(self.plan.places)}: {len(legs)} legs")
-        self.sequence = self.activate("deliberative_sequencer", {"steps": steps}, timeout=5.0)
+        self.sequence = self.activate("deliberative_sequencer", SequenceParams(steps=steps), timeout=5.0)
         self._published = False
 
     def step(self) -> RoutePlan | None:

@@ -17,9 +17,9 @@ import math
 from pydantic import Field, model_validator
 
 from ad_arch import Level, Params, SkillKind, from_sensor, register
+from ad_arch.geometry import wrap_angle
 from ad_arch.reflex import Reflex
 from schemas.robot import BaseVelocityCommand, RangeScan
-from skills.planar import wrap_angle
 
 
 class StopReflexParams(Params):

@@ -11,8 +11,8 @@ import math
 from pydantic import Field, model_validator
 
 from ad_arch import Level, Outcome, Params, Skill, SkillKind, SkillState, from_sensor, register
+from ad_arch.geometry import bearing
 from schemas.robot import BaseVelocityCommand, Odometry
-from skills.planar import bearing
 
 REPORT_PERIOD_S = 0.2
 # Closer than this the bearing of the goal means nothing: the robot is on it.

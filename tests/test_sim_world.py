@@ -9,11 +9,12 @@ from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import numpy as np
+import pytest
 
-from simulator.world import OdometryErrorModel, SimConfig, SimWorld  # noqa: E402
-from simulator.worlds import EdgeSkill, PlaceKind, Pose2D  # noqa: E402
+from schemas.maps import EdgeSkill, PlaceKind
+from simulator.world import OdometryErrorModel, SimConfig, SimWorld
+from simulator.worlds import Pose2D
 
 # Wheel torque limits the base to about 1.8 m/s^2, so reaching 0.5 m/s takes ~0.28 s and costs
 # ~0.07 m against an instantaneous start; after spin-up the servos hold the commanded speed.

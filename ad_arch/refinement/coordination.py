@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from ad_arch.refinement._validation import FloatArray, as_vector
+from ad_arch.refinement.arrays import FloatArray, as_vector
 
 FIG11_TEMPERATURE = 0.1
 """The temperature this module reads Fig. 11's "T = 50" as (see the module docstring)."""

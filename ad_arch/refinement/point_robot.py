@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from ad_arch.refinement._validation import FloatArray, as_vector
+from ad_arch.refinement.arrays import FloatArray, as_vector
 from ad_arch.refinement.region_list import error_regions_from_demonstrations, termination_regions_from_demonstrations
 from ad_arch.refinement.skill_model import RefinableSkill, SkillIdentity
 from ad_arch.refinement.srv import (

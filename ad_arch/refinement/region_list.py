@@ -35,7 +35,7 @@ from enum import Enum
 import numpy as np
 import numpy.typing as npt
 
-from ad_arch.refinement._validation import FloatArray, as_matrix, as_vector, broadcast_positive
+from ad_arch.refinement.arrays import FloatArray, as_matrix, as_vector, broadcast_positive
 
 DEFAULT_GOAL_LABEL = "goal"
 DEFAULT_OUTSIDE_LABEL = "outside_demonstrated_space"

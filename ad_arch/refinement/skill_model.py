@@ -30,7 +30,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-from ad_arch.refinement._validation import FloatArray, as_vector
+from ad_arch.refinement.arrays import FloatArray, as_vector
 from ad_arch.refinement.region_list import RegionList
 from ad_arch.refinement.tdrbf import StreamingNetwork, TimeDelayRBFNetwork
 

@@ -69,7 +69,7 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from ad_arch.refinement._validation import FloatArray, as_matrix, as_vector
+from ad_arch.refinement.arrays import FloatArray, as_matrix, as_vector
 from ad_arch.refinement.region_list import ExclusionStrategy, RegionEdit
 from ad_arch.refinement.skill_model import RefinableSkill
 

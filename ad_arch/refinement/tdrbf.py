@@ -49,7 +49,7 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from ad_arch.refinement._validation import FloatArray, as_matrix, as_vector, open_unit_interval
+from ad_arch.refinement.arrays import FloatArray, as_matrix, as_vector, open_unit_interval
 
 
 class ClusteringConfig(BaseModel):
