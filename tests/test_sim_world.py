@@ -12,7 +12,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
+from ad_arch.errors import UnknownSensor
 from schemas.maps import EdgeSkill, PlaceKind
+from simulator.sensors import SENSORS, SensorSampler
 from simulator.world import OdometryErrorModel, SimConfig, SimWorld
 from simulator.worlds import Pose2D
 
@@ -333,3 +335,16 @@ def test_rooms_world_loads_with_a_connected_graph() -> None:
             world.place_robot(*wall_between_rooms_1_and_2, 0.0)
         assert dock.is_docked(Pose2D(dock.pose.x, dock.pose.y, dock.pose.theta))
         assert not dock.is_docked(Pose2D(dock.pose.x, dock.pose.y, dock.pose.theta + 0.5))
+
+
+def test_the_sensor_table_samples_each_sensor_as_its_message(approach_world: SimWorld) -> None:
+    world = approach_world
+    world.step(5)
+    sampler = SensorSampler()
+    for name, spec in SENSORS.items():
+        message = sampler.sample(world, name)
+        assert isinstance(message, spec.schema) and message.stamp == world.time, name
+    assert sampler.sample(world, "camera", stamp=12.5).frame == 2
+    assert [name for name, spec in SENSORS.items() if spec.rendered] == ["camera"]
+    with pytest.raises(UnknownSensor, match="no sensor 'lidar'; it has camera, turret"):
+        sampler.sample(world, "lidar")
