@@ -26,7 +26,7 @@ import zenoh
 from pydantic import ValidationError
 
 from schemas import Message, encode
-from schemas.codec import DecodeError, describe_validation_error
+from schemas.codec import DecodeError
 from schemas.control import (
     Ack,
     ActivationReply,
@@ -40,6 +40,7 @@ from schemas.control import (
     SkillStatus,
 )
 
+from .contract import invalid_params_reason
 from .errors import ActivationRefused, InvalidParameters, RemoteError, RequestTimeout, SchemaError, SkillNotFound
 from .keys import KeyLayout
 from .registry import loaded_class
@@ -71,7 +72,7 @@ def activation_values(skill: str, params: Message | Mapping[str, Any] | None) ->
         try:
             skill_cls.params.model_validate(values)
         except ValidationError as exc:
-            raise InvalidParameters(skill, describe_validation_error(exc), skill_cls.params.schema_name) from None
+            raise InvalidParameters(skill, invalid_params_reason(skill_cls, exc)) from None
     return values
 
 

@@ -76,11 +76,10 @@ class InvalidParameters(ActivationRefused, ValueError):
     """Activation parameters that the skill's parameter model refuses, found by the activator
     before sending them (the skill's class is loaded in its process); names the skill and fields."""
 
-    def __init__(self, skill: str, fields: str, schema: str) -> None:
+    def __init__(self, skill: str, reason: str) -> None:
         self.skill = skill
-        self.reason = (f"invalid parameters for {skill}: {fields}; give values that {schema} accepts "
-                       f"(`ad status {skill}` shows the parameter schema)")
-        ADError.__init__(self, f"not activating skill {skill!r}: {self.reason}")
+        self.reason = reason
+        ADError.__init__(self, f"not activating skill {skill!r}: {reason}")
 
 
 class SkillContractError(ADError):
