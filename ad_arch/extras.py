@@ -4,6 +4,7 @@
     vision    opencv-python-headless   image processing (object_center, snapshots)
     secure    cryptography             the secure profile's certificates (`ad certs`)
     figures   matplotlib               the papers' figures
+    record    mcap, foxglove-sdk       recording, replay and the Foxglove bridge (`ad record`, ...)
     all       every one of them
 
 A module that needs one calls :func:`require` instead of a bare import, so that a user with the
@@ -22,6 +23,8 @@ EXTRAS: dict[str, str] = {
     "cv2": "vision",
     "cryptography": "secure",
     "matplotlib": "figures",
+    "mcap": "record",
+    "foxglove": "record",
 }
 
 

@@ -1,0 +1,229 @@
+"""Recording and replay on a real system: the simulator (MuJoCo, real time) and object_center as processes.
+
+Files are read back with the ``mcap`` reader itself; replays go into fresh robot namespaces on the
+same router. Every wait is on samples or files with a timeout.
+"""
+
+from __future__ import annotations
+
+import queue
+import signal
+import subprocess
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.stream_reader import StreamReader
+
+from ad_arch.client import Client
+from ad_arch.errors import RecordingError, RecordingFileError, RecordingOutputError
+from ad_arch.keys import KeyLayout
+from ad_arch.recording.reading import read_contents
+from ad_arch.recording.recorder import Recorder
+from ad_arch.recording.replayer import Replayer
+from ad_arch.testing import System, ad_command
+from ad_arch.wire import decode_sample_as
+from experiments.training.launch import start_simulator, start_skills
+from schemas import decode_as
+from schemas.robot import CameraImage
+from schemas.vision import ObjectCenter
+
+WAIT_S = 15.0
+FRAMES = 20
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
+    with System(log_dir=tmp_path_factory.mktemp("logs")) as system:
+        start_simulator(system, lockstep=False, start="paper")
+        start_skills(system, ["object_center"], sim_clock=False)
+        yield system
+
+
+def wait_for(condition: object, what: str, timeout: float = WAIT_S) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():  # type: ignore[operator]
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.02)
+
+
+@pytest.fixture(scope="module")
+def recording(live: System, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The whole robot namespace recorded while object_center is activated and sees FRAMES frames."""
+    path = tmp_path_factory.mktemp("rec") / "approach.mcap"
+    centres: list[ObjectCenter] = []
+    sub = live.client.session.declare_subscriber(
+        live.keys.data("object_center", "center"), lambda s: centres.append(decode_sample_as(s, ObjectCenter)))
+    recorder = Recorder(live.client.session, path, [f"{live.keys.prefix}/**"], keys=live.keys)
+    recorder.start()
+    handle = live.client.activate("object_center", {"tag": "rec"})
+    wait_for(lambda: sum(c.tag == "rec" for c in centres) >= FRAMES, f"{FRAMES} centres")
+    handle.deactivate()
+    summary = recorder.stop()
+    sub.undeclare()
+    assert summary.samples > FRAMES
+    return path
+
+
+def test_each_key_is_a_lossless_channel_with_its_schema_and_foxglove_views(recording: Path, live: System) -> None:
+    with open(recording, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        channels = {c.topic: c for c in summary.channels.values()}
+        schemas = summary.schemas
+        counts = summary.statistics.channel_message_counts
+        camera_key = live.keys.sensor("camera")
+        camera = channels[camera_key]
+        assert camera.message_encoding == "msgpack" and camera.metadata["zenoh_key"] == camera_key
+        assert schemas[camera.schema_id].name == "ad.CameraImage"
+        assert schemas[camera.schema_id].encoding == "jsonschema"
+        for sensor in ("odometry", "ranges", "turret", "wheels", "bumper"):
+            assert counts[channels[live.keys.sensor(sensor)].id] > 0, sensor
+        for key in (live.keys.sim_clock(), live.keys.sim_truth(), live.keys.data("object_center", "center"),
+                    live.keys.report("object_center")):
+            assert counts[channels[key].id] > 0, key
+        foxglove = {topic: schemas[c.schema_id].name for topic, c in channels.items() if topic.startswith("/")}
+        assert foxglove[f"/{camera_key}"] == "foxglove.RawImage"
+        assert foxglove[f"/{live.keys.sensor('odometry')}"] == "foxglove.PoseInFrame"
+        assert foxglove[f"/{live.keys.sim_truth()}"] == "foxglove.PoseInFrame"
+        assert foxglove["/tf"] == "foxglove.FrameTransform"
+        assert foxglove[f"/{live.keys.sensor('ranges')}"] == "foxglove.LaserScan"
+        assert foxglove[f"/{live.keys.prefix}/log"] == "foxglove.Log"
+        assert counts[channels[f"/{camera_key}"].id] == counts[camera.id]
+        frames = 0
+        for _, _, message in reader.iter_messages(topics=[camera_key]):
+            image = decode_as(message.data, CameraImage)  # the original payload, lossless
+            assert message.publish_time == int(image.stamp * 1e9) and message.log_time > message.publish_time
+            frames += 1
+        assert frames == counts[camera.id] >= FRAMES - 1  # the first centre may be of a frame sent before
+
+
+def test_replayed_camera_gives_object_center_in_a_fresh_namespace_the_recorded_centres(
+        recording: Path, live: System) -> None:
+    fresh = KeyLayout(f"fresh-{live.robot}")
+    live.start_skill("object_center", env={"AD_ROBOT": fresh.robot}, name="object_center-fresh", wait=False)
+    live.wait_alive(fresh.alive_skill("object_center"))
+    recorded: dict[int, ObjectCenter] = {}
+    with open(recording, "rb") as stream:
+        for _, _, message in make_reader(stream).iter_messages(topics=[live.keys.data("object_center", "center")]):
+            centre = decode_as(message.data, ObjectCenter)
+            if centre.tag == "rec":
+                recorded[centre.frame] = centre
+    replayed: queue.Queue[ObjectCenter] = queue.Queue()
+    client = Client.connect(live.options.with_overrides(robot=fresh.robot))
+    try:
+        sub = client.session.declare_subscriber(fresh.data("object_center", "center"),
+                                                lambda s: replayed.put(decode_sample_as(s, ObjectCenter)))
+        client.activate("object_center", {"tag": "replay"})
+        with Replayer(client.session, recording, robot=fresh.robot, only=["sensors/camera"], rate=2.0) as replayer:
+            stats = replayer.run()
+        assert stats.per_key == {fresh.sensor("camera"): stats.published}
+        matched = 0
+        deadline = time.monotonic() + WAIT_S
+        while matched < FRAMES and time.monotonic() < deadline:
+            try:
+                centre = replayed.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            original = recorded.get(centre.frame)
+            if centre.tag != "replay" or original is None:
+                continue
+            assert centre.found == original.found and centre.stamp == original.stamp
+            if centre.found:
+                assert original.x is not None and original.y is not None
+                assert centre.x is not None and centre.y is not None
+                assert abs(centre.x - original.x) <= 1.0 and abs(centre.y - original.y) <= 1.0
+            matched += 1
+        sub.undeclare()
+        assert matched >= FRAMES - 2, f"only {matched} replayed frames matched recorded centres"
+    finally:
+        client.close()
+
+
+def test_replay_serves_latest_values_and_leaves_commands_out(recording: Path, live: System) -> None:
+    target = KeyLayout(f"again-{live.robot}")
+    client = Client.connect(live.options.with_overrides(robot=target.robot))
+    try:
+        with Replayer(client.session, recording, robot=target.robot, rate=20.0,
+                      only=["sensors/odometry", "actuators/**"]) as replayer:
+            stats = replayer.run()
+            assert stats.published > 0 and target.sensor("odometry") in stats.per_key
+            assert not any(k.endswith("/cmd") or k.endswith("/reflex") for k in stats.per_key)
+            latest = client.get("sensors/odometry", timeout=2.0)  # what `ad get` asks
+            assert type(latest).__name__ == "Odometry"
+        lateness = sorted(stats.lateness_s)
+        assert lateness[len(lateness) // 2] < 0.001, "the replay keeps the recorded timing within 1 ms (median)"
+    finally:
+        client.close()
+
+
+def test_info_shows_channels_counts_and_span(recording: Path) -> None:
+    done = subprocess.run(ad_command("info", str(recording)), capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    contents = read_contents(recording)
+    assert not contents.truncated and contents.duration > 0
+    assert "ad.CameraImage" in done.stdout and "foxglove.RawImage" in done.stdout
+    assert f"messages:  {contents.messages}" in done.stdout
+
+
+def test_sigterm_finishes_the_file_and_sigkill_leaves_its_complete_chunks(live: System, tmp_path: Path) -> None:
+    finished, killed = tmp_path / "finished.mcap", tmp_path / "killed.mcap"
+    runs = {path: live.start(path.stem, ad_command("record", "sensors/camera", "sensors/odometry", "-o", str(path)))
+            for path in (finished, killed)}
+    for path in runs:  # a chunk is closed at least every second
+        wait_for(lambda p=path: p.exists() and p.stat().st_size > 200_000, f"{path.name} to grow")  # type: ignore[misc]
+    runs[finished].signal(signal.SIGTERM)
+    runs[killed].signal(signal.SIGKILL)
+    assert runs[finished].wait(timeout=WAIT_S) == 0
+    runs[killed].wait(timeout=WAIT_S)
+    with open(finished, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics is not None and summary.statistics.message_count > 0
+    assert "CHANNEL" in runs[finished].log_tail() and "samples in" in runs[finished].log_tail()
+    with open(killed, "rb") as stream, pytest.raises(McapError):
+        make_reader(stream).get_summary()  # no footer: the recorder never finished it
+    read = 0
+    with open(killed, "rb") as stream:
+        try:
+            for _ in NonSeekingReader(stream).iter_messages(log_time_order=False):
+                read += 1
+        except McapError:
+            pass  # the chunk it was writing is cut short
+    assert read > 0
+    contents = read_contents(killed)
+    assert contents.truncated and contents.messages == read
+    assert read_contents(finished).messages == summary.statistics.message_count
+
+
+def test_bad_input_gets_a_clear_error(live: System, recording: Path, tmp_path: Path) -> None:
+    with pytest.raises(RecordingOutputError, match=str(tmp_path)):
+        Recorder(live.client.session, tmp_path, ["ad/x/**"], keys=live.keys).start()  # a directory
+    not_mcap = tmp_path / "notes.mcap"
+    not_mcap.write_text("hello, not a recording\n")
+    with pytest.raises(RecordingFileError, match="is not an MCAP file"):
+        read_contents(not_mcap)
+    with pytest.raises(RecordingFileError, match="no recording at"):
+        read_contents(tmp_path / "missing.mcap")
+    with pytest.raises(RecordingError, match="--rate"):
+        Replayer(live.client.session, recording, rate=0.0)
+    with pytest.raises(RecordingError, match="--only"):
+        Replayer(live.client.session, recording, only=["nosuch/thing"])
+    done = subprocess.run(ad_command("record", "object_center", "-o", str(tmp_path / "x.mcap"),
+                                     "--connect", live.endpoint), capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "cannot resolve 'object_center'" in done.stderr
+    # half a recording: read up to its last complete chunk, and said to be cut short
+    cut = tmp_path / "cut.mcap"
+    data = recording.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    contents = read_contents(cut)
+    assert contents.truncated and 0 < contents.messages < read_contents(recording).messages
+    with open(cut, "rb") as stream:
+        records = StreamReader(stream).records
+        with pytest.raises(McapError):
+            for _ in records:
+                pass
