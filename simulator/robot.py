@@ -215,10 +215,12 @@ def build_robot_mjcf(
               mass="{_f(g.caster_mass)}"/>
       </body>""")
     casters_xml = "".join(casters)
+    inertial = (f'pos="{_vec(g.com_ahead_of_axle, 0, g.com_height)}" mass="{_f(g.base_mass)}" '
+                f'diaginertia="{_vec(ixx, ixx, izz)}"')
     worldbody = f"""
     <body name="{BASE_BODY}" childclass="robot" pos="0 0 0">
       <freejoint name="{ROOT_JOINT}"/>
-      <inertial pos="{_vec(g.com_ahead_of_axle, 0, g.com_height)}" mass="{_f(g.base_mass)}" diaginertia="{_vec(ixx, ixx, izz)}"/>
+      <inertial {inertial}/>
       <geom name="robot_shell" type="cylinder" size="{_vec(g.base_radius, shell_half)}"
             pos="{_vec(0, 0, shell_z)}"/>
       <geom name="robot_top" class="robot_visual" type="cylinder"

@@ -36,7 +36,8 @@ class SimSettings:
                 f"watchdog timeout {timeout!r} s: use a number of seconds in (0, {MAX_WATCHDOG_S:g}] "
                 f"(--watchdog; default {DEFAULT_WATCHDOG_S})")
         reflex = self.reflex_timeout
-        if not isinstance(reflex, (int, float)) or not math.isfinite(reflex) or not 0.0 < reflex <= MAX_REFLEX_TIMEOUT_S:
+        reflex_ok = isinstance(reflex, (int, float)) and math.isfinite(reflex) and 0.0 < reflex <= MAX_REFLEX_TIMEOUT_S
+        if not reflex_ok:
             raise ConfigError(
                 f"reflex timeout {reflex!r} s: use a number of seconds in (0, {MAX_REFLEX_TIMEOUT_S:g}] "
                 f"(--reflex-timeout; default {DEFAULT_REFLEX_TIMEOUT_S})")
