@@ -6,14 +6,20 @@ same router. Every wait is on samples or files with a timeout.
 
 from __future__ import annotations
 
+import asyncio
+import base64
+import json
 import queue
 import signal
+import struct
 import subprocess
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import websockets
+from foxglove.messages import RawImage
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.stream_reader import StreamReader
@@ -24,15 +30,16 @@ from ad_arch.keys import KeyLayout
 from ad_arch.recording.reading import read_contents
 from ad_arch.recording.recorder import Recorder
 from ad_arch.recording.replayer import Replayer
-from ad_arch.testing import System, ad_command
-from ad_arch.wire import decode_sample_as
+from ad_arch.testing import System, ad_command, free_port
+from ad_arch.wire import decode_sample_as, encoding_of
 from experiments.training.launch import start_simulator, start_skills
-from schemas import decode_as
-from schemas.robot import CameraImage
+from schemas import decode_as, encode
+from schemas.robot import BaseVelocityCommand, CameraImage
 from schemas.vision import ObjectCenter
 
 WAIT_S = 15.0
 FRAMES = 20
+FOXGLOVE_SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk's server speaks (the Foxglove WebSocket protocol)
 
 
 @pytest.fixture(scope="module")
@@ -61,6 +68,9 @@ def recording(live: System, tmp_path_factory: pytest.TempPathFactory) -> Path:
     recorder = Recorder(live.client.session, path, [f"{live.keys.prefix}/**"], keys=live.keys)
     recorder.start()
     handle = live.client.activate("object_center", {"tag": "rec"})
+    # a command nobody may send (no claim): the sim refuses it, and a replay must leave it out
+    live.client.session.put(live.keys.actuator("base", "cmd"), encode(BaseVelocityCommand(v=0.0, omega=0.0)),
+                            encoding=encoding_of(BaseVelocityCommand))
     wait_for(lambda: sum(c.tag == "rec" for c in centres) >= FRAMES, f"{FRAMES} centres")
     handle.deactivate()
     summary = recorder.stop()
@@ -153,11 +163,19 @@ def test_replay_serves_latest_values_and_leaves_commands_out(recording: Path, li
                       only=["sensors/odometry", "actuators/**"]) as replayer:
             stats = replayer.run()
             assert stats.published > 0 and target.sensor("odometry") in stats.per_key
-            assert not any(k.endswith("/cmd") or k.endswith("/reflex") for k in stats.per_key)
+            assert stats.commands_left_out >= 1 and not any(k.endswith(("/cmd", "/reflex")) for k in stats.per_key)
             latest = client.get("sensors/odometry", timeout=2.0)  # what `ad get` asks
             assert type(latest).__name__ == "Odometry"
         lateness = sorted(stats.lateness_s)
         assert lateness[len(lateness) // 2] < 0.001, "the replay keeps the recorded timing within 1 ms (median)"
+        commands: list[str] = []
+        sub = client.session.declare_subscriber(target.actuator("base", "cmd"),
+                                                lambda s: commands.append(str(s.key_expr)))
+        with Replayer(client.session, recording, robot=target.robot, rate=20.0, only=["actuators/base/cmd"],
+                      with_commands=True) as replayer:
+            assert replayer.run().per_key == {target.actuator("base", "cmd"): 1}
+        wait_for(lambda: commands, "the replayed command")
+        sub.undeclare()
     finally:
         client.close()
 
@@ -227,3 +245,39 @@ def test_bad_input_gets_a_clear_error(live: System, recording: Path, tmp_path: P
         with pytest.raises(McapError):
             for _ in records:
                 pass
+
+
+def test_a_foxglove_websocket_client_subscribes_to_the_camera_and_receives_frames(live: System) -> None:
+    port = free_port()
+    live.start("foxglove", ad_command("foxglove", "--listen", f"127.0.0.1:{port}"))
+    topic = f"/{live.keys.sensor('camera')}"
+
+    async def first_frame() -> tuple[dict[str, object], bytes]:
+        deadline = time.monotonic() + WAIT_S
+        while True:  # until the bridge listens
+            try:
+                ws = await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[FOXGLOVE_SUBPROTOCOL],
+                                              max_size=None)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                await asyncio.sleep(0.05)
+        async with ws:
+            camera: dict[str, object] | None = None
+            while camera is None:  # the bridge advertises a channel when its first sample arrives
+                message = await asyncio.wait_for(ws.recv(), WAIT_S)
+                if isinstance(message, str) and json.loads(message)["op"] == "advertise":
+                    camera = next((c for c in json.loads(message)["channels"] if c["topic"] == topic), None)
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": camera["id"]}]}))
+            while True:
+                message = await asyncio.wait_for(ws.recv(), WAIT_S)
+                if isinstance(message, bytes) and message[0] == 0x01:  # opcode: message data
+                    return camera, message
+
+    camera, frame = asyncio.run(first_frame())
+    assert camera["schemaName"] == "foxglove.RawImage" and camera["encoding"] == "protobuf"
+    subscription, _log_time = struct.unpack_from("<IQ", frame, 1)
+    assert subscription == 1
+    assert len(frame) - 13 > 320 * 240 * 3  # a whole rgb8 frame, in a foxglove.RawImage
+    assert base64.b64decode(str(camera["schema"])) == RawImage.get_schema().data
