@@ -14,6 +14,9 @@ Modules, one concept each:
 * :mod:`~ad_arch.refinement.integration`: Q(C, s) over the contexts of a route, variants and
   clones, and the 6-step procedure driven application by application.
 * :mod:`~ad_arch.refinement.persistence`: a refinable skill to and from its message form.
+* :mod:`~ad_arch.refinement.teacher`: what a teacher sees (``TeacherView``) and what a task tells
+  it (``TaskJudge``: goal, error, when to stop, how to demonstrate and advise).
+* :mod:`~ad_arch.refinement.arrays`: ``FloatArray`` and the checks of the procedures' inputs.
 * :mod:`~experiments.refinement_figures`: Table 1 and Fig. 11 as PNG, and ``ad refinement-figures``.
 
 The runtime side (skills that run these models, the teacher) is ``ad_arch.refined_skill`` and
