@@ -4,7 +4,7 @@ refinement; scripted for the simulator and tests, or a person at the terminal (`
     ad teach docking --demonstrations 2 --trials 4            # scripted teacher, in the simulator
     ad teach docking --trials 1 --teacher interactive         # you answer the questions
 
-A teaching session drives one refined skill (``ad_arch.refined_skill``) through
+A teaching session drives one refined skill (``ad_arch.refinement.skill``) through
 
 * **demonstrations**: the skill runs in ``mode=demonstrate`` and executes the teacher's advice
   (:class:`~schemas.refinement.TeacherAdvice` on ``sensors/teacher_advice``, a joystick); it
@@ -50,14 +50,11 @@ from schemas.refinement import (
 from schemas.robot import BumperState, GroundTruth, Odometry, Pose2D, RangeScan
 
 from ad_arch.errors import TeachingError
-from ad_arch.refined_skill import (
+from ad_arch.memory import LongTermMemory
+from ad_arch.refinement.skill import (
     ADVICE_SENSOR,
-    DictModelStore,
-    ModelStore,
     RefinedMode,
     RefinedSkill,
-    RunResult,
-    WorldSkillRunner,
     application_key,
     demonstration_key,
 )
@@ -79,6 +76,7 @@ from ad_arch.refinement.teacher import TaskJudge, TeacherView
 if TYPE_CHECKING:
     import zenoh
 
+    from simulator.inprocess import RunResult
     from simulator.remote import SimRemote
     from simulator.world import SimWorld
 
@@ -183,7 +181,7 @@ class RunOutcome:
 class Backend(Protocol):
     """Where a teaching session runs the skill: the simulator process, or a world in this process."""
 
-    store: ModelStore
+    store: LongTermMemory
 
     def place(self, pose: Pose2D) -> Pose2D:
         """Start a new episode with the robot at ``pose``; return the odometry origin (the pose)."""
@@ -196,14 +194,17 @@ class Backend(Protocol):
 
 
 class WorldBackend:
-    """The skill's hooks and a SimWorld in this process (``WorldSkillRunner``); memory is a dict."""
+    """The skill's hooks and a SimWorld in this process (``WorldSkillRunner``); memory is in process."""
 
     def __init__(self, world: SimWorld, skill_cls: type[RefinedSkill], control_period: float,
                  seed: int = 0, actuation_delay: float = 0.0) -> None:
+        from ad_arch.testing import InProcessMemory
+        from simulator.inprocess import WorldSkillRunner
+
         self.world = world
         self.skill_cls = skill_cls
         self.runner = WorldSkillRunner(world, control_period, actuation_delay)
-        self.store: ModelStore = DictModelStore()
+        self.store: LongTermMemory = InProcessMemory(writer="teacher")
         self.seed = seed
         self.runs = 0
 
@@ -256,7 +257,6 @@ class ZenohBackend:
     def __init__(self, client: Client, sim: SimRemote, skill: str, *, world_start: str = "front",
                  seed: int = 0, advice_hz: float = 20.0) -> None:
         from ad_arch.memory import MemoryClient
-        from ad_arch.refined_skill import MemoryModelStore
         from ad_arch.wire import decode_sample_as, encoding_of
 
         self.client = client
@@ -265,7 +265,7 @@ class ZenohBackend:
         self.world_start = world_start
         self.seed = seed
         self.advice_period = 1.0 / advice_hz
-        self.store: ModelStore = MemoryModelStore(MemoryClient(client.session, client.keys, f"teacher-{skill}"))
+        self.store: LongTermMemory = MemoryClient(client.session, client.keys, f"teacher-{skill}")
         self._latest = _Latest()
         session: zenoh.Session = client.session
         keys = client.keys

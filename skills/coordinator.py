@@ -29,7 +29,7 @@ from pydantic import Field
 from ad_arch import Level, Params, Skill, SkillKind, register
 from ad_arch.client import ActivationHandle
 from ad_arch.errors import ActivationRefused, ADError, MemoryError_, RemoteError, RequestTimeout
-from ad_arch.refined_skill import ModelStore
+from ad_arch.memory import LongTermMemory as ModelStore
 from ad_arch.refinement.integration import RouteCoordination, Selection, Variant, edge_evaluation
 from schemas import Message
 from schemas.control import SkillState
@@ -247,7 +247,7 @@ class WorldRoutes:
     def __init__(self, world: Any, coordination: RouteCoordination, model_store: ModelStore | None = None,
                  control_period: float = 0.1, localise_every_leg: bool = False) -> None:
         self.localise_every_leg = localise_every_leg
-        from ad_arch.refined_skill import WorldSkillRunner
+        from simulator.inprocess import WorldSkillRunner
 
         from .route_planner import rooms_graph
 

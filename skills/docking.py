@@ -1,6 +1,6 @@
 """docking: docks the robot in the recess, learned from two demonstrations and refined (K&D 1997, 3.1.1).
 
-A :class:`~ad_arch.refined_skill.RefinedSkill` on the base, stepped at 10 Hz. Its situation x(t)
+A :class:`~ad_arch.refinement.skill.RefinedSkill` on the base, stepped at 10 Hz. Its situation x(t)
 is the readings of the sonars that matter plus the offsets of the robot from the docked pose in
 the dock's frame (along the recess axis, across it, heading error), all from odometry relative to
 the dock's known map pose: ``odometry_origin`` says where on the map the odometry started, the
@@ -47,7 +47,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ad_arch import Level, SkillKind, from_sensor, register
 from ad_arch.geometry import compose, offsets_in, wrap_angle
-from ad_arch.refined_skill import ADVICE_SENSOR, RefinedParams, RefinedSkill, bounded
+from ad_arch.refinement.skill import ADVICE_SENSOR, RefinedParams, RefinedSkill, bounded
 from ad_arch.refinement.arrays import FloatArray
 from ad_arch.refinement.persistence import skill_to_state
 from ad_arch.refinement.region_list import error_regions_from_demonstrations, termination_regions_from_demonstrations

@@ -1,7 +1,7 @@
 """door_pass_odometry and door_pass_sonar: take the robot through a door (or round a corner) of the
 rooms world along waypoints on the map; two skills of one class that use different sensors.
 
-Both are :class:`~ad_arch.refined_skill.ModelledSkill` s on the base at 10 Hz, with the skill
+Both are :class:`~ad_arch.refinement.skill.ModelledSkill` s on the base at 10 Hz, with the skill
 model of Kaiser & Dillmann 1997 made by hand:
 
 * x(t): the map pose from odometry (``odometry_origin`` is where the odometry started), the free
@@ -41,7 +41,7 @@ from pydantic import Field, model_validator
 
 from ad_arch import Level, SkillKind, from_sensor, register
 from ad_arch.geometry import compose, wrap_angle
-from ad_arch.refined_skill import ModelledParams, ModelledSkill, bounded
+from ad_arch.refinement.skill import ModelledParams, ModelledSkill, bounded
 from ad_arch.refinement.arrays import FloatArray
 from ad_arch.refinement.skill_model import (
     AttributeRequirement,

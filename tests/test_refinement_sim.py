@@ -1,6 +1,6 @@
 """Skill refinement in the runtime and the simulator (Kaiser & Dillmann 1997).
 
-Unit tests drive the skills' hooks in this process (``WorldSkillRunner``); the integration tests
+Unit tests drive the skills' hooks in this process (``simulator.inprocess.WorldSkillRunner``); the integration tests
 run the docking skill, the passage skills, the coordinator, the sequencer and the route planner as
 real processes against the real simulator process and long-term memory, on free ports
 (``ad_arch.testing.System``), and wait on reports, samples and memory records, never on sleeps.
@@ -17,11 +17,10 @@ import numpy as np
 import pytest
 
 from ad_arch.memory import MemoryClient
-from ad_arch.refined_skill import DictModelStore, WorldSkillRunner, application_key, model_key
-from experiments.refinement_figures import run_table1, write_table1
 from ad_arch.refinement.integration import RouteCoordination, Selection, Variant, edge_evaluation
 from ad_arch.refinement.persistence import skill_from_state, skill_to_state
 from ad_arch.refinement.region_list import error_regions_from_demonstrations, termination_regions_from_demonstrations
+from ad_arch.refinement.skill import application_key, model_key
 from ad_arch.refinement.skill_model import RefinableSkill, SkillIdentity
 from ad_arch.refinement.srv import (
     ApplicationTrace,
@@ -32,6 +31,8 @@ from ad_arch.refinement.srv import (
     TerminationCause,
 )
 from ad_arch.refinement.tdrbf import TimeDelayRBFNetwork
+from ad_arch.testing import InProcessMemory, System, ad_command
+from experiments.refinement_figures import run_table1, write_table1
 from experiments.teaching import (
     InteractiveTeacher,
     TeachingSession,
@@ -40,7 +41,6 @@ from experiments.teaching import (
     format_table1,
     trial_verdict,
 )
-from ad_arch.testing import System, ad_command
 from schemas import decode_as, encode
 from schemas.control import SkillState
 from schemas.refinement import (
@@ -52,6 +52,7 @@ from schemas.refinement import (
     SkillEffects,
 )
 from schemas.robot import Pose2D
+from simulator.inprocess import WorldSkillRunner
 from simulator.remote import SimRemote
 from simulator.world import SimConfig, SimWorld
 from skills.coordinator import STATE_KEY, WorldRoutes, activation_for, make_coordination, origin_after_teleport
@@ -163,7 +164,7 @@ def test_docking_refuses_activation_where_a_s_does_not_hold(docking_world: SimWo
     backend = WorldBackend(docking_world, Docking, 1.0 / CONTROL_HZ)
     session = TeachingSession(backend, "docking", task.judge, task.refinement, task.base_params)
     demos = [session.demonstrate(start) for start in task.demonstration_starts]
-    store = DictModelStore()
+    store = InProcessMemory()
     store.store(model_key("docking"), build_docking_model(demos, task.learning).state)
     skill = Docking()
     skill.model_store = store
@@ -175,7 +176,7 @@ def test_docking_refuses_activation_where_a_s_does_not_hold(docking_world: SimWo
     assert result.outcome.state is SkillState.FAILED
     assert "not applicable" in result.outcome.detail and "route:next is 'room_1'" in result.outcome.detail
     missing = Docking()
-    missing.model_store = DictModelStore()
+    missing.model_store = InProcessMemory()
     params = params.model_copy(update={"context": Docking.params.model_validate(
         {"odometry_origin": origin.model_dump(), "context": docking_context()}).context})
     result = WorldSkillRunner(docking_world, 0.1).run(missing, params, max_duration=5.0)
@@ -239,7 +240,7 @@ def test_passage_skill_publishes_its_post_conditions_and_stops_before_a_frame() 
         params = DoorPassSonar.params.model_validate(leg.passage_params(origin, {}, 900))
         result = WorldSkillRunner(world, 0.1).run(DoorPassSonar(), params, max_duration=60.0)
         assert result.outcome.state is SkillState.SUCCEEDED, result.outcome.detail
-        goal = [payload for name, payload in result.events if name == "goal_reached"]
+        goal = [event.payload for event in result.events if event.name == "goal_reached"]
         assert isinstance(goal[0], SkillEffects) and goal[0].effects[0].value == "room_2"
         assert isinstance(result.outputs["effects"], SkillEffects)
         # Facing the wall 3 cm away: e_s stops the robot before it touches anything.
@@ -249,7 +250,7 @@ def test_passage_skill_publishes_its_post_conditions_and_stops_before_a_frame() 
             Pose2D(x=-5.0, y=-3.35, theta=math.pi / 2), {"min_clearance": 0.2}, 900))
         result = WorldSkillRunner(world, 0.1).run(DoorPassOdometry(), params, max_duration=20.0)
         assert result.outcome.state is SkillState.FAILED and "too_close" in result.outcome.detail
-        assert [name for name, _ in result.events] == ["error_detected"]
+        assert [event.name for event in result.events] == ["error_detected"]
     with pytest.raises(ValueError, match="unknown"):
         DoorPassSonar.default_gains.updated({"sped": 1.0})
 

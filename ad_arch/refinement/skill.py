@@ -40,25 +40,24 @@ Memory paths, for skill ``NAME`` (``model_key`` defaults to the first):
     skills/NAME/last_application      the ApplicationRecord of the last application
     skills/NAME/last_demonstration    the DemonstrationRecord of the last demonstration
 
-:class:`WorldSkillRunner` runs a skill's hooks against a :class:`simulator.world.SimWorld` in this
-process, with the framework's services faked; the benchmark uses it where processes would be
-too slow.
+The model and the records go to the skill's long-term memory (``Skill.memory``: the memory
+process, or the in-process one of :class:`ad_arch.testing.SkillHarness`), or to ``model_store``
+when a caller sets one (a teaching session's own memory). ``simulator.inprocess`` runs these skills
+against a SimWorld in this process, for the benchmark and the teaching sessions.
 """
 
 from __future__ import annotations
 
 import enum
 import logging
-import math
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar, cast
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import Field
 
 from schemas import Message
-from schemas.control import SkillState
 from schemas.refinement import (
     ApplicationCause,
     ApplicationRecord,
@@ -69,24 +68,16 @@ from schemas.refinement import (
     SkillEffects,
     TeacherAdvice,
 )
-from schemas.robot import BaseVelocityCommand
 
-from .errors import ADError, MemoryError_, RemoteError, SkillContractError, SkillModelMissing, SkillNotApplicable
-from .host import bind, release
-from .memory import MemoryClient
-from .refinement._validation import FloatArray
-from .refinement.persistence import skill_from_state, skill_to_state
-from .refinement.skill_model import Context, Fact, SkillModel
-from .refinement.srv import OnlineApplication, RewardRange, TerminationCause
-from .skill import Outcome, Params, Skill
-
-if TYPE_CHECKING:
-
-    from simulator.world import SimWorld
-
+from ..errors import MemoryError_, RemoteError, SkillContractError, SkillModelMissing, SkillNotApplicable
+from ..memory import LongTermMemory
+from ..skill import Outcome, Params, Skill
+from .arrays import FloatArray
+from .persistence import skill_from_state, skill_to_state
+from .skill_model import Context, Fact, SkillModel
+from .srv import OnlineApplication, RewardRange, TerminationCause
 
 log = logging.getLogger("ad.refined")
-M = TypeVar("M", bound=Message)
 
 ADVICE_SENSOR = "teacher_advice"
 MEMORY_TIMEOUT_S = 3.0
@@ -116,48 +107,6 @@ def effects_message(skill: str, context: str, stamp: float, model: SkillModel) -
         stamp=stamp,
         effects=[ContextFact(obj=f.obj, attribute=f.attribute, value=f.value) for f in model.postconditions().effects],
     )
-
-
-# ---- where models live ------------------------------------------------------------------------
-
-
-class ModelStore(Protocol):
-    """Long-term memory as a refined skill uses it: typed records by memory path."""
-
-    def load(self, path: str, cls: type[M]) -> M | None: ...
-
-    def store(self, path: str, value: Message) -> None: ...
-
-
-class MemoryModelStore:
-    """The long-term memory process (``ad memory``), through a skill's own zenoh session."""
-
-    def __init__(self, client: MemoryClient) -> None:
-        self._client = client
-
-    def load(self, path: str, cls: type[M]) -> M | None:
-        return self._client.load(path, cls, timeout=MEMORY_TIMEOUT_S)
-
-    def store(self, path: str, value: Message) -> None:
-        self._client.store(path, value, timeout=MEMORY_TIMEOUT_S)
-
-
-@dataclass
-class DictModelStore:
-    """Records held in a dictionary: for in-process runs and tests."""
-
-    records: dict[str, Message] = field(default_factory=dict)
-
-    def load(self, path: str, cls: type[M]) -> M | None:
-        value = self.records.get(path)
-        if value is None:
-            return None
-        if not isinstance(value, cls):
-            raise MemoryError_(f"memory {path!r} holds {value.schema_name}, not {cls.schema_name}")
-        return value
-
-    def store(self, path: str, value: Message) -> None:
-        self.records[path] = value
 
 
 # ---- decisions of one step --------------------------------------------------------------------
@@ -357,7 +306,8 @@ class RefinedSkill(ModelledSkill):
 
     def __init__(self) -> None:
         super().__init__()
-        self.model_store: ModelStore | None = None
+        # Where the model and the records go instead of the host's memory (a teaching session's own).
+        self.model_store: LongTermMemory | None = None
         self.refinable_state: RefinableSkillState | None = None
         self.online: OnlineApplication | None = None
         self.mode = RefinedMode.APPLY
@@ -377,10 +327,8 @@ class RefinedSkill(ModelledSkill):
         raise NotImplementedError(f"skill {self.name!r} must implement situation(components, **inputs)")
 
     # model
-    def _store(self) -> ModelStore:
-        if self.model_store is None:
-            self.model_store = MemoryModelStore(self.memory)
-        return self.model_store
+    def _store(self) -> LongTermMemory:
+        return self.model_store if self.model_store is not None else self.memory
 
     def key(self) -> str:
         params = self.activation_params
@@ -390,7 +338,7 @@ class RefinedSkill(ModelledSkill):
         assert isinstance(params, RefinedParams)
         key = params.model_key or model_key(self.name)
         try:
-            state = self._store().load(key, RefinableSkillState)
+            state = self._store().load(key, RefinableSkillState, timeout=MEMORY_TIMEOUT_S)
         except (MemoryError_, RemoteError) as exc:
             raise SkillModelMissing(f"{self.name}: long-term memory did not give the model at {key!r}: {exc}") from exc
         if state is None:
@@ -524,7 +472,7 @@ class RefinedSkill(ModelledSkill):
             states=states,
             actions=[a.tolist() for _, a in self.demonstration],
         )
-        self._store().store(demonstration_key(self.name), record)
+        self._store().store(demonstration_key(self.name), record, timeout=MEMORY_TIMEOUT_S)
 
     def _activation_id(self) -> str:
         return self.activation_id or ""
@@ -545,7 +493,7 @@ class RefinedSkill(ModelledSkill):
         assert params is not None
         if params.refine:
             # Clusters inserted for new situations are part of the skill from now on (steps 2, 5).
-            self._store().store(self.key(), state)
+            self._store().store(self.key(), state, timeout=MEMORY_TIMEOUT_S)
         trace = application.trace
         record = ApplicationRecord(
             skill=self.name,
@@ -560,195 +508,9 @@ class RefinedSkill(ModelledSkill):
             saturated_actions=self.saturated_actions,
             model=state,
         )
-        self._store().store(application_key(self.name), record)
+        self._store().store(application_key(self.name), record, timeout=MEMORY_TIMEOUT_S)
 
 
 def bounded(action: FloatArray, bounds: FloatArray) -> FloatArray:
     """The action with each component limited to +-bounds (the actuator refuses more)."""
     return np.asarray(np.clip(action, -bounds, bounds), dtype=np.float64)
-
-
-# ---- running a skill in this process ---------------------------------------------------------
-
-
-@dataclass
-class RunResult:
-    """How an in-process run ended: the final outcome, the reports and the events."""
-
-    outcome: Outcome
-    steps: int
-    duration: float
-    reports: list[str] = field(default_factory=list)
-    events: list[tuple[str, Message | None]] = field(default_factory=list)
-    outputs: dict[str, Message] = field(default_factory=dict)
-    deactivated: bool = False
-
-
-class _FakeClock:
-    def __init__(self, world: SimWorld) -> None:
-        self._world = world
-
-    def now(self) -> float:
-        return self._world.time
-
-
-class _InProcessServer:
-    """The part of SkillServer a skill's hooks call, for an in-process run."""
-
-    session = None
-
-    def __init__(self, world: SimWorld, activation_id: str) -> None:
-        self.clock = _FakeClock(world)
-        self.now = self.clock.now
-        self.activation_id = activation_id
-        self.finish: Outcome | None = None
-        self.reports: list[str] = []
-        self.events: list[tuple[str, Message | None]] = []
-
-    def publish_report(self, *, progress: float | None = None, error: float | None = None, detail: str = "",
-                       final: bool = False) -> None:
-        self.reports.append(detail)
-
-    def emit(self, event: str, payload: Message | None = None) -> None:
-        self.events.append((event, payload))
-
-    def request_finish(self, outcome: Outcome) -> None:
-        if self.finish is None:
-            self.finish = outcome
-
-    def __getattr__(self, name: str) -> Any:
-        raise SkillContractError(
-            f"an in-process run provides now, report, emit, succeed and fail; the skill asked for {name!r}, "
-            "which needs a running server (`ad run`)"
-        )
-
-
-SensorReader = Callable[["SimWorld", float], Message]
-
-
-def _sensor_readers() -> dict[str, SensorReader]:
-    from simulator import messages
-
-    return {
-        "odometry": messages.odometry,
-        "ranges": messages.range_scan,
-        "bumper": messages.bumper_state,
-        "turret": messages.turret_state,
-        "wheels": messages.wheel_encoders,
-    }
-
-
-class WorldSkillRunner:
-    """Runs a skill's hooks against a SimWorld in this process, one control period at a time.
-
-    Each period: the sensors the skill reads are sampled (as the simulator would publish them),
-    ``step`` is called, its ``base`` command applied, and the physics advanced by the period.
-    ``advice`` supplies the ``teacher_advice`` sensor; ``abort`` is asked after every period and
-    True deactivates the skill as a requester would. Commands beyond the robot's limits are
-    refused, as the simulator refuses them.
-    """
-
-    def __init__(self, world: SimWorld, control_period: float, actuation_delay: float = 0.0) -> None:
-        steps = control_period / world.config.timestep
-        delay_steps = actuation_delay / world.config.timestep
-        if not (0.0 <= actuation_delay < control_period
-                and math.isclose(delay_steps, round(delay_steps), rel_tol=0.0, abs_tol=1e-6)):
-            raise ValueError(
-                f"actuation_delay: {actuation_delay} s must be a whole number of physics steps shorter than "
-                f"the control period {control_period} s"
-            )
-        self._delay_steps = round(delay_steps)
-        if not (control_period > 0.0 and math.isclose(steps, round(steps), rel_tol=0.0, abs_tol=1e-6)):
-            raise ValueError(
-                f"control_period: {control_period} s is not a whole number of physics steps of "
-                f"{world.config.timestep} s"
-            )
-        self.world = world
-        self.control_period = control_period
-        self._period_steps = round(steps)
-        self._readers = _sensor_readers()
-
-    def run(
-        self,
-        skill: Skill,
-        params: Params,
-        *,
-        max_duration: float,
-        advice: Callable[[], Message | None] | None = None,
-        abort: Callable[[], bool] | None = None,
-        activation_id: str = "in-process",
-    ) -> RunResult:
-        server = _InProcessServer(self.world, activation_id)
-        bind(skill, cast(Any, server))
-        started = self.world.time
-        try:
-            skill.on_activate(params)
-        except ADError as exc:
-            release(skill)
-            return RunResult(Outcome(SkillState.FAILED, detail=f"refused: {exc}"), 0, 0.0)
-        steps = 0
-        outputs: dict[str, Message] = {}
-        deactivated = False
-        try:
-            while True:
-                inputs = self._inputs(skill, advice)
-                result = skill.step(**inputs)
-                steps += 1
-                produced = self._outputs(skill, result)
-                outputs.update(produced)
-                command = produced.get("base")
-                if command is not None and not isinstance(command, BaseVelocityCommand):
-                    raise SkillContractError(f"{skill.name} sent {type(command).__name__} to the base; "
-                                             "an in-process run drives the base with BaseVelocityCommand")
-                if server.finish is not None:
-                    if command is not None:
-                        self.world.set_base_velocity(command.v, command.omega)
-                    outcome = server.finish
-                    skill.on_deactivate()
-                    break
-                # The command reaches the actuator ``actuation_delay`` after the sensors were read.
-                self.world.step(self._delay_steps)
-                if command is not None:
-                    self.world.set_base_velocity(command.v, command.omega)
-                self.world.step(self._period_steps - self._delay_steps)
-                if abort is not None and abort():
-                    deactivated = True
-                    self.world.set_base_velocity(0.0, 0.0)
-                    returned = skill.on_deactivate()
-                    outcome = returned or Outcome(SkillState.IDLE, detail="deactivated by the teacher")
-                    break
-                if self.world.time - started >= max_duration:
-                    deactivated = True
-                    self.world.set_base_velocity(0.0, 0.0)
-                    skill.on_deactivate()
-                    outcome = Outcome(SkillState.FAILED, detail=f"no final report within {max_duration:g} s")
-                    break
-        finally:
-            release(skill)
-        self.world.set_base_velocity(0.0, 0.0)
-        return RunResult(outcome, steps, self.world.time - started, server.reports, server.events, outputs,
-                         deactivated)
-
-    def _inputs(self, skill: Skill, advice: Callable[[], Message | None] | None) -> dict[str, Any]:
-        values: dict[str, Any] = {}
-        stamp = self.world.time
-        for name, spec in skill.inputs.items():
-            if spec.sensor == ADVICE_SENSOR:
-                values[name] = advice() if advice is not None else None
-            elif spec.sensor in self._readers:
-                values[name] = self._readers[spec.sensor](self.world, stamp)
-            else:
-                raise SkillContractError(
-                    f"{skill.name} reads {spec.source}, which an in-process run does not provide; "
-                    f"it provides sensors {sorted(self._readers)} and {ADVICE_SENSOR}"
-                )
-        return values
-
-    @staticmethod
-    def _outputs(skill: Skill, result: object) -> dict[str, Message]:
-        if result is None:
-            return {}
-        if isinstance(result, Message):
-            declared = {**skill.outputs, **skill.actuators}
-            return {next(iter(declared)): result}
-        return dict(cast(Mapping[str, Message], result))
