@@ -137,6 +137,19 @@ def subscribe_typed(session: zenoh.Session, key: str, schema: type[M], callback:
         on_error = SampleRejections(f"subscriber of {key} ({schema.schema_name})").reject
     rejected = on_error
 
+    if "*" not in key:
+        # A concrete key is every sample's key: no string to make per sample (inputs are a hot path).
+        concrete = str(zenoh.KeyExpr(key))
+
+        def on_concrete_sample(sample: zenoh.Sample) -> None:
+            try:
+                message = decode_as(sample.payload.to_bytes(), schema)
+            except DecodeError as exc:
+                rejected(concrete, exc)
+                return
+            callback(concrete, message)
+        return session.declare_subscriber(key, on_concrete_sample, **kwargs)
+
     def on_sample(sample: zenoh.Sample) -> None:
         sample_key = str(sample.key_expr)
         try:

@@ -69,3 +69,18 @@ def test_client_subscribe_never_passes_a_decode_error_as_a_value(system):
         assert values.empty()
     finally:
         sub.undeclare()
+
+
+def test_a_wildcard_subscription_names_each_sample_s_own_key(system):
+    session = system.client.session
+    good: queue.Queue = queue.Queue()
+    bad: queue.Queue = queue.Queue()
+    sub = subscribe_typed(session, system.keys.skill("wire") + "/data/*", Count, lambda k, m: good.put((k, m)),
+                          on_error=lambda k, exc: bad.put(k))
+    try:
+        session.put(system.keys.data("wire", "bad"), BAD)
+        session.put(system.keys.data("wire", "good"), encode(Count(value=4, stamp=0.0)), encoding=encoding_of(Count))
+        assert bad.get(timeout=5) == system.keys.data("wire", "bad")
+        assert good.get(timeout=5) == (system.keys.data("wire", "good"), Count(value=4, stamp=0.0))
+    finally:
+        sub.undeclare()
