@@ -6,7 +6,7 @@
     python bench/bench_refinement.py routes --loops 8 --seeds 3
 
 All three run in this process, for speed: Table 1 and the routes drive the skills' own hooks
-against a SimWorld (``ad_arch.refined_skill.WorldSkillRunner``) instead of the simulator and skill
+against a SimWorld (``simulator.inprocess.WorldSkillRunner``) instead of the simulator and skill
 processes (the integration tests run those over zenoh); Fig. 11 is the simulated learner of the
 paper.
 
@@ -65,8 +65,8 @@ class Settling:
 
 def _tours(coordination: RouteCoordination, loops: int, seed: int,
            on_route: object | None = None) -> tuple[dict[tuple[str, str], list[float]], int]:
+    from experiments.routes import WorldRoutes
     from simulator.world import SimConfig, SimWorld
-    from skills.coordinator import WorldRoutes
 
     evaluations: dict[tuple[str, str], list[float]] = defaultdict(list)
     executions = 0

@@ -33,6 +33,7 @@ from ad_arch.refinement.srv import (
 from ad_arch.refinement.tdrbf import TimeDelayRBFNetwork
 from ad_arch.testing import InProcessMemory, System, ad_command
 from experiments.refinement_figures import run_table1, write_table1
+from experiments.routes import WorldRoutes
 from experiments.teaching import (
     InteractiveTeacher,
     TeachingSession,
@@ -55,7 +56,7 @@ from schemas.robot import Pose2D
 from simulator.inprocess import WorldSkillRunner
 from simulator.remote import SimRemote
 from simulator.world import SimConfig, SimWorld
-from skills.coordinator import STATE_KEY, WorldRoutes, activation_for, make_coordination, origin_after_teleport
+from skills.coordinator import STATE_KEY, activation_for, make_coordination, origin_after_teleport
 from skills.docking import CONTROL_HZ, Docking, build_docking_model, docking_context, docking_task
 from skills.door_passing import PASSAGE_SKILLS, DoorPassOdometry, DoorPassSonar
 from skills.route_planner import plan_route, rooms_graph, route_legs, with_reference_durations
