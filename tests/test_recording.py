@@ -17,15 +17,17 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import msgpack
 import pytest
 import websockets
 from foxglove.messages import RawImage
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.stream_reader import StreamReader
+from mcap.writer import Writer
 
 from ad_arch.client import Client
-from ad_arch.errors import RecordingError, RecordingFileError, RecordingOutputError
+from ad_arch.errors import RecordingError, RecordingFileError, RecordingOutputError, RecordingSchemaMismatch
 from ad_arch.keys import KeyLayout
 from ad_arch.recording.reading import read_contents
 from ad_arch.recording.recorder import Recorder
@@ -34,7 +36,7 @@ from ad_arch.testing import System, ad_command, free_port
 from ad_arch.wire import decode_sample_as, encoding_of
 from experiments.training.launch import start_simulator, start_skills
 from schemas import decode_as, encode
-from schemas.robot import BaseVelocityCommand, CameraImage
+from schemas.robot import BaseVelocityCommand, CameraImage, Odometry
 from schemas.vision import ObjectCenter
 
 WAIT_S = 15.0
@@ -281,3 +283,29 @@ def test_a_foxglove_websocket_client_subscribes_to_the_camera_and_receives_frame
     assert subscription == 1
     assert len(frame) - 13 > 320 * 240 * 3  # a whole rgb8 frame, in a foxglove.RawImage
     assert base64.b64decode(str(camera["schema"])) == RawImage.get_schema().data
+
+
+def test_an_old_recording_whose_schema_no_longer_validates_is_refused_naming_the_channel(
+        live: System, tmp_path: Path) -> None:
+    """A file as an older ad_arch would have written it: Odometry without ``omega``, under an older schema."""
+    old = tmp_path / "old.mcap"
+    key = "ad/old-robot/sensors/odometry"
+    with open(old, "wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        writer.add_metadata("ad_arch.recording", {"robot": "old-robot", "selection": "[]"})
+        schema = Odometry.model_json_schema()
+        del schema["properties"]["omega"]
+        schema["required"].remove("omega")
+        schema_id = writer.register_schema("ad.Odometry", "jsonschema", json.dumps(schema).encode())
+        channel = writer.register_channel(key, "msgpack", schema_id, {
+            "zenoh_key": key, "zenoh_encoding": "application/msgpack;ad.Odometry"})
+        payload = msgpack.packb({"stamp": 1.0, "x": 0.0, "y": 0.0, "theta": 0.0, "v": 0.0})
+        writer.add_message(channel, log_time=1_000_000_000, data=payload, publish_time=1_000_000_000)
+        writer.finish()
+    assert read_contents(old).messages == 1
+    with pytest.raises(RecordingSchemaMismatch, match=f"channel {key} .*omega"):
+        Replayer(live.client.session, old, robot=f"old-{live.robot}")
+    done = subprocess.run(ad_command("replay", str(old), "--connect", live.endpoint, "--robot", f"old-{live.robot}"),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and key in done.stderr and "--only" in done.stderr

@@ -17,27 +17,9 @@ from pathlib import Path
 from ..cli.command import ArgumentAdder, Command, Handler, add_standard_arguments
 from ..errors import RecordingError
 from ..extras import require
-from ..keys import ROOT, KeyLayout
+from ..keys import KeyLayout
 from ..zenoh_config import MODES, ZenohOptions, open_session
-
-_WILDCARDS = ("*", "$*")
-
-
-def resolve_selection(keys: KeyLayout, refs: list[str]) -> list[str]:
-    """Refs as ``ad get`` takes them (``sensors/camera``, ``watch/*``, full keys) -> key expressions;
-    none is the whole robot namespace."""
-    if not refs:
-        return [f"{keys.prefix}/**"]
-    exprs = []
-    for ref in refs:
-        head, sep, tail = ref.partition("/")
-        if ref.startswith(f"{ROOT}/") or not any(w in ref for w in _WILDCARDS) or not sep or not tail:
-            exprs.append(keys.resolve(ref))
-        elif head in ("sensors", "sim", "actuators", "memory"):
-            exprs.append(f"{keys.prefix}/{ref}")
-        else:  # SKILL/OBJECT with wildcards: that skill's data objects
-            exprs.append(f"{keys.prefix}/skills/{head}/data/{tail}")
-    return exprs
+from .selection import resolve_selection
 
 
 def _stop_on_signals() -> threading.Event:

@@ -328,7 +328,9 @@ def format_channel_table(summary: RecordingSummary) -> str:
     lines = ["  ".join(cell.ljust(w) if i < 3 else cell.rjust(w) for i, (cell, w) in enumerate(zip(r, widths,
                                                                                                    strict=True)))
              for r in rows]
-    lines.append(f"{summary.samples} samples in {summary.elapsed:.1f} s, {_size(summary.bytes)} -> {summary.path}")
+    on_disk = summary.path.stat().st_size if summary.path.exists() else 0
+    lines.append(f"{summary.samples} samples in {summary.elapsed:.1f} s, {_size(summary.bytes)} of messages, "
+                 f"{_size(on_disk)} on disk (zstd) -> {summary.path}")
     for expr in summary.silent:
         lines.append(f"warning: no sample arrived on {expr} (is the name right, and is its publisher running?)")
     return "\n".join(lines)

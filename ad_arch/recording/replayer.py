@@ -31,6 +31,7 @@ from schemas.codec import DecodeError, split_mime
 from ..errors import RecordingError, RecordingSchemaMismatch
 from ..keys import ROOT, KeyLayout
 from .reading import ChannelInfo, RecordingContents, iter_messages, read_contents
+from .selection import resolve_selection
 
 SPIN_S = 0.002  # the last moments before a message's time are waited by spinning: sleep overshoots
 
@@ -108,7 +109,7 @@ class Replayer:
         self.end_ns = None if end is None else self.contents.start_ns + int(end * 1e9)
         if self.contents.messages and self.start_ns > self.contents.end_ns:
             raise RecordingError(f"--start {start} s is past the recording's end ({self.contents.duration:.1f} s)")
-        selectors = [zenoh.KeyExpr(KeyLayout(self.robot).resolve(o)) for o in only]
+        selectors = [zenoh.KeyExpr(e) for e in resolve_selection(self.keys, only)] if only else []
         self.channels: dict[str, ChannelInfo] = {}
         for channel in self.contents.lossless():
             assert channel.zenoh_key is not None
