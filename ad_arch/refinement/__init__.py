@@ -17,10 +17,11 @@ Modules, one concept each:
 * :mod:`~ad_arch.refinement.teacher`: what a teacher sees (``TeacherView``) and what a task tells
   it (``TaskJudge``: goal, error, when to stop, how to demonstrate and advise).
 * :mod:`~ad_arch.refinement.arrays`: ``FloatArray`` and the checks of the procedures' inputs.
+* :mod:`~ad_arch.refinement.skill`: ``ModelledSkill`` and ``RefinedSkill``, skills whose hooks run
+  these models (the runtime side).
 * :mod:`~experiments.refinement_figures`: Table 1 and Fig. 11 as PNG, and ``ad refinement-figures``.
 
-The runtime side (skills that run these models, the teacher) is ``ad_arch.refined_skill`` and
-``experiments.teaching``.
+The teacher's sessions (demonstrations, feedback, refinement) are ``experiments.teaching``.
 """
 
 from ad_arch.refinement.cloning import (
