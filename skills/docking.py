@@ -47,10 +47,10 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ad_arch import Level, SkillKind, from_sensor, register
 from ad_arch.geometry import compose, offsets_in, wrap_angle
-from ad_arch.refinement.skill import ADVICE_SENSOR, RefinedParams, RefinedSkill, bounded
 from ad_arch.refinement.arrays import FloatArray
 from ad_arch.refinement.persistence import skill_to_state
 from ad_arch.refinement.region_list import error_regions_from_demonstrations, termination_regions_from_demonstrations
+from ad_arch.refinement.skill import ADVICE_SENSOR, RefinedParams, RefinedSkill, bounded
 from ad_arch.refinement.skill_model import (
     AttributeRequirement,
     ContextRequirements,

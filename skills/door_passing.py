@@ -41,8 +41,8 @@ from pydantic import Field, model_validator
 
 from ad_arch import Level, SkillKind, from_sensor, register
 from ad_arch.geometry import compose, wrap_angle
-from ad_arch.refinement.skill import ModelledParams, ModelledSkill, bounded
 from ad_arch.refinement.arrays import FloatArray
+from ad_arch.refinement.skill import ModelledParams, ModelledSkill, bounded
 from ad_arch.refinement.skill_model import (
     AttributeRequirement,
     ContextRequirements,
