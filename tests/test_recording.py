@@ -187,6 +187,8 @@ def test_replay_serves_latest_values_and_leaves_commands_out(recording: Path, li
 def test_info_shows_channels_counts_and_span(recording: Path) -> None:
     done = subprocess.run(ad_command("info", str(recording)), capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
+    alias = subprocess.run(ad_command("record", "--info", str(recording)), capture_output=True, text=True, timeout=60)
+    assert alias.returncode == 0 and alias.stdout == done.stdout
     contents = read_contents(recording)
     assert not contents.truncated and contents.duration > 0
     assert "ad.CameraImage" in done.stdout and "foxglove.RawImage" in done.stdout
@@ -195,7 +197,8 @@ def test_info_shows_channels_counts_and_span(recording: Path) -> None:
 
 def test_sigterm_finishes_the_file_and_sigkill_leaves_its_complete_chunks(live: System, tmp_path: Path) -> None:
     finished, killed = tmp_path / "finished.mcap", tmp_path / "killed.mcap"
-    runs = {path: live.start(path.stem, ad_command("record", "sensors/camera", "sensors/odometry", "-o", str(path)))
+    # overlapping selections: a sample is recorded once
+    runs = {path: live.start(path.stem, ad_command("record", "sensors/camera", "sensors/*", "-o", str(path)))
             for path in (finished, killed)}
     for path in runs:  # a chunk is closed at least every second
         wait_for(lambda p=path: p.exists() and p.stat().st_size > 200_000, f"{path.name} to grow")  # type: ignore[misc]
@@ -206,6 +209,9 @@ def test_sigterm_finishes_the_file_and_sigkill_leaves_its_complete_chunks(live: 
     with open(finished, "rb") as stream:
         summary = make_reader(stream).get_summary()
     assert summary is not None and summary.statistics is not None and summary.statistics.message_count > 0
+    with open(finished, "rb") as stream:
+        payloads = [m.data for _, _, m in make_reader(stream).iter_messages(topics=[live.keys.sensor("camera")])]
+    assert len(payloads) == len(set(payloads)) > 0
     assert "CHANNEL" in runs[finished].log_tail() and "samples in" in runs[finished].log_tail()
     with open(killed, "rb") as stream, pytest.raises(McapError):
         make_reader(stream).get_summary()  # no footer: the recorder never finished it
@@ -238,12 +244,18 @@ def test_bad_input_gets_a_clear_error(live: System, recording: Path, tmp_path: P
     done = subprocess.run(ad_command("record", "object_center", "-o", str(tmp_path / "x.mcap"),
                                      "--connect", live.endpoint), capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "cannot resolve 'object_center'" in done.stderr
+    nowhere = tmp_path / "no-such-dir" / "x.mcap"
+    done = subprocess.run(ad_command("record", "-o", str(nowhere), "--duration", "1", "--connect", live.endpoint),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and f"cannot write the recording to {nowhere}" in done.stderr
     # half a recording: read up to its last complete chunk, and said to be cut short
     cut = tmp_path / "cut.mcap"
     data = recording.read_bytes()
     cut.write_bytes(data[: len(data) // 2])
     contents = read_contents(cut)
     assert contents.truncated and 0 < contents.messages < read_contents(recording).messages
+    with Replayer(live.client.session, cut, robot=f"cut-{live.robot}", only=["sensors/odometry"], rate=50.0) as replay:
+        assert replay.run().published > 0  # a file cut short replays up to its last complete chunk
     with open(cut, "rb") as stream:
         records = StreamReader(stream).records
         with pytest.raises(McapError):

@@ -18,6 +18,7 @@ from ..errors import RecordingError
 from ..extras import require
 from ..keys import KeyLayout
 from .foxglove import FoxgloveConverter, FoxgloveView
+from .selection import robot_selection
 
 if TYPE_CHECKING:
     import foxglove
@@ -53,14 +54,16 @@ class FoxgloveBridge:
         self._by_key: dict[str, list[foxglove.Channel]] = {}
         self._lock = threading.Lock()
         self.forwarded = 0
-        self._subscriber = session.declare_subscriber(key_expr or f"{keys.prefix}/**", self._on_sample)
+        exprs = [key_expr] if key_expr else robot_selection(keys, commands=False)
+        self._subscribers = [session.declare_subscriber(e, self._on_sample) for e in exprs]
 
     @property
     def port(self) -> int:
         return self.server.port
 
     def close(self) -> None:
-        self._subscriber.undeclare()
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
         self.server.stop()
 
     def _channel(self, view: FoxgloveView) -> foxglove.Channel:

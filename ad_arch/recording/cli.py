@@ -35,7 +35,8 @@ def _stop_on_signals() -> threading.Event:
 def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("refs", nargs="*", metavar="REF|KEYEXPR",
                         help="what to record: sensors/camera, watch/*, full keys (default: the whole robot)")
-    parser.add_argument("-o", "--output", required=True, type=Path, metavar="FILE.mcap", help="the file to write")
+    parser.add_argument("-o", "--output", type=Path, metavar="FILE.mcap", help="the file to write (required)")
+    parser.add_argument("--info", type=Path, metavar="FILE.mcap", help="show a recording instead (as `ad info`)")
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     parser.add_argument("--exclude", action="append", default=[], metavar="KEYEXPR",
                         help="leave out the keys this key expression (or ref) includes; repeatable")
@@ -48,6 +49,11 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
 def run_record(args: argparse.Namespace) -> int:
     from .recorder import Recorder, format_channel_table
 
+    if args.info is not None:
+        args.file, args.json = args.info, False
+        return run_info(args)
+    if args.output is None:
+        raise RecordingError("give the file to record into with -o FILE.mcap (or --info FILE.mcap to show one)")
     if args.duration is not None and not args.duration > 0:
         raise RecordingError(f"--duration must be a positive number of seconds, got {args.duration}")
     options = ZenohOptions.from_args(args)

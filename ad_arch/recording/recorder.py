@@ -18,7 +18,7 @@ import json
 import queue
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -128,6 +128,8 @@ class Recorder:
         self._queue: queue.SimpleQueue[_Sample | None] = queue.SimpleQueue()
         self._subscribers: list[zenoh.Subscriber[None]] = []
         self._excluded: dict[str, bool] = {}
+        self._selectors = tuple(zenoh.KeyExpr(e) for e in self.key_exprs)
+        self._first: dict[str, int] = {}
         self._stream: IO[bytes] | None = None
         self._writer: mcap_writer.Writer | None = None
         self._thread: threading.Thread | None = None
@@ -169,8 +171,8 @@ class Recorder:
         self._started = time.monotonic()
         self._thread = threading.Thread(target=self._write_loop, name="recorder-writer", daemon=True)
         self._thread.start()
-        for expr in self.key_exprs:
-            self._subscribers.append(self.session.declare_subscriber(expr, self._on_sample))
+        for index, expr in enumerate(self.key_exprs):
+            self._subscribers.append(self.session.declare_subscriber(expr, self._receiver(index)))
 
     def stop(self) -> RecordingSummary:
         """Finish the file: every sample received so far is in it."""
@@ -222,6 +224,22 @@ class Recorder:
             kexpr = zenoh.KeyExpr(key)
             excluded = self._excluded[key] = any(e.includes(kexpr) for e in self.exclude)
         return excluded
+
+    def _first_selecting(self, key: str) -> int:
+        """The first of the key expressions that includes ``key``: only its subscriber records the sample
+        (selections may overlap, ``sensors/camera`` and ``sensors/*``, and each would receive it)."""
+        index = self._first.get(key)
+        if index is None:
+            kexpr = zenoh.KeyExpr(key)
+            index = next((i for i, e in enumerate(self._selectors) if e.includes(kexpr)), 0)
+            self._first[key] = index
+        return index
+
+    def _receiver(self, index: int) -> Callable[[zenoh.Sample], None]:
+        def on_sample(sample: zenoh.Sample) -> None:
+            if len(self._selectors) == 1 or self._first_selecting(str(sample.key_expr)) == index:
+                self._on_sample(sample)
+        return on_sample
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.PUT:

@@ -9,11 +9,23 @@ from ..keys import ROOT, KeyLayout
 _WILDCARDS = ("*", "$*")
 
 
+def robot_selection(keys: KeyLayout, *, commands: bool = True) -> list[str]:
+    """Every key of the robot's layout that carries samples, as disjoint key expressions.
+
+    Not ``ad/<robot>/**`` as one: under the secure profile the router's access rules grant a
+    user subscriptions to these parts (and never to actuator commands, which only the simulator
+    may receive), and a subscription to the whole namespace would be refused as one."""
+    parts = [f"{keys.prefix}/skills/**", f"{keys.prefix}/sensors/*", f"{keys.prefix}/actuators/*/state"]
+    if commands:
+        parts += [f"{keys.prefix}/actuators/*/cmd", f"{keys.prefix}/actuators/*/reflex"]
+    return [*parts, f"{keys.prefix}/sim/**", f"{keys.prefix}/memory/**"]
+
+
 def resolve_selection(keys: KeyLayout, refs: Sequence[str]) -> list[str]:
     """Refs as ``ad get`` takes them (``sensors/camera``, ``watch/*``, full keys) -> key expressions;
-    none is the whole robot namespace."""
+    none is the whole robot namespace (:func:`robot_selection`)."""
     if not refs:
-        return [f"{keys.prefix}/**"]
+        return robot_selection(keys)
     exprs = []
     for ref in refs:
         head, sep, tail = ref.partition("/")
