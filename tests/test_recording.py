@@ -36,7 +36,7 @@ from ad_arch.testing import System, ad_command, free_port
 from ad_arch.wire import decode_sample_as, encoding_of
 from experiments.training.launch import start_simulator, start_skills
 from schemas import decode_as, encode
-from schemas.robot import BaseVelocityCommand, CameraImage, Odometry
+from schemas.robot import BaseVelocityCommand, CameraImage, Odometry, SimClock
 from schemas.vision import ObjectCenter
 
 WAIT_S = 15.0
@@ -162,12 +162,14 @@ def test_replay_serves_latest_values_and_leaves_commands_out(recording: Path, li
     client = Client.connect(live.options.with_overrides(robot=target.robot))
     try:
         with Replayer(client.session, recording, robot=target.robot, rate=4.0,
-                      only=["sensors/odometry", "actuators/**"]) as replayer:
+                      only=["sensors/odometry", "actuators/**", "sim/clock"]) as replayer:
             stats = replayer.run()
             assert stats.published > 0 and target.sensor("odometry") in stats.per_key
             assert stats.commands_left_out >= 1 and not any(k.endswith(("/cmd", "/reflex")) for k in stats.per_key)
             latest = client.get("sensors/odometry", timeout=2.0)  # what `ad get` asks
             assert type(latest).__name__ == "Odometry"
+            clock = client.get("sim/clock", timeout=2.0)  # the sim clock is replayed, and served
+            assert isinstance(clock, SimClock) and clock.time == last_clock(recording, live.keys.sim_clock())
         lateness = sorted(stats.lateness_s)
         # bench/bench_record.py measures the inter-arrival times on a quiet machine (goal: 1 ms median);
         # here, on cores shared with the simulator and the other tests, twice that
@@ -182,6 +184,12 @@ def test_replay_serves_latest_values_and_leaves_commands_out(recording: Path, li
         sub.undeclare()
     finally:
         client.close()
+
+
+def last_clock(path: Path, key: str) -> float:
+    with open(path, "rb") as stream:
+        messages = [m for _, _, m in make_reader(stream).iter_messages(topics=[key])]
+    return decode_as(messages[-1].data, SimClock).time
 
 
 def test_info_shows_channels_counts_and_span(recording: Path) -> None:
