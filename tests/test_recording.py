@@ -331,3 +331,23 @@ def test_an_old_recording_whose_schema_no_longer_validates_is_refused_naming_the
     done = subprocess.run(ad_command("replay", str(old), "--connect", live.endpoint, "--robot", f"old-{live.robot}"),
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and key in done.stderr and "--only" in done.stderr
+
+
+def test_replay_windows_and_loops(recording: Path, live: System) -> None:
+    contents = read_contents(recording)
+    key = live.keys.sensor("bumper")
+    with open(recording, "rb") as stream:
+        times = [m.log_time for _, _, m in make_reader(stream).iter_messages(topics=[key])]
+    start, end = 0.3, min(0.9, contents.duration)
+    inside = sum(contents.start_ns + start * 1e9 <= t < contents.start_ns + end * 1e9 for t in times)
+    target = f"window-{live.robot}"
+    with Replayer(live.client.session, recording, robot=target, only=["sensors/bumper"], start=start, end=end,
+                  rate=10.0) as replayer:
+        assert replayer.run().published == inside > 0
+    with Replayer(live.client.session, recording, robot=target, only=["sensors/bumper"], rate=50.0,
+                  loop=True) as replayer:
+        replayer.on_message = lambda _key, _time: replayer.stop() if replayer.stats.published > len(times) else None
+        stats = replayer.run()
+    assert stats.loops >= 1 and stats.published > len(times)
+    with pytest.raises(RecordingError, match="--end"):
+        Replayer(live.client.session, recording, start=2.0, end=1.0)
