@@ -165,6 +165,9 @@ class Replayer:
         topics = set(self.channels)
         encodings = {t: zenoh.Encoding(c.zenoh_encoding or "") for t, c in self.channels.items()}
         keys = {t: retarget(c.zenoh_key or t, self.keys.robot) for t, c in self.channels.items()}
+        for topic, key in keys.items():  # declared before the clock starts: the first messages are not late
+            if self.with_commands or not is_command_key(key):
+                self._publisher(key, encodings[topic])
         while not self._stop.is_set():
             wall_start = time.monotonic()
             for channel, message in iter_messages(self.contents, topics, start_ns=self.start_ns, end_ns=self.end_ns):
