@@ -97,7 +97,7 @@ def test_each_key_is_a_lossless_channel_with_its_schema_and_foxglove_views(recor
         for sensor in ("odometry", "ranges", "turret", "wheels", "bumper"):
             assert counts[channels[live.keys.sensor(sensor)].id] > 0, sensor
         for key in (live.keys.sim_clock(), live.keys.sim_truth(), live.keys.data("object_center", "center"),
-                    live.keys.report("object_center")):
+                    live.keys.report("object_center"), live.keys.ctl("object_center", "status")):
             assert counts[channels[key].id] > 0, key
         foxglove = {topic: schemas[c.schema_id].name for topic, c in channels.items() if topic.startswith("/")}
         assert foxglove[f"/{camera_key}"] == "foxglove.RawImage"
@@ -162,7 +162,8 @@ def test_replay_serves_latest_values_and_leaves_commands_out(recording: Path, li
     client = Client.connect(live.options.with_overrides(robot=target.robot))
     try:
         with Replayer(client.session, recording, robot=target.robot, rate=4.0,
-                      only=["sensors/odometry", "actuators/**", "sim/clock"]) as replayer:
+                      only=["sensors/odometry", "actuators/**", "sim/clock",
+                            f"{target.prefix}/skills/*/ctl/status"]) as replayer:
             stats = replayer.run()
             assert stats.published > 0 and target.sensor("odometry") in stats.per_key
             assert stats.commands_left_out >= 1 and not any(k.endswith(("/cmd", "/reflex")) for k in stats.per_key)
@@ -170,6 +171,8 @@ def test_replay_serves_latest_values_and_leaves_commands_out(recording: Path, li
             assert type(latest).__name__ == "Odometry"
             clock = client.get("sim/clock", timeout=2.0)  # the sim clock is replayed, and served
             assert isinstance(clock, SimClock) and clock.time == last_clock(recording, live.keys.sim_clock())
+            listed = client.list_skills(timeout=2.0)  # what `ad list` asks: the recorded statuses answer
+            assert [s.skill for s in listed] == ["object_center"] and listed[0].robot == live.robot
         lateness = sorted(stats.lateness_s)
         # bench/bench_record.py measures the inter-arrival times on a quiet machine (goal: 1 ms median);
         # here, on cores shared with the simulator and the other tests, twice that

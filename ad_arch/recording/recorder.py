@@ -15,6 +15,7 @@ file whose complete chunks the ``mcap`` reader still reads.
 from __future__ import annotations
 
 import json
+import logging
 import queue
 import threading
 import time
@@ -44,6 +45,9 @@ KEY_METADATA = "zenoh_key"  # a lossless channel's metadata: its zenoh key ...
 ENCODING_METADATA = "zenoh_encoding"  # ... and the samples' zenoh encoding
 FLUSH_INTERVAL_S = 1.0
 CHUNK_SIZE = 4 * 1024 * 1024
+STATUS_TIMEOUT_S = 1.0
+
+log = logging.getLogger("ad.recording")
 
 
 @dataclass
@@ -133,6 +137,7 @@ class Recorder:
         self._stream: IO[bytes] | None = None
         self._writer: mcap_writer.Writer | None = None
         self._thread: threading.Thread | None = None
+        self._statuses: threading.Thread | None = None
         self._schemas: dict[tuple[str, str], int] = {}
         self._channels: dict[str, int] = {}
         self._stats: dict[str, ChannelStats] = {}
@@ -173,12 +178,18 @@ class Recorder:
         self._thread.start()
         for index, expr in enumerate(self.key_exprs):
             self._subscribers.append(self.session.declare_subscriber(expr, self._receiver(index)))
+        self._statuses = threading.Thread(target=self._record_statuses, name="recorder-statuses", daemon=True)
+        self._statuses.start()
 
     def stop(self) -> RecordingSummary:
         """Finish the file: every sample received so far is in it."""
         for subscriber in self._subscribers:
             subscriber.undeclare()
         self._subscribers.clear()
+        if self._statuses is not None:
+            self._statuses.join()
+            self._statuses = None
+            self._record_statuses()  # the skills' last states, for `ad list` on a replay
         if self._thread is not None:
             self._queue.put(None)
             self._thread.join()
@@ -224,6 +235,20 @@ class Recorder:
             kexpr = zenoh.KeyExpr(key)
             excluded = self._excluded[key] = any(e.includes(kexpr) for e in self.exclude)
         return excluded
+
+    def _record_statuses(self) -> None:
+        """Every live skill's status (a query's answer, never a publication), recorded on its
+        ``ctl/status`` key when the selection includes those keys, so a replay can answer ``ad list``."""
+        status = zenoh.KeyExpr(self.keys.all_status())
+        if not any(selector.intersects(status) for selector in self._selectors):
+            return
+        try:
+            for answer in self.session.get(str(status), timeout=STATUS_TIMEOUT_S):
+                if answer.ok is not None:
+                    ok = answer.ok
+                    self._queue.put(_Sample(time.time_ns(), str(ok.key_expr), ok.payload.to_bytes(), str(ok.encoding)))
+        except zenoh.ZError as exc:  # the session is closing: the statuses are extras, the samples are not
+            log.debug("recorder: skill statuses not recorded: %s", exc)
 
     def _first_selecting(self, key: str) -> int:
         """The first of the key expressions that includes ``key``: only its subscriber records the sample

@@ -3,7 +3,9 @@
 Each message is published on its recorded key (moved into another robot namespace if asked),
 with its recorded zenoh encoding, at its recorded time offset divided by ``rate``. The replayer
 also answers latest-value queries on every key it has published, as the live system's sensors
-and data objects do, so ``ad get``, ``ad sub`` and skills' first reads work on a replay. The sim
+and data objects do, so ``ad get``, ``ad sub`` and skills' first reads work on a replay; and it
+answers ``ad list`` with the skills' statuses the recorder asked for (for the skills that are
+not live in the target namespace). The sim
 clock (``sim/clock``) is one of the channels, so skills under ``AD_CLOCK=sim`` follow the
 recording's time.
 
@@ -40,6 +42,12 @@ def is_command_key(key: str) -> bool:
     """An actuator command key (``ad/<robot>/actuators/<actuator>/cmd`` or ``/reflex``)."""
     parts = key.split("/")
     return len(parts) == 5 and parts[0] == ROOT and parts[2] == "actuators" and parts[4] in ("cmd", "reflex")
+
+
+def is_status_key(key: str) -> bool:
+    """A skill's status key (``ad/<robot>/skills/<skill>/ctl/status``): recorded answers, served, never put."""
+    parts = key.split("/")
+    return len(parts) == 6 and parts[0] == ROOT and parts[2] == "skills" and parts[4:] == ["ctl", "status"]
 
 
 def retarget(key: str, robot: str) -> str:
@@ -165,12 +173,18 @@ class Replayer:
         topics = set(self.channels)
         encodings = {t: zenoh.Encoding(c.zenoh_encoding or "") for t, c in self.channels.items()}
         keys = {t: retarget(c.zenoh_key or t, self.keys.robot) for t, c in self.channels.items()}
-        for topic, key in keys.items():  # declared before the clock starts: the first messages are not late
-            if self.with_commands or not is_command_key(key):
-                self._publisher(key, encodings[topic])
+        # A recorded status is served only for a skill that is not live in the target namespace.
+        live = {self.keys.skill_of(str(r.ok.key_expr)) for r in self.session.liveliness().get(
+            self.keys.alive_skills(), timeout=1.0) if r.ok is not None}
+        keys = {t: k for t, k in keys.items() if not (is_status_key(k) and self.keys.skill_of(k) in live)}
+        for topic, target in keys.items():  # declared before the clock starts: the first messages are not late
+            if self.with_commands or not is_command_key(target):
+                self._publisher(target, encodings[topic])
         while not self._stop.is_set():
             wall_start = time.monotonic()
             for channel, message in iter_messages(self.contents, topics, start_ns=self.start_ns, end_ns=self.end_ns):
+                if channel.topic not in keys:
+                    continue
                 key = keys[channel.topic]
                 if not self.with_commands and is_command_key(key):
                     self.stats.commands_left_out += 1
@@ -183,7 +197,8 @@ class Replayer:
                 publisher = self._publisher(key, encoding)
                 with self._lock:
                     self._latest[key] = (payload, encoding)
-                publisher.put(payload)
+                if not is_status_key(key):
+                    publisher.put(payload)
                 self.stats.lateness_s.append(time.monotonic() - due)
                 self.stats.published += 1
                 self.stats.per_key[key] = self.stats.per_key.get(key, 0) + 1
