@@ -214,3 +214,12 @@ class HarnessError(ADError):
 class CommandPluginError(ADError):
     """An ``ad_arch.commands`` entry point that cannot be used: it does not load, is no command, or
     names a command that another one already has."""
+
+
+class WebRequestError(ADError):
+    """A request from the web view's page that is not a valid action (not JSON, unknown op, wrong
+    fields); the message says what was wrong and what to send."""
+
+
+class BrowserUnavailable(ADError):
+    """No headless Chromium could be started for the web view's tests (not installed, or it failed)."""

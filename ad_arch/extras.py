@@ -5,6 +5,7 @@
     secure    cryptography             the secure profile's certificates (`ad certs`)
     figures   matplotlib               the papers' figures
     record    mcap, foxglove-sdk       recording, replay and the Foxglove bridge (`ad record`, ...)
+    web       aiohttp, opencv          the live web view (`ad web`)
     all       every one of them
 
 A module that needs one calls :func:`require` instead of a bare import, so that a user with the
@@ -25,6 +26,7 @@ EXTRAS: dict[str, str] = {
     "matplotlib": "figures",
     "mcap": "record",
     "foxglove": "record",
+    "aiohttp": "web",
 }
 
 
