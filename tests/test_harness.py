@@ -8,15 +8,17 @@ import pytest
 from pydantic import Field
 
 from ad_arch import Level, Params, Skill, SkillKind, SkillState
+from ad_arch.client import activation_values
 from ad_arch.composition import ComplexSkill, WeightedSum
 from ad_arch.contract import invalid_params_reason
-from ad_arch.errors import ActivationRefused, HarnessError, MemoryError_, SkillContractError
+from ad_arch.errors import ActivationRefused, HarnessError, InvalidParameters, MemoryError_, SkillContractError
 from ad_arch.skill import Outcome, from_sensor
 from ad_arch.testing import InProcessMemory, ManualClock, SkillHarness
 from schemas import Message
 from schemas.composition import ChildWeight, FusionDecision, FusionTiming
 from schemas.control import ChildLost
 from schemas.robot import BaseVelocityCommand, BumperState, Odometry, Pose2D
+from skills.ticker import Ticker  # importing the module registers the ticker in this process
 
 
 class DriveParams(Params):
@@ -262,3 +264,69 @@ def test_a_child_runner_runs_the_children_in_process() -> None:
         assert final.state is SkillState.IDLE and child.final_report is not None
         assert child.final_report.detail == "deactivated by parent: parent parent stopped"
         assert h.skill.stopped == [], "a child its parent released did not stop on its own"  # type: ignore[attr-defined]
+
+
+class ActivatorParams(Params):
+    child: str = "ticker"
+    values: dict[str, Any] = Field(default_factory=dict)
+
+
+class Activator(Skill):
+    """Activates one child with a mapping of parameters, as a skill that does not import the child's model."""
+
+    name = "activator"
+    kind = SkillKind.PERCEPTIVE
+    level = Level.AUTOMATIC
+    params = ActivatorParams
+    rate_hz = 10.0
+
+    def on_activate(self, params: ActivatorParams) -> None:
+        self.activate(params.child, params.values)
+
+    def step(self) -> None:
+        return None
+
+
+def refusal_of(skill: str, values: dict[str, Any]) -> InvalidParameters:
+    """What a client in this process raises for ``values`` (the ticker is registered here)."""
+    with pytest.raises(InvalidParameters) as refused:
+        activation_values(skill, values)
+    return refused.value
+
+
+def test_a_child_s_mapping_is_validated_in_process_as_the_server_s_client_validates_it() -> None:
+    ran: list[str] = []
+
+    def run_child(parent: SkillHarness, skill: str, params: Any) -> SkillHarness:
+        ran.append(skill)
+        child = SkillHarness(Ticker, clock=parent.clock, requester=parent.name)
+        child.activate(params)
+        return child
+
+    expected = refusal_of("ticker", {"increment": 0})
+    for runner in (None, run_child):
+        with SkillHarness(Activator, children=runner) as h:
+            with pytest.raises(ActivationRefused) as refused:
+                h.activate({"values": {"increment": 0}})
+            # The hook raised what the client raises over zenoh, and nothing was activated.
+            assert refused.value.reason == f"on_activate raised InvalidParameters: {expected}"
+            assert "increment" in refused.value.reason and not h.activations and not ran
+            h.activate({"values": {"increment": 2}})
+            assert h.children["ticker"].params == {"increment": 2}
+            with pytest.raises(ActivationRefused, match=r"InvalidParameters: .*'ticker'.*no_such_field"):
+                h.activate({"values": {"no_such_field": 1}})  # re-parameterised: the child is checked again
+            assert h.children["ticker"].params == {"increment": 2} and len(h.activations) == 1
+    assert ran == ["ticker"]
+    with SkillHarness(Activator) as h:  # a child whose class is not loaded here validates its own
+        h.activate({"child": "not_loaded_here", "values": {"anything": [1, 2]}})
+        assert h.children["not_loaded_here"].params == {"anything": [1, 2]}
+
+
+def test_a_registered_skill_refuses_a_mapping_as_a_client_in_this_process_does() -> None:
+    with SkillHarness(Ticker) as h:
+        with pytest.raises(InvalidParameters) as refused:
+            h.activate({"increment": 0})
+        expected = refusal_of("ticker", {"increment": 0})
+        assert (refused.value.skill, refused.value.reason) == (expected.skill, expected.reason)
+        assert h.state is SkillState.IDLE and not h.reports
+        assert h.activate({"increment": 3}).accepted and h.params == Ticker.params(increment=3)

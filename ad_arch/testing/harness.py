@@ -7,8 +7,9 @@ and serves its hooks' services, with the server's rules and the framework's own 
 
 - ``activate(params)``: a dict or the params model, validated by the params model as the server
   validates a request's (a refusal raises :class:`~ad_arch.errors.ActivationRefused` with the
-  server's reason, as the client does); ``on_activate`` runs; a complex skill gets a combiner
-  per actuator;
+  server's reason, as the client does: :class:`~ad_arch.errors.InvalidParameters` when the
+  skill's class is registered in this process, :func:`ad_arch.client.activation_values`);
+  ``on_activate`` runs; a complex skill gets a combiner per actuator;
 - ``step(**inputs)``: the given inputs become the latest values (an input not given keeps its
   last value: None until one arrives, and across activations, as a source's data object keeps
   its value), ``step`` runs on all of them, and what it returns is checked against the declared
@@ -22,6 +23,9 @@ and serves its hooks' services, with the server's rules and the framework's own 
 - ``deactivate()``: the requester's deactivation; it returns the final report;
 - ``activate``/``deactivate`` of other skills: recorded in ``children`` (and ``activations``); with
   ``children=`` a :data:`ChildRunner` runs them in process too (e.g. a simulator-backed pipeline);
+  a child's parameters are checked first by :func:`ad_arch.client.activation_values`, as the
+  server's client checks them (a dict refused by a child class loaded here raises
+  :class:`~ad_arch.errors.InvalidParameters` in the hook that activated it);
 - ``memory``: an :class:`~ad_arch.testing.memory.InProcessMemory`, or the one given;
 - ``now``: :attr:`clock`, a :class:`ManualClock` that stands still until advanced or set.
 
@@ -50,7 +54,7 @@ from schemas import Message
 from schemas.control import ActivationReply, ChildLost, Event, SkillReport, SkillState, SkillStatus
 
 from ..checker import check_skill
-from ..client import ActivationHandle
+from ..client import ActivationHandle, activation_values
 from ..composition import Combiner, ComplexSkill
 from ..contract import (
     check_event,
@@ -259,7 +263,8 @@ class SkillHarness:
     def activate(self, params: Params | Mapping[str, Any] | None = None, *,
                  activation_id: str | None = None) -> ActivationReply:
         """Activate the skill (re-parameterise it when active), as a requester's activation does."""
-        values = params.model_dump(mode="json") if isinstance(params, Message) else dict(params or {})
+        # As a requester's client: refused here with InvalidParameters if the class is registered.
+        values = activation_values(self.name, params)
         try:
             validated = self.skill_cls.params.model_validate(values)
         except ValidationError as exc:
@@ -413,10 +418,11 @@ class SkillHarness:
 
     def activate_child(self, skill: str, params: ChildParams, *, timeout: float) -> ActivationHandle:
         self._forget_inputs_from(skill)
+        values = activation_values(skill, params)  # as the server's client, before anything is activated
         current = self.children.get(skill)
         if current is not None and current.final is None:
             if current.harness is not None:
-                current.harness.activate(self._child_values(params))
+                current.harness.activate(values)
             current.params = params
             current.reparameterised = True
             return current
@@ -544,10 +550,6 @@ class SkillHarness:
         why = f": {reason}" if reason else ""
         return SkillReport(skill=skill, activation_id=activation_id, seq=0, stamp=self.clock.now(),
                            state=SkillState.IDLE, final=True, detail=f"deactivated by {self.name}{why}")
-
-    @staticmethod
-    def _child_values(params: ChildParams) -> Mapping[str, Any]:
-        return params.model_dump(mode="json") if isinstance(params, Message) else dict(params or {})
 
 
 __all__ = ["ChildRunner", "InProcessActivation", "ManualClock", "SkillHarness"]
