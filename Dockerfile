@@ -12,6 +12,7 @@ COPY simulator simulator
 COPY skills skills
 COPY experiments experiments
 # The services need the simulator (sim) and object_center (vision); certificates are made on the
-# host with `ad certs` (secure) and figures drawn there too, so neither is in the image.
-RUN pip install --no-cache-dir '.[sim,vision]'
+# host with `ad certs` (secure) and figures drawn there too, so neither is in the image; web is
+# the live web view (the compose file's `web` service, behind its profile).
+RUN pip install --no-cache-dir '.[sim,vision,web]'
 CMD ["ad", "--help"]

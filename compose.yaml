@@ -129,3 +129,17 @@ services:
     healthcheck:
       <<: *alive-check
       test: ["CMD", "ad", "alive", "skills/tally"]
+
+  # The live web view (`ad web`), off by default: it serves a page over HTTP, so it runs only when
+  # asked for, with `ad up --profile web` (or `docker compose --profile web up`). Loopback only
+  # unless AD_WEB_LISTEN says otherwise; the healthcheck asks the server's /healthz.
+  web:
+    <<: *ad
+    profiles: [web]
+    command: ad web --listen ${AD_WEB_LISTEN:-127.0.0.1:8080}
+    environment: *zenoh-env
+    depends_on: *needs-router
+    healthcheck:
+      <<: *alive-check
+      test: ["CMD", "python", "-c",
+             "import urllib.request; urllib.request.urlopen('http://${AD_WEB_LISTEN:-127.0.0.1:8080}/healthz', timeout=2)"]

@@ -8,13 +8,14 @@ import json
 import urllib.error
 import urllib.request
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import aiohttp
 import pytest
 
 from ad_arch.errors import ConfigError, WebRequestError
-from ad_arch.testing import System, ad_command, free_port
+from ad_arch.testing import ComposeSystem, System, ad_command, free_port
 from ad_arch.web.actions import ActivateRequest, SimRequest, parse_action
 from ad_arch.web.cli import parse_listen
 from ad_arch.web.server import ClientFeed
@@ -188,3 +189,13 @@ def test_a_malformed_form_post_gets_400_and_the_server_keeps_serving(web: tuple[
         assert json.loads(reply.read())["ok"] is True
     with urllib.request.urlopen(f"{url}/", timeout=5) as reply:
         assert b"app.js" in reply.read()
+
+
+def test_the_compose_web_service_comes_up_healthy_and_serves_the_page(tmp_path: Path) -> None:
+    listen = f"127.0.0.1:{free_port()}"
+    compose = Path(__file__).resolve().parents[1] / "compose.yaml"
+    with ComposeSystem(compose, ["web"], state_dir=tmp_path / "state", env={"AD_WEB_LISTEN": listen},
+                       up_timeout=60) as system:  # `ad up` returns once the healthcheck passes
+        assert system.service("web").status == "healthy"
+        with urllib.request.urlopen(f"http://{listen}/", timeout=5) as reply:
+            assert b"app.js" in reply.read()
