@@ -211,8 +211,9 @@ def test_sigterm_finishes_the_file_and_sigkill_leaves_its_complete_chunks(live: 
     # overlapping selections: a sample is recorded once
     runs = {path: live.start(path.stem, ad_command("record", "sensors/camera", "sensors/*", "-o", str(path)))
             for path in (finished, killed)}
-    for path in runs:  # a chunk is closed at least every second
+    for path, run in runs.items():  # a chunk is closed at least every second, a progress line printed
         wait_for(lambda p=path: p.exists() and p.stat().st_size > 200_000, f"{path.name} to grow")  # type: ignore[misc]
+        wait_for(lambda r=run: "MB/s" in r.log_tail(), f"the progress line of {path.name}")  # type: ignore[misc]
     runs[finished].signal(signal.SIGTERM)
     runs[killed].signal(signal.SIGKILL)
     assert runs[finished].wait(timeout=WAIT_S) == 0
@@ -223,7 +224,8 @@ def test_sigterm_finishes_the_file_and_sigkill_leaves_its_complete_chunks(live: 
     with open(finished, "rb") as stream:
         payloads = [m.data for _, _, m in make_reader(stream).iter_messages(topics=[live.keys.sensor("camera")])]
     assert len(payloads) == len(set(payloads)) > 0
-    assert "CHANNEL" in runs[finished].log_tail() and "samples in" in runs[finished].log_tail()
+    output = runs[finished].log_tail()
+    assert "CHANNEL" in output and "samples in" in output  # the table of channels at the end
     with open(killed, "rb") as stream, pytest.raises(McapError):
         make_reader(stream).get_summary()  # no footer: the recorder never finished it
     read = 0
