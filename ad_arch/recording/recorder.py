@@ -104,6 +104,9 @@ class _Sample:
     encoding: str
 
 
+_IDLE = _Sample(0, "", b"", "")  # nothing arrived for a while: time to see whether a chunk is due
+
+
 def message_encoding_of(encoding: str) -> str:
     """The MCAP message encoding of a zenoh encoding: ``msgpack`` for ad_arch messages."""
     mime, _ = split_mime(encoding)
@@ -285,11 +288,11 @@ class Recorder:
             try:
                 item = self._queue.get(timeout=self.flush_interval / 4)
             except queue.Empty:
-                item = False  # type: ignore[assignment]
+                item = _IDLE
             if item is None:
                 return
             try:
-                if item:
+                if item is not _IDLE:
                     self._write(item)
                     pending = True
                 if pending and time.monotonic() - last_flush >= self.flush_interval:
