@@ -20,6 +20,8 @@ Each message says what was wrong and what to do about it.
     ├── ProcessStartError      a local process could not be started
     ├── MissingExtra           an optional dependency is not installed (names the extra)
     ├── HarnessError           the in-process harness asked for what it cannot do
+    ├── RecordingError         `ad record` / `replay` / `info` / `foxglove`: a bad option or selection
+    │   └── RecordingOutputError, RecordingFileError, RecordingSchemaMismatch
     └── LauncherError          the local compose launcher (`ad up`, `ad down`, ...)
         ├── ComposeFileNotFound, ComposeFileInvalid, ComposeInterpolationError
         ├── UnsupportedComposeFeature, ServiceSelectionError
@@ -214,6 +216,24 @@ class HarnessError(ADError):
 class CommandPluginError(ADError):
     """An ``ad_arch.commands`` entry point that cannot be used: it does not load, is no command, or
     names a command that another one already has."""
+
+
+class RecordingError(ADError):
+    """Recording, replay or viewing (``ad record``, ``ad replay``, ``ad info``, ``ad foxglove``) cannot go on:
+    a bad option or selection; the message says which and what to give instead."""
+
+
+class RecordingOutputError(RecordingError):
+    """The recording's output file cannot be written (the message names the path)."""
+
+
+class RecordingFileError(RecordingError):
+    """A file that is not an MCAP recording, or one cut short; the message names the path."""
+
+
+class RecordingSchemaMismatch(RecordingError):
+    """A recorded channel whose messages no longer validate against today's schema (an old recording
+    after a schema change); the message names the channel and the fields."""
 
 
 class WebRequestError(ADError):
