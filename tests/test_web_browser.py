@@ -173,6 +173,9 @@ def test_activating_approach_from_the_form_moves_the_robot_and_it_succeeds(page:
     page.click("activate")
     wait_for(lambda: "active" in page.states_seen("approach"), "approach active", timeout=10)
     wait_for(lambda: math.dist(page.truth() or start, start) > 0.3, "the robot to move", timeout=60)
+    # The screenshot shows the approach well under way (or at its end, if it is quicker than that).
+    wait_for(lambda: math.dist(page.truth() or start, start) > 0.8 or "succeeded" in page.states_seen("approach"),
+             "the approach under way", timeout=60)
     screenshot(page, "web_approach.png")
     wait_for(lambda: page.states_seen("approach")[-1:] == ["succeeded"], "approach to succeed", timeout=90,
              period=0.2)

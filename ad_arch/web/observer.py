@@ -111,6 +111,8 @@ class SystemObserver:
         self._stop = threading.Event()
         self._entities: list[Any] = []
         self._poller: threading.Thread | None = None
+        # Called (on a zenoh thread) after each camera frame is stored: the server's wake-up.
+        self.on_camera: Callable[[], None] | None = None
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -153,8 +155,11 @@ class SystemObserver:
                 latest.payload, latest.encoding, latest.arrived = payload, encoding, now
                 latest.count += 1
             latest.arrivals.append(now)
-            if key == self.keys.sensor("camera"):
+            is_camera = key == self.keys.sensor("camera")
+            if is_camera:
                 self._camera_version += 1
+        if is_camera and self.on_camera is not None:
+            self.on_camera()
         if key.endswith("/data/learning"):
             step = self._decode(key, payload, encoding)
             if isinstance(step, LearningStep):
@@ -407,5 +412,3 @@ class SystemObserver:
         return [{"seq": ln.seq, "stamp": ln.stamp, "source": ln.source, "kind": ln.kind, "name": ln.name,
                  "text": ln.text, "state": ln.state} for ln in lines]
 
-
-ViewBuilder = Callable[[], dict[str, Any]]

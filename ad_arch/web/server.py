@@ -21,7 +21,6 @@ import contextlib
 import json
 import logging
 import struct
-import time
 from importlib import resources
 from typing import Any
 
@@ -37,6 +36,7 @@ cv2 = require("cv2", "`ad web` (its camera view)")
 
 CAMERA_MAGIC = b"ADJ1"  # a camera message: magic, u32 header length, JSON header, JPEG bytes
 VIEW_PERIODS_S = {"skills": 0.2, "actuators": 0.2, "robot": 0.1, "learning": 1.0}
+VIEW_TICK_S = 0.05
 STATIC_FILES = {"index.html": "text/html", "app.js": "text/javascript", "style.css": "text/css"}
 
 
@@ -132,7 +132,9 @@ class WebServer:
                              web.get("/api/state", self._state), web.get("/healthz", self._health)])
         self.app.on_startup.append(self._start_broadcast)
         self.app.on_shutdown.append(self._close_feeds)
-        self._broadcast: asyncio.Task[None] | None = None
+        self._tasks: list[asyncio.Task[None]] = []
+        self._camera_frame = asyncio.Event()
+        self._browsers = 0
 
     # ------------------------------------------------------------------ HTTP
     async def _index(self, request: Any) -> Any:
@@ -174,8 +176,8 @@ class WebServer:
     async def _ws(self, request: Any) -> Any:
         ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=1 << 20)
         await ws.prepare(request)
-        self._counter += 1
-        feed = ClientFeed(ws, f"browser-{self._counter}")
+        self._browsers += 1
+        feed = ClientFeed(ws, f"browser-{self._browsers}")
         feed.task = asyncio.create_task(feed.run())
         self.feeds.add(feed)
         feed.offer("hello", json.dumps({"type": "hello", "robot": self.observer.keys.robot, "name": feed.name}))
@@ -211,33 +213,55 @@ class WebServer:
 
     # ------------------------------------------------------------------ broadcast
     async def _start_broadcast(self, app: Any) -> None:
-        self._broadcast = asyncio.create_task(self._broadcast_loop())
+        loop = asyncio.get_running_loop()
+        self._camera_frame = asyncio.Event()
+
+        def wake() -> None:
+            loop.call_soon_threadsafe(self._camera_frame.set)
+        self.observer.on_camera = wake
+        self._tasks = [asyncio.create_task(self._camera_loop()), asyncio.create_task(self._views_loop())]
 
     async def _close_feeds(self, app: Any) -> None:
-        if self._broadcast is not None:
-            self._broadcast.cancel()
+        self.observer.on_camera = None
+        for task in self._tasks:
+            task.cancel()
         for feed in list(self.feeds):
             await feed.ws.close()
 
-    async def _broadcast_loop(self) -> None:
-        due = dict.fromkeys(VIEW_PERIODS_S, 0.0)
-        camera_version = -1
-        log_version = -1
+    async def _camera_loop(self) -> None:
+        """A frame for every browser as each one arrives, at most ``camera_fps`` a second."""
+        loop = asyncio.get_running_loop()
+        sent_at = -1e9
         while True:
-            await asyncio.sleep(self.camera_period)
+            await self._camera_frame.wait()
+            wait = sent_at + self.camera_period - loop.time()
+            if wait > 0:
+                await asyncio.sleep(wait)  # the frames arriving meanwhile collapse into the latest
+            self._camera_frame.clear()
             if not self.feeds:
                 continue
-            now = time.monotonic()
+            # On average one frame per period; a frame that came early after a late one may go at once.
+            sent_at = max(sent_at + self.camera_period, loop.time() - self.camera_period)
             try:
-                version = self.observer.version("camera")
-                if version != camera_version:
-                    camera_version = version
-                    frame = await asyncio.to_thread(encode_camera, self.observer, self.camera_width,
-                                                    self.jpeg_quality)
-                    if frame is not None:
-                        self.camera_encoded += 1
-                        for feed in self.feeds:
-                            feed.offer("camera", frame)
+                frame = await asyncio.to_thread(encode_camera, self.observer, self.camera_width, self.jpeg_quality)
+            except Exception:  # a frame that cannot be drawn must not end the camera view
+                log.exception("encoding a camera frame for the web view failed")
+                continue
+            if frame is not None:
+                self.camera_encoded += 1
+                for feed in self.feeds:
+                    feed.offer("camera", frame)
+
+    async def _views_loop(self) -> None:
+        due = dict.fromkeys(VIEW_PERIODS_S, 0.0)
+        log_version = -1
+        loop = asyncio.get_running_loop()
+        while True:
+            await asyncio.sleep(VIEW_TICK_S)
+            if not self.feeds:
+                continue
+            now = loop.time()
+            try:
                 names = tuple(name for name, at in due.items() if now >= at)
                 if names:
                     for name in names:

@@ -14,6 +14,7 @@ const el = (tag, attrs = {}, text = "") => {
 window.adStates = {};
 window.adDeadAt = {};
 window.adSocket = null;
+window.adFramesReceived = 0;
 
 let skills = [];
 let schemas = {};
@@ -164,6 +165,7 @@ function onCamera(buffer) {
   const bytes = new Uint8Array(buffer);
   const magic = String.fromCharCode(...bytes.slice(0, 4));
   if (magic !== "ADJ1") return;
+  window.adFramesReceived += 1;
   const length = new DataView(buffer).getUint32(4);
   const header = JSON.parse(new TextDecoder().decode(bytes.slice(8, 8 + length)));
   const blob = new Blob([bytes.slice(8 + length)], { type: "image/jpeg" });
