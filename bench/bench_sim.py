@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import zenoh
 
 from ad_arch.testing import System
-from ad_arch.wire import decode_sample_as
+from ad_arch.wire import subscribe_typed
 from schemas.robot import SimClock
 from simulator.remote import SimRemote
 
@@ -80,8 +80,8 @@ def measure(case: Case, seconds: float) -> Figures:
         subscribers = [session.declare_subscriber(keys.sensor(name), counters[name]) for name in OUTPUTS]
         subscribers.append(session.declare_subscriber(keys.sim_truth(), counters["truth"]))
         clock: list[tuple[float, float]] = []
-        subscribers.append(session.declare_subscriber(
-            keys.sim_clock(), lambda s: clock.append((time.monotonic(), decode_sample_as(s, SimClock).time))))
+        subscribers.append(subscribe_typed(
+            session, keys.sim_clock(), SimClock, lambda _key, c: clock.append((time.monotonic(), c.time))))
 
         time.sleep(WARM_UP_S)  # a benchmark's measuring window, not synchronisation
         start_counts = {name: c.count for name, c in counters.items()}

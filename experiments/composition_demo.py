@@ -42,7 +42,7 @@ from simulator.robot import RobotGeometry
 from ad_arch.errors import DemoFailed
 from ad_arch.reflex import ReflexEvent
 from ad_arch.testing import System
-from ad_arch.wire import decode_sample_as
+from ad_arch.wire import subscribe_typed
 
 M = TypeVar("M", bound=Message)
 
@@ -63,7 +63,7 @@ class Recorder(Generic[M]):
         self.key = key
         self.samples: list[M] = []
         self._arrived = threading.Condition()
-        self._sub = session.declare_subscriber(key, lambda s: self._add(decode_sample_as(s, cls)))
+        self._sub = subscribe_typed(session, key, cls, lambda _key, message: self._add(message))
 
     def _add(self, sample: M) -> None:
         with self._arrived:

@@ -76,6 +76,7 @@ from ad_arch.refinement.teacher import TaskJudge, TeacherView
 if TYPE_CHECKING:
     import zenoh
 
+    from schemas.codec import DecodeError
     from simulator.inprocess import RunResult
     from simulator.remote import SimRemote
     from simulator.world import SimWorld
@@ -257,7 +258,7 @@ class ZenohBackend:
     def __init__(self, client: Client, sim: SimRemote, skill: str, *, world_start: str = "front",
                  seed: int = 0, advice_hz: float = 20.0) -> None:
         from ad_arch.memory import MemoryClient
-        from ad_arch.wire import decode_sample_as, encoding_of
+        from ad_arch.wire import encoding_of, subscribe_typed
 
         self.client = client
         self.sim = sim
@@ -272,23 +273,21 @@ class ZenohBackend:
         self._encoding = encoding_of(TeacherAdvice)
         self._advice_key = keys.sensor(ADVICE_SENSOR)
 
-        def keep(attribute: str, cls: type[Message]) -> Callable[[zenoh.Sample], None]:
-            def on_sample(sample: zenoh.Sample) -> None:
-                try:
-                    value = decode_sample_as(sample, cls)
-                except ValueError as exc:
-                    log.warning("the teacher's view: %s sample on %s rejected: %s", attribute, sample.key_expr, exc)
-                    return
+        def keep(key: str, attribute: str, cls: type[Message]) -> zenoh.Subscriber[None]:
+            def on_message(sample_key: str, value: Message) -> None:
                 with self._latest.changed:
                     setattr(self._latest, attribute, value)
                     self._latest.changed.notify_all()
-            return on_sample
+
+            def on_error(sample_key: str, exc: DecodeError) -> None:
+                log.warning("the teacher's view: %s sample on %s rejected: %s", attribute, sample_key, exc)
+            return subscribe_typed(session, key, cls, on_message, on_error=on_error)
 
         self._subs = [
-            session.declare_subscriber(keys.sim_truth(), keep("truth", GroundTruth)),
-            session.declare_subscriber(keys.sensor("odometry"), keep("odometry", Odometry)),
-            session.declare_subscriber(keys.sensor("bumper"), keep("bumper", BumperState)),
-            session.declare_subscriber(keys.sensor("ranges"), keep("ranges", RangeScan)),
+            keep(keys.sim_truth(), "truth", GroundTruth),
+            keep(keys.sensor("odometry"), "odometry", Odometry),
+            keep(keys.sensor("bumper"), "bumper", BumperState),
+            keep(keys.sensor("ranges"), "ranges", RangeScan),
         ]
         self._publisher = session.declare_publisher(self._advice_key, encoding=self._encoding)
         # Like every sensor, the joystick answers `get` with its latest value: a skill activated

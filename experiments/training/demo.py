@@ -28,7 +28,7 @@ from skills.approach import ApproachParams, goal_distance
 
 from ad_arch.client import Client
 from ad_arch.errors import RequestTimeout
-from ad_arch.wire import decode_sample_as
+from ad_arch.wire import subscribe_typed
 from ad_arch.zenoh_config import ZenohOptions, add_zenoh_arguments
 from experiments.training.episodes import ApproachResult, run_approach, target_distance
 from experiments.training.lockstep import LockstepPipeline
@@ -44,16 +44,14 @@ class _Trajectory:
         self.truth: list[GroundTruth] = []
         self._lock = threading.Lock()
         self._subs = [
-            client.session.declare_subscriber(client.keys.sensor("odometry"), self._on_odometry),
-            client.session.declare_subscriber(client.keys.sim_truth(), self._on_truth)]
+            subscribe_typed(client.session, client.keys.sensor("odometry"), Odometry, self._on_odometry),
+            subscribe_typed(client.session, client.keys.sim_truth(), GroundTruth, self._on_truth)]
 
-    def _on_odometry(self, sample: Any) -> None:
-        odometry = decode_sample_as(sample, Odometry)
+    def _on_odometry(self, key: str, odometry: Odometry) -> None:
         with self._lock:
             self.odometry.append((odometry.x, odometry.y))
 
-    def _on_truth(self, sample: Any) -> None:
-        truth = decode_sample_as(sample, GroundTruth)
+    def _on_truth(self, key: str, truth: GroundTruth) -> None:
         with self._lock:
             self.truth.append(truth)
 

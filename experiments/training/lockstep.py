@@ -40,7 +40,7 @@ from simulator.remote import SimRemote
 from ad_arch.client import ActivationHandle, Client
 from ad_arch.errors import ADError, ConfigError
 from ad_arch.skill import Params
-from ad_arch.wire import decode_sample_as
+from ad_arch.wire import subscribe_typed
 from experiments.training.cycles import CycleError
 from experiments.training.pipeline import DEFAULT_CONTROL_HZ, Tick
 
@@ -85,6 +85,13 @@ def _stamp(message: Message) -> float:
     return round(float(cast(_Stamped, message).stamp), 6)
 
 
+def _log_rejected(what: str) -> Callable[[str, DecodeError], None]:
+    """Every bad sample is logged: in a training run each one costs a step its record."""
+    def on_error(key: str, exc: DecodeError) -> None:
+        log.warning("%s on %s rejected: %s", what, key, exc)
+    return on_error
+
+
 def lockstep_simulator_flags(control_hz: float = DEFAULT_CONTROL_HZ) -> list[str]:
     """Simulator flags for training: lockstep, the sensors the skills use at the control rate."""
     rate = f"{control_hz:g}"
@@ -126,40 +133,33 @@ class LockstepPipeline:
         self.recovered = 0  # samples lost on the way and taken from their data object
         self._expect_rate_driven = True
         self._commands: dict[str, list[Message]] = {actuator: [] for actuator, _, _ in COMMANDS.values()}
+        # A bad sample is logged and dropped here; its record is then missing and recovered by query.
         self._subscribers: list[zenoh.Subscriber[None]] = [
-            client.session.declare_subscriber(client.keys.resolve(ref), self._receiver(ref, schema))
+            subscribe_typed(client.session, client.keys.resolve(ref), schema, self._receiver(ref),
+                            on_error=_log_rejected(f"{ref} sample"))
             for ref, schema in STREAMS.items()]
         self._subscribers += [
-            client.session.declare_subscriber(client.keys.actuator(actuator, "cmd"), self._command_receiver(actuator, schema))
+            subscribe_typed(client.session, client.keys.actuator(actuator, "cmd"), schema,
+                            self._command_receiver(actuator), on_error=_log_rejected(f"{actuator} command"))
             for actuator, schema, _ in COMMANDS.values()]
 
     @property
     def period(self) -> float:
         return self._period
 
-    def _receiver(self, ref: str, schema: type[Message]) -> Callable[[zenoh.Sample], None]:
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                message = decode_sample_as(sample, schema)
-            except DecodeError as exc:
-                log.warning("%s sample on %s rejected: %s", ref, sample.key_expr, exc)
-                return
+    def _receiver(self, ref: str) -> Callable[[str, Message], None]:
+        def on_message(key: str, message: Message) -> None:
             with self._changed:
                 self._received[ref][_stamp(message)] = message
                 self._changed.notify_all()
-        return on_sample
+        return on_message
 
-    def _command_receiver(self, actuator: str, schema: type[Message]) -> Callable[[zenoh.Sample], None]:
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                command = decode_sample_as(sample, schema)
-            except DecodeError as exc:
-                log.warning("%s command on %s rejected: %s", actuator, sample.key_expr, exc)
-                return
+    def _command_receiver(self, actuator: str) -> Callable[[str, Message], None]:
+        def on_command(key: str, command: Message) -> None:
             with self._changed:
                 self._commands[actuator].append(command)
                 self._changed.notify_all()
-        return on_sample
+        return on_command
 
     def _on_final(self, skill: str) -> Callable[[SkillReport], None]:
         def on_final(report: SkillReport) -> None:
