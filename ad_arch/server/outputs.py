@@ -70,7 +70,7 @@ class DataObjects:
         if result is None:
             return {}
         if type(result) is self._single_output_schema:  # the common case, without the checks below
-            return {self._single_output: result}  # type: ignore[dict-item]
+            return {self._single_output: result}  # type: ignore[dict-item]  # its type is that Message schema
         return validate_step_result(self._skill, declared, result)
 
     def send(self, outputs: Mapping[str, Message]) -> None:
