@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import signal
 import urllib.error
 import urllib.request
 from collections.abc import Iterator
@@ -94,6 +95,7 @@ def test_a_slow_browser_gets_the_latest_value_and_never_holds_up_the_writer() ->
 def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[System, str]]:
     with System(log_dir=tmp_path_factory.mktemp("web-logs")) as system:
         system.start_skill("ticker")
+        system.start_skill("sequencer")
         port = free_port()
         process = system.start("web", ad_command("web", "--listen", f"127.0.0.1:{port}"))
         url = f"http://127.0.0.1:{port}"
@@ -199,3 +201,41 @@ def test_the_compose_web_service_comes_up_healthy_and_serves_the_page(tmp_path: 
         assert system.service("web").status == "healthy"
         with urllib.request.urlopen(f"http://{listen}/", timeout=5) as reply:
             assert b"app.js" in reply.read()
+
+
+def test_the_tree_shows_a_sequencers_child_and_current_step(web: tuple[System, str]) -> None:
+    _, url = web
+    steps = [{"name": "count", "skills": [{"skill": "ticker", "params": {"limit": 100}}], "on_success": "succeed"}]
+
+    def shown(view: dict[str, Any]) -> bool:
+        sequencer = next((s for s in view["skills"] if s["name"] == "sequencer"), {})
+        return sequencer.get("step") == "count" and {"from": "sequencer", "to": "ticker"} in view["edges"]
+
+    async def session() -> None:
+        async with aiohttp.ClientSession() as http, http.ws_connect(f"{url}/ws") as ws:
+            await ws.send_str(json.dumps({"op": "activate", "skill": "sequencer", "params": {"steps": steps}, "id": 1}))
+            assert (await _until(ws, "result", lambda d: d["id"] == 1))["ok"]
+            await _until(ws, "skills", shown)
+            await ws.send_str(json.dumps({"op": "deactivate", "skill": "sequencer", "id": 2}))
+            assert (await _until(ws, "result", lambda d: d["id"] == 2))["ok"]
+    asyncio.run(session())
+
+
+def test_a_stopped_skill_is_marked_not_responding_or_dead_then_alive_again(web: tuple[System, str]) -> None:
+    """SIGSTOP: the skill stops answering its status (not responding), and once its session's lease
+    runs out its liveliness token goes too (dead); after SIGCONT it is back."""
+    system, url = web
+
+    def liveness(*names: str) -> Any:
+        return lambda view: next((s["liveness"] for s in view["skills"] if s["name"] == "ticker"), None) in names
+
+    async def session() -> None:
+        async with aiohttp.ClientSession() as http, http.ws_connect(f"{url}/ws") as ws:
+            await _until(ws, "skills", liveness("alive"))
+            system.processes["ticker"].signal(signal.SIGSTOP)
+            try:
+                await _until(ws, "skills", liveness("not_responding", "dead"), timeout=3)
+            finally:
+                system.processes["ticker"].signal(signal.SIGCONT)
+            await _until(ws, "skills", liveness("alive"), timeout=10)
+    asyncio.run(session())

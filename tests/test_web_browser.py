@@ -182,6 +182,9 @@ def test_activating_approach_from_the_form_moves_the_robot_and_it_succeeds(page:
     seen = page.states_seen("approach")
     assert seen.index("active") < seen.index("succeeded"), seen
     assert math.dist(page.truth() or start, start) > 0.3
+    legend = wait_for(lambda: page.js("return document.getElementById('learning-legend').textContent;"),
+                      "the learning curves", timeout=5)
+    assert "watch" in legend and "orientation" in legend and "network" in legend, legend
 
 
 def test_bad_input_gets_an_error_in_the_page_and_changes_nothing(page: Page, live: tuple[System, str]) -> None:

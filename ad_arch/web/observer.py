@@ -24,7 +24,7 @@ import zenoh
 
 from schemas import Message
 from schemas.codec import DecodeError
-from schemas.composition import FusionDecision
+from schemas.composition import FusionDecision, SequenceProgress
 from schemas.control import Event, SkillReport, SkillState, SkillStatus
 from schemas.robot import ActuatorState, CameraImage, GroundTruth, Odometry, RangeScan, SimClock
 from schemas.vision import ObjectCenter
@@ -94,6 +94,7 @@ class SystemObserver:
         self._latest: dict[str, Latest] = {}
         self._alive: set[str] = set()
         self._alive_since: dict[str, float] = {}
+        self._steps: dict[str, str] = {}  # a sequencer's current step, from its step_entered events
         self._dead: dict[str, float] = {}
         self._status: dict[str, SkillStatus] = {}
         self._status_seen: dict[str, float] = {}
@@ -197,6 +198,8 @@ class SystemObserver:
         with self._lock:
             previous = self._reports.get(report.skill)
             self._reports[report.skill] = (report, time.monotonic())
+            if report.final:
+                self._steps.pop(report.skill, None)
             self._versions["skills"] += 1
             changed = (previous is None or previous[0].state != report.state or report.final
                        or previous[0].final)
@@ -211,6 +214,10 @@ class SystemObserver:
         event = self._decode(key, payload_bytes(sample.payload), str(sample.encoding))
         if isinstance(event, Event):
             kind = "sim_event" if event.source == "sim" else "event"
+            if isinstance(event.payload, SequenceProgress):
+                with self._lock:
+                    self._steps[event.source] = event.payload.step
+                    self._versions["skills"] += 1
             payload = "" if event.payload is None else _short(event.payload)
             self.log(event.source, kind, event.name, payload)
 
@@ -291,6 +298,7 @@ class SystemObserver:
             seen = dict(self._status_seen)
             alive, dead = set(self._alive), dict(self._dead)
             alive_since = dict(self._alive_since)
+            steps = dict(self._steps)
             reports = dict(self._reports)
             data = {k: (v.rate(now), v.count) for k, v in self._latest.items() if "/data/" in k}
         skills = []
@@ -315,7 +323,7 @@ class SystemObserver:
                 objects.append({"name": out.name, "schema": out.schema_ref, "rate": round(rate, 1), "count": count,
                                 "value": _short(self.latest(out.key), 120) if count else ""})
             entry: dict[str, Any] = {"name": name, "liveness": liveness, "state": state,
-                                     "dead_since": dead.get(name)}
+                                     "dead_since": dead.get(name), "step": steps.get(name)}
             if status is not None:
                 entry.update(level=status.level.value, kind=status.kind.value, always_active=status.always_active,
                              activated_by=status.activated_by, params=status.params,

@@ -69,7 +69,8 @@ function onSkills(view) {
     if (s.liveness === "dead" && !(s.name in window.adDeadAt)) window.adDeadAt[s.name] = Date.now();
     if (s.liveness !== "dead") delete window.adDeadAt[s.name];
     const row = el("tr", { "data-skill": s.name, "data-state": shown, "data-liveness": s.liveness, class: s.liveness });
-    row.append(el("td", {}, s.name), el("td", {}, s.level || ""), el("td", {}, s.kind || ""));
+    row.append(el("td", {}, s.step ? `${s.name} (step ${s.step})` : s.name), el("td", {}, s.level || ""),
+      el("td", {}, s.kind || ""));
     const state = el("td");
     state.append(el("span", { class: `state state-${shown}` }, shown));
     row.append(state, el("td", {}, s.activated_by || ""));
@@ -131,7 +132,7 @@ function drawTree(edges) {
     const [x, y] = pos[n];
     make("rect", { x: x - 55, y: y - 11, width: 110, height: 22, rx: 6, fill: colour[state] || "#888",
       "data-node": n });
-    make("text", { x, y: y + 4, "text-anchor": "middle", fill: "#fff", "font-size": 11 }, n);
+    make("text", { x, y: y + 4, "text-anchor": "middle", fill: "#fff", "font-size": 11 }, s && s.step ? `${n}: ${s.step}` : n);
   }
 }
 
