@@ -33,16 +33,15 @@ from typing import TYPE_CHECKING, Generic, TypeVar
 
 import zenoh
 
+from ad_arch.errors import DemoFailed
+from ad_arch.reflex import ReflexEvent
+from ad_arch.testing import System
+from ad_arch.wire import subscribe_typed
 from schemas import Message
 from schemas.composition import FusionDecision, InputUse, SequenceProgress
 from schemas.control import Event, SkillReport, SkillState
 from schemas.robot import ActuatorState, BumperState, GroundTruth
 from simulator.robot import RobotGeometry
-
-from ad_arch.errors import DemoFailed
-from ad_arch.reflex import ReflexEvent
-from ad_arch.testing import System
-from ad_arch.wire import subscribe_typed
 
 M = TypeVar("M", bound=Message)
 
@@ -128,7 +127,7 @@ class EventLog:
 # ------------------------------------------------------------------ the scene
 
 
-def start_robot(system: System, skills: Sequence[str], *, sim_flags: Sequence[str] = ()) -> "SimRemote":
+def start_robot(system: System, skills: Sequence[str], *, sim_flags: Sequence[str] = ()) -> SimRemote:
     """The simulator (docking world, realtime) and ``skills``, started together; returns once all are live."""
     from simulator.remote import SimRemote
 
@@ -141,7 +140,7 @@ def start_robot(system: System, skills: Sequence[str], *, sim_flags: Sequence[st
     return SimRemote.for_client(system.client)
 
 
-def set_scene(sim: "SimRemote", robot: tuple[float, float, float], crate: tuple[float, float]) -> None:
+def set_scene(sim: SimRemote, robot: tuple[float, float, float], crate: tuple[float, float]) -> None:
     """A new episode with the robot at ``robot`` (world x, y, heading) and the crate at ``crate``.
 
     The odometry restarts with the episode and the robot is placed before it moves, so the
@@ -203,7 +202,7 @@ class FusionResult:
     example: FusionDecision | None = None
 
 
-def fusion(system: System, sim: "SimRemote", *, method: str = "weighted_sum") -> FusionResult:
+def fusion(system: System, sim: SimRemote, *, method: str = "weighted_sum") -> FusionResult:
     """navigate fuses goto_goal and avoid_obstacles past the crate (the skills must be running)."""
     set_scene(sim, FUSION_ROBOT, FUSION_CRATE)
     goal = odometry_point(FUSION_ROBOT, FUSION_GOAL)
@@ -292,7 +291,7 @@ class SequenceResult:
     bumper_pressed: bool = False
 
 
-def sequence(system: System, sim: "SimRemote", crate: tuple[float, float]) -> SequenceResult:
+def sequence(system: System, sim: SimRemote, crate: tuple[float, float]) -> SequenceResult:
     """One run of turn_go_fallback with the crate at ``crate``."""
     set_scene(sim, SEQUENCE_ROBOT, crate)
     steps = EventLog(system, "sequencer")
@@ -366,7 +365,7 @@ def wall_clearance(truth: GroundTruth) -> float:
     return WALL_X - (truth.robot.x + BUMPER_RADIUS)
 
 
-def reflex(system: System, sim: "SimRemote") -> ReflexResult:
+def reflex(system: System, sim: SimRemote) -> ReflexResult:
     """goto_goal at the wall with stop_reflex running; two reflex episodes, then goto_goal is stopped."""
     set_scene(sim, REFLEX_ROBOT, SEQUENCE_CRATE_AWAY)
     events = EventLog(system, "stop_reflex")
@@ -423,7 +422,7 @@ def run_reflex_demo(*, log_dir: Path | None = None) -> int:
 # ------------------------------------------------------------------ command line
 
 
-def add_demo_arguments(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def add_demo_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``fusion``, ``sequence`` and ``reflex`` under ``ad demo`` (each sets ``handler``)."""
     demos: dict[str, tuple[Callable[[argparse.Namespace], int], str]] = {
         "fusion": (cmd_demo_fusion, "output addition: navigate fuses goto_goal and avoid_obstacles past a crate"),

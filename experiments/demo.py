@@ -10,10 +10,9 @@ from __future__ import annotations
 import subprocess
 from pathlib import Path
 
-from schemas.control import SkillState
-
 from ad_arch.cli import print_report
 from ad_arch.testing import System, ad_command
+from schemas.control import SkillState
 
 
 def run_protocol_demo(*, target: int = 10) -> int:

@@ -38,19 +38,11 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from schemas import Message
-from schemas.control import SkillState
-from schemas.refinement import (
-    ApplicationRecord,
-    DemonstrationRecord,
-    RefinableSkillState,
-    RefinementTrial,
-    TeacherAdvice,
-)
-from schemas.robot import BumperState, GroundTruth, Odometry, Pose2D, RangeScan
-
 from ad_arch.errors import TeachingError
 from ad_arch.memory import LongTermMemory
+from ad_arch.refinement.arrays import FloatArray
+from ad_arch.refinement.persistence import skill_from_state, skill_to_state
+from ad_arch.refinement.region_list import RegionEditKind
 from ad_arch.refinement.skill import (
     ADVICE_SENSOR,
     RefinedMode,
@@ -58,9 +50,6 @@ from ad_arch.refinement.skill import (
     application_key,
     demonstration_key,
 )
-from ad_arch.refinement.arrays import FloatArray
-from ad_arch.refinement.persistence import skill_from_state, skill_to_state
-from ad_arch.refinement.region_list import RegionEditKind
 from ad_arch.refinement.srv import (
     Application,
     ApplicationReport,
@@ -72,16 +61,25 @@ from ad_arch.refinement.srv import (
     refine_after_application,
 )
 from ad_arch.refinement.teacher import TaskJudge, TeacherView
+from schemas import Message
+from schemas.control import SkillState
+from schemas.refinement import (
+    ApplicationRecord,
+    DemonstrationRecord,
+    RefinableSkillState,
+    RefinementTrial,
+    TeacherAdvice,
+)
+from schemas.robot import BumperState, GroundTruth, Odometry, Pose2D, RangeScan
 
 if TYPE_CHECKING:
     import zenoh
 
+    from ad_arch.client import Client
     from schemas.codec import DecodeError
     from simulator.inprocess import RunResult
     from simulator.remote import SimRemote
     from simulator.world import SimWorld
-
-    from ad_arch.client import Client
 
 log = logging.getLogger("ad.teaching")
 
@@ -145,9 +143,9 @@ class InteractiveTeacher:
                                  {"y": True, "n": False}))
 
     def classify_final_state(self, state: FloatArray) -> FinalStateLabel | None:
-        label: FinalStateLabel | None = self._choice("Is the robot at the goal, in an error state, neither, or can you not tell?",
-                            {"g": FinalStateLabel.GOAL, "e": FinalStateLabel.ERROR, "n": FinalStateLabel.NEITHER,
-                             "?": None})
+        label: FinalStateLabel | None = self._choice(
+            "Is the robot at the goal, in an error state, neither, or can you not tell?",
+            {"g": FinalStateLabel.GOAL, "e": FinalStateLabel.ERROR, "n": FinalStateLabel.NEITHER, "?": None})
         return label
 
     def suggest_action(self, state: FloatArray) -> FloatArray | None:
@@ -436,7 +434,8 @@ class TeachingSession:
                 f"({outcome.state.value}: {outcome.detail}); is long-term memory running (`ad memory`)?")
         return record.model_copy(update={"reached_goal": self.judge.is_goal(self.view())})
 
-    def build(self, demonstrations: Sequence[DemonstrationRecord], builder: ModelBuilder, key: str) -> RefinableSkillState:
+    def build(self, demonstrations: Sequence[DemonstrationRecord], builder: ModelBuilder,
+              key: str) -> RefinableSkillState:
         state = builder(demonstrations)
         self.backend.store.store(key, state)
         return state
@@ -549,11 +548,10 @@ def add_teach_arguments(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def cmd_teach(args: argparse.Namespace) -> int:
-    from simulator.remote import SimRemote
-    from skills.docking import docking_task
-
     from ad_arch.client import Client
     from ad_arch.zenoh_config import ZenohOptions
+    from simulator.remote import SimRemote
+    from skills.docking import docking_task
 
     if args.demonstrations < 0 or args.trials < 0:
         raise TeachingError("--demonstrations and --trials must be >= 0")

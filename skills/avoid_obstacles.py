@@ -51,7 +51,7 @@ class AvoidObstaclesParams(Params):
     when_clear: WhenClear = WhenClear.ZERO
 
     @model_validator(mode="after")
-    def _distances_in_order(self) -> "AvoidObstaclesParams":
+    def _distances_in_order(self) -> AvoidObstaclesParams:
         if self.full_distance >= self.influence:
             raise ValueError(f"full_distance {self.full_distance} m must be below influence {self.influence} m")
         return self

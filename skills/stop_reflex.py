@@ -33,7 +33,7 @@ class StopReflexParams(Params):
                               description="half-width of the forward sector, rad")
 
     @model_validator(mode="after")
-    def _distances_in_order(self) -> "StopReflexParams":
+    def _distances_in_order(self) -> StopReflexParams:
         if not self.full_distance < self.stop_distance <= self.release_distance:
             raise ValueError(
                 f"need full_distance < stop_distance <= release_distance, got {self.full_distance} m, "

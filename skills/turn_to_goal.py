@@ -29,7 +29,7 @@ class TurnToGoalParams(Params):
     turn_gain: float = Field(default=2.0, gt=0.0, description="turn rate per radian of heading error, 1/s")
 
     @model_validator(mode="after")
-    def _rates_in_order(self) -> "TurnToGoalParams":
+    def _rates_in_order(self) -> TurnToGoalParams:
         if self.min_turn_rate > self.max_turn_rate:
             raise ValueError(f"min_turn_rate {self.min_turn_rate} is above max_turn_rate {self.max_turn_rate}; "
                              "lower min_turn_rate or raise max_turn_rate")

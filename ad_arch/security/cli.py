@@ -28,7 +28,8 @@ def add_certs_arguments(subparsers: argparse._SubParsersAction[argparse.Argument
         description=f"{help_text}. Run each process with AD_ZENOH_CONFIG=DIR/config/<service>.json5 and "
                     "tls/HOST:PORT endpoints (see docs/security.md).")
     parser.add_argument("dir", type=Path, help="output directory (an existing CA in DIR/ca is kept)")
-    parser.add_argument("--robot", default=None, help=f"robot namespace the rules cover (env AD_ROBOT; default {DEFAULT_ROBOT})")
+    parser.add_argument("--robot", default=None,
+                        help=f"robot namespace the rules cover (env AD_ROBOT; default {DEFAULT_ROBOT})")
     parser.add_argument("--skill", action="append", default=None, metavar="NAME",
                         help=f"a skill service, repeatable (default: {', '.join(DEFAULT_SKILLS)})")
     parser.add_argument("--user", action="append", default=None, metavar="NAME",
@@ -41,13 +42,15 @@ def add_certs_arguments(subparsers: argparse._SubParsersAction[argparse.Argument
                         help=f"a name or address clients use to reach the router, repeatable "
                              f"(default: {', '.join(DEFAULT_ROUTER_HOSTS)})")
     parser.add_argument("--path-prefix", default=None, metavar="PATH",
-                        help="where DIR is mounted for the processes, e.g. /certs in containers (default: DIR's absolute path)")
+                        help="where DIR is mounted for the processes, e.g. /certs in containers "
+                             "(default: DIR's absolute path)")
     parser.add_argument("--connect-timeout", type=float, default=5.0, metavar="SECONDS",
                         help="how long a client retries a refused connection before it exits (default 5)")
     parser.add_argument("--control-payload-limit", type=int, default=CONTROL_PAYLOAD_LIMIT, metavar="BYTES",
                         help=f"largest control request the router lets through (default {CONTROL_PAYLOAD_LIMIT})")
     parser.add_argument("--days", type=int, default=365, help="validity of the service certificates (default 365)")
-    parser.add_argument("--new-ca", action="store_true", help="replace the CA in DIR/ca (every process needs the new files)")
+    parser.add_argument("--new-ca", action="store_true",
+                        help="replace the CA in DIR/ca (every process needs the new files)")
     parser.set_defaults(handler=cmd_certs)
     return parser
 
@@ -66,7 +69,8 @@ def cmd_certs(args: argparse.Namespace) -> int:
     )
     files = write_profile(args.dir, profile, path_prefix=args.path_prefix, new_ca=args.new_ca)
     print(f"secure profile for robot {profile.robot!r} in {files.directory}:")
-    print(f"  CA            {files.ca_certificate} (its key {files.ca_key} signs new certificates; keep it off the robot)")
+    print(f"  CA            {files.ca_certificate} "
+          f"(its key {files.ca_key} signs new certificates; keep it off the robot)")
     print(f"  router        AD_ZENOH_CONFIG={files.config(ROUTER)}  ad router --listen tls/0.0.0.0:7447")
     for role in profile.role_names():
         if role != ROUTER:

@@ -9,7 +9,6 @@
 """
 
 from experiments.training.cli import add_train_arguments, run_train
-from experiments.training.demo import add_approach_demo_arguments, run_approach_demo
 from experiments.training.cycles import (
     ORIENTATION_RULE,
     CycleOutcome,
@@ -22,6 +21,7 @@ from experiments.training.cycles import (
     train_watch,
     watch_rule,
 )
+from experiments.training.demo import add_approach_demo_arguments, run_approach_demo
 from experiments.training.episodes import ApproachResult, run_approach
 from experiments.training.harness import InProcessPipeline
 from experiments.training.lockstep import LockstepPipeline

@@ -17,12 +17,11 @@ import numpy as np
 from pydantic import Field
 
 from ad_arch.learning.messages import LearningStep
+from ad_arch.skill import Params, Skill, from_sensor, from_skill
 from schemas import Message
 from schemas.control import Level, SkillKind
 from schemas.robot import BaseVelocityCommand, TurretState, TurretVelocityCommand
 from schemas.vision import ObjectCenter
-
-from ad_arch.skill import Params, Skill, from_sensor, from_skill
 from skills.object_center import ObjectCenterParams
 
 WATCH_GAINS = (2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0)  # rad/s per rad of bearing
@@ -63,7 +62,8 @@ class ProportionalWatch(Skill):
             return {"turret": TurretVelocityCommand(pan_rate=0.0, tilt_rate=0.0),
                     "learning": _record(self.name, target.stamp, None, [0.0, 0.0])}
         focal = (target.image_height / 2.0) / math.tan(math.radians(self.config.camera_fovy_deg) / 2.0)
-        rates = np.clip([-self.config.gain * math.atan(target.x / focal), -self.config.gain * math.atan(target.y / focal)],
+        rates = np.clip([-self.config.gain * math.atan(target.x / focal),
+                         -self.config.gain * math.atan(target.y / focal)],
                         -self.max_rate, self.max_rate)
         record = _record(self.name, target.stamp, math.hypot(target.x, target.y), [float(r) for r in rates])
         return {"turret": TurretVelocityCommand(pan_rate=float(rates[0]), tilt_rate=float(rates[1])),

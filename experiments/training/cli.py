@@ -23,12 +23,11 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from ad_arch.client import Client
+from ad_arch.errors import ConfigError, MemoryError_
 from ad_arch.learning.messages import NetworkSource
 from ad_arch.learning.network import NetworkState
 from ad_arch.learning.skill import memory_key, save_weights, shipped_weights_path
-
-from ad_arch.client import Client
-from ad_arch.errors import ConfigError, MemoryError_
 from ad_arch.memory import MemoryClient
 from ad_arch.testing import System
 from ad_arch.zenoh_config import ZenohOptions, add_zenoh_arguments
@@ -53,7 +52,8 @@ class ProgressLine:
         if not self.enabled:
             return
         filled = round(BAR_WIDTH * result.index / cycles)
-        reached = f"goal in {result.steps_to_reach} steps" if result.steps_to_reach is not None else result.outcome.value
+        reached = (f"goal in {result.steps_to_reach} steps" if result.steps_to_reach is not None
+                   else result.outcome.value)
         sys.stderr.write(f"\r{self.skill} [{'#' * filled}{'.' * (BAR_WIDTH - filled)}] cycle {result.index}/{cycles}: "
                          f"{reached:<18} nodes {result.network_size:<3}")
         if result.index == cycles:
@@ -62,8 +62,9 @@ class ProgressLine:
 
 
 def add_train_arguments(subparsers: Any) -> argparse.ArgumentParser:
-    parser: argparse.ArgumentParser = subparsers.add_parser("train", help="learn watch or orientation through the real pipeline",
-                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        "train", help="learn watch or orientation through the real pipeline",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("skill", choices=sorted(DEFAULT_STARTS), help="the skill to train")
     parser.add_argument("--cycles", type=int, default=10, help="learning cycles (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="seed of a new network and of random starts")
@@ -125,9 +126,11 @@ def run_train(args: argparse.Namespace) -> int:
         raise MemoryError_(f"the trained {args.skill} network is not in long-term memory ({memory_key(args.skill)})")
     print_results(results, json_lines=args.json)
     learned = first_learned_cycle(results)
-    where = "in-process memory" if args.in_process else ("the running system's memory" if args.attach else args.memory_dir)
-    print(f"{args.skill}: {'learned at cycle ' + str(learned) if learned else 'not learned yet (no 3 successes in a row)'}"
-          f"; {len(state.centres)} nodes; stored as {memory_key(args.skill)} in {where}", file=sys.stderr)
+    where = ("in-process memory" if args.in_process
+             else "the running system's memory" if args.attach else args.memory_dir)
+    verdict = f"learned at cycle {learned}" if learned else "not learned yet (no 3 successes in a row)"
+    print(f"{args.skill}: {verdict}; {len(state.centres)} nodes; stored as {memory_key(args.skill)} in {where}",
+          file=sys.stderr)
     if args.ship:
         path = save_weights(state, shipped_weights_path(args.skill))
         print(f"shipped weights written to {path}", file=sys.stderr)

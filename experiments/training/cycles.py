@@ -23,9 +23,8 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from ad_arch.learning.messages import LearningStep, NetworkSource
-
 from ad_arch.errors import ADError
+from ad_arch.learning.messages import LearningStep, NetworkSource
 from ad_arch.skill import Params
 from experiments.training.pipeline import Pipeline, Tick
 
@@ -205,7 +204,8 @@ def cycle_seed(seed: int, index: int) -> int:
 
 
 def train_cycles(run_cycle: Callable[[Params, int, int], CycleResult], make_params: Callable[[NetworkSource], Params],
-                 *, cycles: int, seed: int, network: NetworkSource, progress: Progress | None = None) -> list[CycleResult]:
+                 *, cycles: int, seed: int, network: NetworkSource,
+                 progress: Progress | None = None) -> list[CycleResult]:
     """``cycles`` learning cycles; the first takes its network from ``network``, the others from
     the network the previous cycle stored in long-term memory."""
     if cycles < 1:

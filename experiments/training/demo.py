@@ -20,18 +20,17 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from schemas.control import SkillReport
-from schemas.robot import GroundTruth, Odometry
-from schemas.sim import SimMode
-from simulator.remote import SimRemote
-from skills.approach import ApproachParams, goal_distance
-
 from ad_arch.client import Client
 from ad_arch.errors import RequestTimeout
 from ad_arch.wire import subscribe_typed
 from ad_arch.zenoh_config import ZenohOptions, add_zenoh_arguments
 from experiments.training.episodes import ApproachResult, run_approach, target_distance
 from experiments.training.lockstep import LockstepPipeline
+from schemas.control import SkillReport
+from schemas.robot import GroundTruth, Odometry
+from schemas.sim import SimMode
+from simulator.remote import SimRemote
+from skills.approach import ApproachParams, goal_distance
 
 DEFAULT_FIGURE = Path("docs/img/fig14_approach.png")
 
@@ -123,8 +122,9 @@ def run_approach_demo(client: Client | None = None, *, out: Path | None = DEFAUL
 
 
 def add_approach_demo_arguments(subparsers: Any) -> argparse.ArgumentParser:
-    parser: argparse.ArgumentParser = subparsers.add_parser("approach-demo", help="approach the target on the running system (Fig. 14)",
-                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        "approach-demo", help="approach the target on the running system (Fig. 14)",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=DEFAULT_FIGURE, help=f"the figure (default {DEFAULT_FIGURE})")
     parser.add_argument("--start", default="approach", help="simulator start (default approach)")
     parser.add_argument("--seed", type=int, default=0)

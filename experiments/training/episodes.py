@@ -5,12 +5,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from experiments.training.pipeline import Pipeline
 from schemas.control import SkillReport, SkillState
 from schemas.robot import GroundTruth
-
 from skills.approach import ApproachParams
-
-from experiments.training.pipeline import Pipeline
 
 
 @dataclass(frozen=True)
@@ -43,7 +41,8 @@ def target_distance(truth: GroundTruth, target: str = "target") -> float | None:
     return None
 
 
-def run_approach(pipeline: Pipeline, params: ApproachParams, *, seed: int, start: str, max_duration: float = 90.0) -> ApproachResult:
+def run_approach(pipeline: Pipeline, params: ApproachParams, *, seed: int, start: str,
+                 max_duration: float = 90.0) -> ApproachResult:
     """Activate approach from ``start`` and step until it ends (or ``max_duration`` s, then deactivate)."""
     pipeline.reset(seed, start)
     pipeline.activate("approach", params)

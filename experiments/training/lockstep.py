@@ -28,7 +28,13 @@ from typing import Any, Protocol, cast
 
 import zenoh
 
+from ad_arch.client import ActivationHandle, Client
+from ad_arch.errors import ADError, ConfigError
 from ad_arch.learning.messages import LearningStep
+from ad_arch.skill import Params
+from ad_arch.wire import subscribe_typed
+from experiments.training.cycles import CycleError
+from experiments.training.pipeline import DEFAULT_CONTROL_HZ, Tick
 from schemas import Message
 from schemas.codec import DecodeError
 from schemas.control import SkillReport
@@ -36,13 +42,6 @@ from schemas.robot import BaseVelocityCommand, GroundTruth, Odometry, TurretVelo
 from schemas.sim import SimInfo, SimMode
 from schemas.vision import ApproachStatus, ObjectCenter
 from simulator.remote import SimRemote
-
-from ad_arch.client import ActivationHandle, Client
-from ad_arch.errors import ADError, ConfigError
-from ad_arch.skill import Params
-from ad_arch.wire import subscribe_typed
-from experiments.training.cycles import CycleError
-from experiments.training.pipeline import DEFAULT_CONTROL_HZ, Tick
 
 log = logging.getLogger("ad.training")
 STEP_WAIT_S = 10.0  # longest wait for the records of one step: far more than a step takes

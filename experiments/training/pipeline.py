@@ -14,11 +14,10 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from ad_arch.learning.messages import LearningStep
+from ad_arch.skill import Params
 from schemas.control import SkillReport
 from schemas.robot import GroundTruth, Odometry
 from schemas.vision import ApproachStatus, ObjectCenter
-
-from ad_arch.skill import Params
 
 DEFAULT_CONTROL_HZ = 10.0
 
