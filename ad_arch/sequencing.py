@@ -123,9 +123,9 @@ class Sequencer(Skill):
             self.leave(fired[0], "event")
             return
         finals = {name: h.final for name, h in self.handles.items()}
-        failed = [n for n, f in finals.items() if f is not None and f.state is not SkillState.SUCCEEDED]
+        failed = {n: f for n, f in finals.items() if f is not None and f.state is not SkillState.SUCCEEDED}
         if failed:
-            detail = "; ".join(f"{n}: {finals[n].state.value} {finals[n].detail}" for n in failed)  # type: ignore[union-attr]
+            detail = "; ".join(f"{n}: {f.state.value} {f.detail}" for n, f in failed.items())
             self.leave(self.current.on_failure, f"failure of {detail}")
         elif all(f is not None for f in finals.values()):
             self.leave(self.current.on_success, "its skills succeeded")

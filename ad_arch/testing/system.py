@@ -26,9 +26,10 @@ import sys
 import threading
 import time
 import uuid
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import zenoh
 
@@ -326,23 +327,23 @@ class ComposeSystem:
 try:
     import pytest
 except ImportError:  # the fixtures are only for pytest users
-    pytest = None  # type: ignore[assignment]
+    pytest = None  # type: ignore[assignment]  # pytest is optional: None says it is missing
 
 if pytest is not None:
 
     @pytest.fixture
-    def ad_system(tmp_path: Path):  # type: ignore[no-untyped-def]
+    def ad_system(tmp_path: Path) -> Iterator[System]:
         """A router on a free port with its own robot namespace; logs in tmp_path."""
         with System(log_dir=tmp_path) as running:
             yield running
 
     @pytest.fixture
-    def compose_system(tmp_path: Path):  # type: ignore[no-untyped-def]
+    def compose_system(tmp_path: Path) -> Iterator[Callable[..., ComposeSystem]]:
         """``compose_system("compose.yaml", ["sim", "watch"])`` brings those services up."""
         opened: list[ComposeSystem] = []
 
-        def bring_up(compose_file: str | Path, services: Sequence[str] = (), **kwargs: object) -> ComposeSystem:
-            system = ComposeSystem(compose_file, services, state_dir=tmp_path / f"compose{len(opened)}", **kwargs)  # type: ignore[arg-type]
+        def bring_up(compose_file: str | Path, services: Sequence[str] = (), **kwargs: Any) -> ComposeSystem:
+            system = ComposeSystem(compose_file, services, state_dir=tmp_path / f"compose{len(opened)}", **kwargs)
             system.__enter__()
             opened.append(system)
             return system

@@ -66,8 +66,11 @@ class InProcessPipeline:
         config = config or SimConfig()
         self.world = SimWorld(config)
         classes = dict(skills or {})
-        self._memory_tmp = None if memory_dir is not None else tempfile.TemporaryDirectory(prefix="ad-memory-")
-        self.memory_dir = memory_dir if memory_dir is not None else Path(self._memory_tmp.name)  # type: ignore[union-attr]
+        self._memory_tmp: tempfile.TemporaryDirectory[str] | None = None
+        if memory_dir is None:
+            self._memory_tmp = tempfile.TemporaryDirectory(prefix="ad-memory-")
+            memory_dir = Path(self._memory_tmp.name)
+        self.memory_dir = memory_dir
         self.session = _private_session()
         self.keys = KeyLayout(f"inprocess-{uuid.uuid4().hex[:8]}")
         self._memory = MemoryServer(self.session, self.keys, MemoryStore(self.memory_dir))
