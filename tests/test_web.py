@@ -239,3 +239,35 @@ def test_a_stopped_skill_is_marked_not_responding_or_dead_then_alive_again(web: 
                 system.processes["ticker"].signal(signal.SIGCONT)
             await _until(ws, "skills", liveness("alive"), timeout=10)
     asyncio.run(session())
+
+
+def test_under_the_secure_profile_the_view_runs_with_the_user_roles_config(tmp_path: Path) -> None:
+    pytest.importorskip("cryptography")
+    from ad_arch.security.profile import USER
+    from ad_arch.security.testing import secure_system
+
+    with secure_system(tmp_path) as system:
+        system.start_skill("ticker")
+        port = free_port()
+        system.start("web", ad_command("web", "--listen", f"127.0.0.1:{port}"), role=USER)
+        url = f"http://127.0.0.1:{port}"
+
+        async def session() -> None:
+            async with aiohttp.ClientSession() as http:
+                for _ in range(300):
+                    try:
+                        ws = await http.ws_connect(f"{url}/ws")
+                        break
+                    except aiohttp.ClientError:
+                        await asyncio.sleep(0.05)
+                else:
+                    raise AssertionError(system.processes["web"].log_tail())
+                async with ws:
+                    await _until(ws, "skills", lambda d: any(s["name"] == "ticker" and s["state"] == "idle"
+                                                             for s in d["skills"]))
+                    await ws.send_str(json.dumps({"op": "activate", "skill": "ticker", "params": {"limit": 2},
+                                                  "id": 1}))
+                    assert (await _until(ws, "result", lambda d: d["id"] == 1))["ok"]
+                    await _until(ws, "log", lambda d: any(ln["source"] == "ticker" and ln["state"] == "succeeded"
+                                                          for ln in d["lines"]))
+        asyncio.run(session())

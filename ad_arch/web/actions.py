@@ -22,7 +22,7 @@ from schemas.codec import describe_validation_error
 from schemas.robot import SimClock
 from schemas.sim import NoArguments, SimInfo, SimResetRequest
 
-from ..client import Client
+from ..client import ActivationHandle, Client
 from ..errors import ActivationRefused, ADError, MissingExtra, RegistryError, WebRequestError
 from ..registry import skill_class
 from ..skill import Skill
@@ -109,6 +109,12 @@ class Actions:
     def __init__(self, client: Client, *, timeout: float = 3.0) -> None:
         self.client = client
         self.timeout = timeout
+        self._handles: list[ActivationHandle] = []
+
+    def close(self) -> None:
+        for handle in self._handles:
+            handle.close()
+        self._handles = []
 
     def run(self, request: WebRequest) -> ActionResult:
         try:
@@ -145,7 +151,12 @@ class Actions:
             handle = self.client.activate(request.skill, request.params, timeout=self.timeout)
         except ActivationRefused as exc:
             return ActionResult(id=request.id, op=request.op, ok=False, error=str(exc))
-        handle.close()  # the observer follows the activation's reports
+        # The handle stays open until its activation ends (closed at the next request after that):
+        # closing it at once loses the final report under the secure profile's access rules.
+        for ended in [h for h in self._handles if h.final is not None]:
+            ended.close()
+            self._handles.remove(ended)
+        self._handles.append(handle)
         return ActionResult(id=request.id, op=request.op, ok=True,
                             value={"skill": request.skill, "activation_id": handle.activation_id})
 

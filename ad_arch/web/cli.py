@@ -51,8 +51,9 @@ def run_web(args: argparse.Namespace) -> int:
     with Client.connect(ZenohOptions.from_args(zenoh_args)) as client:
         observer = SystemObserver(client)
         observer.start()
+        actions = Actions(client)
         try:
-            server = WebServer(observer, Actions(client), camera_fps=args.camera_fps, camera_width=args.camera_width)
+            server = WebServer(observer, actions, camera_fps=args.camera_fps, camera_width=args.camera_width)
 
             async def main() -> None:
                 task = asyncio.create_task(serve(server, host, port))
@@ -64,6 +65,7 @@ def run_web(args: argparse.Namespace) -> int:
 
             asyncio.run(main())
         finally:
+            actions.close()
             observer.close()
     return 0
 

@@ -120,13 +120,13 @@ class SystemObserver:
         session, keys = self.client.session, self.keys
         store = self._store
         self._entities = [
-            session.declare_subscriber(f"{keys.prefix}/skills/*/data/*", store),
+            # One subscription for every skill key (data, reports, events), split by key below: the
+            # secure profile's access rules grant the user role ``skills/**``.
+            session.declare_subscriber(f"{keys.prefix}/skills/**", self._on_skill_key),
             session.declare_subscriber(f"{keys.prefix}/sensors/*", store),
             session.declare_subscriber(f"{keys.prefix}/actuators/*/state", store),
             session.declare_subscriber(keys.sim_clock(), store),
             session.declare_subscriber(keys.sim_truth(), store),
-            session.declare_subscriber(f"{keys.prefix}/skills/*/report", self._on_report),
-            session.declare_subscriber(f"{keys.prefix}/skills/*/events/*", self._on_event),
             session.declare_subscriber(keys.sim_events(), self._on_event),
             session.liveliness().declare_subscriber(keys.alive_skills(), self._on_alive, history=True),
         ]
@@ -143,6 +143,15 @@ class SystemObserver:
         self._entities = []
 
     # ------------------------------------------------------------------ callbacks (zenoh threads)
+    def _on_skill_key(self, sample: zenoh.Sample) -> None:
+        parts = str(sample.key_expr)[len(self.keys.prefix) + 1:].split("/")  # skills/<skill>/...
+        if len(parts) == 4 and parts[2] == "data":
+            self._store(sample)
+        elif len(parts) == 3 and parts[2] == "report":
+            self._on_report(sample)
+        elif len(parts) == 4 and parts[2] == "events":
+            self._on_event(sample)
+
     def _store(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         now = time.monotonic()
