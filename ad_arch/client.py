@@ -6,7 +6,10 @@
         print(final.state, final.error)
 
 A handle follows the skill's liveliness: if the skill process dies, the handle receives a
-synthesised ``failed`` final report at once, so an activator never waits on a dead skill.
+synthesised ``failed`` final report at once, so an activator never waits on a dead skill. It
+also follows the skill's heartbeat (:mod:`ad_arch.server.heartbeat`): a skill that sends none for
+its ``heartbeat_timeout`` (hung: SIGSTOP, a deadlock, a step that never returns) gets a
+synthesised ``failed`` final report saying it is not responding.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from schemas.control import (
     DeactivationRequest,
     Event,
     EventRegistration,
+    Heartbeat,
     Requester,
     SkillReport,
     SkillState,
@@ -41,7 +45,15 @@ from schemas.control import (
 )
 
 from .contract import invalid_params_reason
-from .errors import ActivationRefused, InvalidParameters, RemoteError, RequestTimeout, SchemaError, SkillNotFound
+from .errors import (
+    ActivationRefused,
+    InvalidParameters,
+    RemoteError,
+    RequestTimeout,
+    SchemaError,
+    SkillNotFound,
+    SkillNotResponding,
+)
 from .keys import KeyLayout
 from .registry import loaded_class
 from .security.diagnostics import ACCESS_DENIED_HINT
@@ -125,10 +137,32 @@ class Client:
         return answers
 
     def _one(self, skill: str, key: str, request: Message | None, reply_cls: type[M], timeout: float) -> M:
-        answers = self.query(key, request, reply_cls, timeout=timeout)
+        try:
+            answers = self.query(key, request, reply_cls, timeout=timeout)
+        except RemoteError as exc:
+            # zenoh's own answer for a queryable that never replied: is the process hung?
+            if exc.code == "remote" and exc.remote_message == "Timeout" and self.not_responding(
+                    set(), timeout=min(timeout, 1.0), among=[skill]):
+                raise SkillNotResponding(skill, self.robot, self.live_skills(timeout=min(timeout, 1.0))) from None
+            raise
         if not answers:
-            raise SkillNotFound(skill, self.robot, self.live_skills(timeout=min(timeout, 1.0)))
+            live = self.live_skills(timeout=min(timeout, 1.0))
+            if skill in self.not_responding(set(), timeout=min(timeout, 1.0), among=[skill]):
+                raise SkillNotResponding(skill, self.robot, live)
+            raise SkillNotFound(skill, self.robot, live)
         return answers[0]
+
+    def not_responding(self, answered: set[str], *, timeout: float = 1.0,
+                       among: list[str] | None = None) -> list[str]:
+        """Skills with a liveliness token that are not in ``answered`` (the skills whose status
+        came back): alive but hung, until zenoh's lease closes their session."""
+        keys = [self.keys.alive_skill(s) for s in among] if among is not None else [self.keys.alive_skills()]
+        names = set()
+        for key in keys:
+            for answer in self.session.liveliness().get(key, timeout=timeout):
+                if answer.ok is not None:
+                    names.add(str(answer.ok.key_expr).rsplit("/", 1)[-1])
+        return sorted(names - answered)
 
     def live_skills(self, *, timeout: float = 1.0) -> list[str]:
         """Skills with a liveliness token, or answering status.
@@ -244,6 +278,43 @@ class EventSubscription:
                                Ack, timeout=1.0)
 
 
+class _HeartbeatWatch:
+    """One thread per process, while any handle is watched: fails the handles whose skill went silent."""
+
+    POLL_S = 0.02
+
+    def __init__(self) -> None:
+        self._handles: set[ActivationHandle] = set()
+        self._condition = threading.Condition()
+        self._thread: threading.Thread | None = None
+
+    def watch(self, handle: ActivationHandle) -> None:
+        with self._condition:
+            self._handles.add(handle)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="ad-heartbeat-watch", daemon=True)
+                self._thread.start()
+            self._condition.notify_all()
+
+    def unwatch(self, handle: ActivationHandle) -> None:
+        with self._condition:
+            self._handles.discard(handle)
+
+    def _run(self) -> None:
+        while True:
+            with self._condition:
+                while not self._handles:
+                    self._condition.wait()
+                handles = list(self._handles)
+            now = time.monotonic()
+            for handle in handles:
+                handle._check_heartbeat(now)
+            time.sleep(self.POLL_S)  # readiness-ok: the watch's own polling period
+
+
+_watch = _HeartbeatWatch()
+
+
 class ActivationHandle:
     """One activation: its report stream, its final report, and deactivation."""
 
@@ -263,14 +334,41 @@ class ActivationHandle:
                                                              self._on_report)
         self._alive: zenoh.Subscriber[None] | None = client.session.liveliness().declare_subscriber(
             keys.alive_skill(skill), self._on_alive)
+        # s without a heartbeat before the skill is taken as not responding (None: not watched)
+        self.heartbeat_timeout: float | None = None
+        self._heard = time.monotonic()
+        self._beats: zenoh.Subscriber[None] | None = subscribe_typed(
+            client.session, keys.data(skill, "heartbeat"), Heartbeat, self._on_heartbeat)
 
     def _accepted(self, answer: ActivationReply) -> None:
         self.reparameterised = answer.reparameterised
         self.activation_id = answer.activation_id
+        if answer.heartbeat_timeout is not None and self.final is None:
+            self.heartbeat_timeout = answer.heartbeat_timeout
+            self._heard = max(self._heard, time.monotonic() - answer.heartbeat_timeout / 2.0)
+            _watch.watch(self)
+
+    def _on_heartbeat(self, key: str, beat: Heartbeat) -> None:
+        if beat.activation_id == self.activation_id:
+            self._heard = time.monotonic()
+
+    def _check_heartbeat(self, now: float) -> None:
+        """On the watch's thread: a final report if the skill has been silent beyond its timeout."""
+        timeout = self.heartbeat_timeout
+        silence = now - self._heard
+        if timeout is None or silence <= timeout or self.final is not None:
+            return
+        _watch.unwatch(self)
+        self._deliver(SkillReport(
+            skill=self.skill, activation_id=self.activation_id, seq=0, stamp=time.time(),
+            state=SkillState.FAILED, final=True,
+            detail=f"{self.skill} is not responding (no heartbeat for {silence:.2f} s, more than its "
+                   f"{timeout:g} s)"))
 
     def _on_report(self, key: str, report: SkillReport) -> None:
         if report.activation_id != self.activation_id:
             return
+        self._heard = time.monotonic()
         self._deliver(report)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
@@ -288,6 +386,7 @@ class ActivationHandle:
                 self.final = report
         self._reports.put(report)
         if report.final:
+            _watch.unwatch(self)
             self._done.set()
             if self._on_final is not None:
                 self._on_final(report)
@@ -322,9 +421,10 @@ class ActivationHandle:
         return report
 
     def close(self) -> None:
-        for entity in (self._sub, self._alive):
+        _watch.unwatch(self)
+        for entity in (self._sub, self._alive, self._beats):
             if entity is not None:
                 entity.undeclare()
-        self._sub = self._alive = None
+        self._sub = self._alive = self._beats = None
 
 

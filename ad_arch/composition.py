@@ -13,6 +13,15 @@ A child's command older than the rule's ``timeout`` is left out. Every decision 
 as the data object ``fusion_<actuator>`` (:class:`schemas.composition.FusionDecision`): which
 inputs were used, with which weight or priority, why the others were not, and the result.
 
+Required children. A rule says per child whether it is required (every child of a
+``WeightedSum`` unless marked ``required=False``; in a ``Priority`` only the children marked
+``required=True``, and all of them together: when every input is gone). A required child is
+lost when its activation ends (it failed, crashed or stopped responding: see the heartbeat in
+:mod:`ad_arch.server.heartbeat`) or when, having commanded, it sends nothing for longer than the
+timeout. Then the combiner halts: it sends the stop command, says why in its decision, and the
+complex skill ends failed naming the child (``watch stopped responding (no command for 0.32 s)``),
+unless the rule names a ``fallback`` child, which then goes on alone.
+
 The rule's ``timing`` says when the combination goes out: at the complex skill's rate, or also
 on each child command (:class:`schemas.composition.FusionTiming`; bench/bench_proxy.py measures
 both against a direct command).
@@ -33,6 +42,7 @@ from pydantic import Field, model_validator
 from schemas import Message
 from schemas.composition import (
     ChannelValue,
+    ChildLossCause,
     ChildPriority,
     ChildWeight,
     FusionDecision,
@@ -55,6 +65,8 @@ class WeightedSum(Params):
     timeout: float = Field(default=0.3, gt=0.0)
     timing: FusionTiming = FusionTiming.RATE
     method: FusionMethod = FusionMethod.WEIGHTED_SUM
+    # The child that goes on alone when a required child is lost (instead of failing).
+    fallback: str | None = None
 
     @model_validator(mode="after")
     def _no_duplicates(self) -> WeightedSum:
@@ -65,10 +77,15 @@ class WeightedSum(Params):
                 where = "every channel" if entry.channel is None else f"channel {entry.channel!r}"
                 raise ValueError(f"weight for child {entry.child!r} on {where} is given twice; give it once")
             seen.add(pair)
+        _check_fallback(self.fallback, self.children())
         return self
 
     def children(self) -> set[str]:
         return {w.child for w in self.weights}
+
+    def required(self, child: str) -> bool:
+        entries = [w for w in self.weights if w.child == child]
+        return bool(entries) and all(w.required for w in entries)
 
     def weight(self, child: str, channel: str) -> float | None:
         general = None
@@ -88,6 +105,8 @@ class Priority(Params):
     timeout: float = Field(default=0.3, gt=0.0)
     timing: FusionTiming = FusionTiming.RATE
     method: FusionMethod = FusionMethod.PRIORITY
+    # The child that goes on alone when a required child is lost (instead of failing).
+    fallback: str | None = None
 
     @model_validator(mode="after")
     def _unique(self) -> Priority:
@@ -100,10 +119,14 @@ class Priority(Params):
         children = [p.child for p in self.priorities]
         if len(set(children)) != len(children):
             raise ValueError("a child is listed twice; give each child one priority")
+        _check_fallback(self.fallback, self.children())
         return self
 
     def children(self) -> set[str]:
         return {p.child for p in self.priorities}
+
+    def required(self, child: str) -> bool:
+        return any(p.required for p in self.priorities if p.child == child)
 
     def priority(self, child: str) -> int | None:
         for entry in self.priorities:
@@ -113,6 +136,20 @@ class Priority(Params):
 
 
 Combination = WeightedSum | Priority
+
+
+def _check_fallback(fallback: str | None, children: set[str]) -> None:
+    if fallback is not None and fallback not in children:
+        raise ValueError(f"fallback {fallback!r} is not a child of this rule; name one of {sorted(children)}")
+
+
+@dataclass(frozen=True)
+class ChildLoss:
+    """A child a rule needed is gone: who, how, and the words for the report."""
+
+    child: str
+    cause: ChildLossCause
+    reason: str
 
 
 def check_combination(actuator: str, schema: type[Message], rule: Combination) -> None:
@@ -142,6 +179,10 @@ class Selection:
     uses: dict[str, tuple[InputUse, float | None, Message | None]]
     winner: str | None
     fresh: bool
+    # Required children found lost by this selection (each reported once), and whether the
+    # combiner is halted (a required child lost, no fallback): its command is then the stop.
+    losses: tuple[ChildLoss, ...] = ()
+    halted: str | None = None
 
 
 class Combiner:
@@ -156,6 +197,13 @@ class Combiner:
         self.channels = command_channels(schema)
         self._latest: dict[str, _Command] = {}
         self._lock = threading.Lock()
+        # child -> why it is lost; lost children are left out for good (this activation)
+        self._lost: dict[str, str] = {}
+        # children whose activation ended, required or not (a Priority's "all inputs gone")
+        self._stopped: set[str] = set()
+        self._halted: str | None = None
+        self._children = sorted(rule.children())
+        self._watched = [c for c in self._children if c != owner and rule.required(c)]
 
     def allows(self, child: str) -> bool:
         return child in self.rule.children()
@@ -173,6 +221,43 @@ class Combiner:
         with self._lock:
             self._latest.pop(child, None)
 
+    def feeds(self, child: str) -> bool:
+        return child in self._children
+
+    @property
+    def halted(self) -> str | None:
+        """Why the combiner only sends the stop command now, or None."""
+        return self._halted
+
+    def child_stopped(self, child: str, reason: str) -> ChildLoss | None:
+        """The child's activation ended: its commands are dropped; the loss, if the rule needed it."""
+        with self._lock:
+            self._latest.pop(child, None)
+            if child not in self._children or child in self._lost or child == self.owner:
+                return None
+            self._stopped.add(child)
+            if self.rule.required(child):
+                return self._lose(child, ChildLossCause.STOPPED, reason)
+            return self._all_gone()
+
+    def _lose(self, child: str, cause: ChildLossCause, reason: str) -> ChildLoss:
+        """Lock held."""
+        self._lost[child] = reason
+        if self.rule.fallback is None or self.rule.fallback in self._lost:
+            self._halted = self._halted or reason
+        return ChildLoss(child, cause, reason)
+
+    def _all_gone(self) -> ChildLoss | None:
+        """A Priority whose every child (but the owner) has stopped; lock held."""
+        if not isinstance(self.rule, Priority) or self._halted:
+            return None
+        others = [c for c in self._children if c != self.owner]
+        if others and all(c in self._stopped or c in self._lost for c in others):
+            reason = f"every input of {self.actuator!r} is gone ({', '.join(others)})"
+            self._halted = reason
+            return ChildLoss(",".join(others), ChildLossCause.ALL_INPUTS_GONE, reason)
+        return None
+
     def combine(self, now: float) -> tuple[Message, FusionDecision]:
         selection = self.select(now)
         return selection.command, self.decision(selection)
@@ -180,37 +265,59 @@ class Combiner:
     def select(self, now: float) -> Selection:
         """The combined command; :meth:`decision` describes it (apart, so that the command can go
         out before the description is built)."""
+        losses: list[ChildLoss] = []
         with self._lock:
             latest = dict(self._latest)
+            timeout = self.rule.timeout
+            for child in self._watched:
+                entry = latest.get(child)
+                if entry is not None and child not in self._lost and now - entry.received > timeout:
+                    losses.append(self._lose(child, ChildLossCause.SILENT,
+                                             f"{child} stopped responding (no command for "
+                                             f"{now - entry.received:.2f} s)"))
+            lost = dict(self._lost)
+            halted = self._halted
+            alone = self.rule.fallback if lost and not halted else None
         uses: dict[str, tuple[InputUse, float | None, Message | None]] = {}
         fresh: dict[str, Message] = {}
-        for child in sorted(self.rule.children()):
+        for child in self._children:
             entry = latest.get(child)
+            if child in lost or (alone is not None and child not in (alone, self.owner)):
+                uses[child] = (InputUse.LOST, None if entry is None else max(0.0, now - entry.received),
+                               None if entry is None else entry.message)
+                continue
             if entry is None:
                 uses[child] = (InputUse.MISSING, None, None)
                 continue
             age = max(0.0, now - entry.received)
-            if age > self.rule.timeout:
+            if age > timeout:
                 uses[child] = (InputUse.STALE, age, entry.message)
             else:
                 fresh[child] = entry.message
                 uses[child] = (InputUse.USED, age, entry.message)
         winner: str | None = None
-        if not fresh:
+        if halted or not fresh:
             result = zero_command(self.schema, self.owner)
         elif isinstance(self.rule, WeightedSum):
             result = self._weighted(fresh)
         else:
             winner = max(fresh, key=lambda child: self.rule.priority(child) or 0)  # type: ignore[union-attr]
             result = fresh[winner].model_copy(update={"sender": self.owner})
-        return Selection(stamp=now, command=result, uses=uses, winner=winner, fresh=bool(fresh))
+        return Selection(stamp=now, command=result, uses=uses, winner=winner, fresh=bool(fresh) and not halted,
+                         losses=tuple(losses), halted=halted)
 
     def decision(self, selection: Selection) -> FusionDecision:
         inputs = [self._describe(child, use, age, command, selection.winner)
                   for child, (use, age, command) in selection.uses.items()]
+        if selection.halted:
+            detail = f"required child lost: {selection.halted}: stopping"
+        elif selection.fresh:
+            lost = [c for c, (use, _, _) in selection.uses.items() if use is InputUse.LOST]
+            detail = f"going on with {self.rule.fallback} alone: {', '.join(lost)} lost" if lost else ""
+        else:
+            detail = "no fresh command from any child: stopping"
         return FusionDecision(actuator=self.actuator, stamp=selection.stamp, method=self.rule.method, inputs=inputs,
-                              result=self._values(selection.command), winner=selection.winner,
-                              detail="" if selection.fresh else "no fresh command from any child: stopping")
+                              result=self._values(selection.command), winner=selection.winner, detail=detail)
 
     def _describe(self, child: str, use: InputUse, age: float | None, command: Message | None,
                   winner: str | None) -> FusionInput:

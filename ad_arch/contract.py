@@ -18,6 +18,7 @@ from pydantic import ValidationError
 
 from schemas import Message
 from schemas.codec import describe_validation_error
+from schemas.composition import RequiredChildLost
 from schemas.control import ChildLost, InputRejected, SkillState
 
 from .errors import CompositionError, SkillContractError
@@ -28,7 +29,8 @@ if TYPE_CHECKING:
     from .skill import Skill
 
 # Every skill has these events besides its own (the checker keeps skills from declaring them).
-BUILTIN_EVENTS: Mapping[str, type[Message]] = {"input_rejected": InputRejected, "child_lost": ChildLost}
+BUILTIN_EVENTS: Mapping[str, type[Message]] = {"input_rejected": InputRejected, "child_lost": ChildLost,
+                                                "required_child_lost": RequiredChildLost}
 
 
 def step_outputs_of(skill_cls: type[Skill]) -> dict[str, type[Message]]:

@@ -243,3 +243,16 @@ class WebRequestError(ADError):
 
 class BrowserUnavailable(ADError):
     """No headless Chromium could be started for the web view's tests (not installed, or it failed)."""
+
+
+class SkillNotResponding(SkillNotFound):
+    """The skill's process holds its liveliness token but answers nothing: it is hung (stopped,
+    deadlocked) or overloaded."""
+
+    def __init__(self, skill: str, robot: str, live: list[str]) -> None:
+        super().__init__(skill, robot, live)
+        self.args = (
+            f"skill {skill!r} on robot {robot!r} is not responding: its process is alive (liveliness "
+            f"token present) but answered nothing in time. It may be stopped (SIGSTOP), deadlocked or "
+            f"overloaded; see its log, or `ad ps`, and restart it if it stays so (its session is closed "
+            f"when zenoh's lease of about a second runs out)",)

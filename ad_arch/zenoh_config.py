@@ -37,6 +37,15 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_ROBOT = "b21"  # compose.yaml's default too, so `ad up -d` then `ad list` meet (the paper's robot)
 RECONNECT_INITIAL_MS = 50
 RECONNECT_MAX_MS = 250
+# A session that sends nothing (not even its keep-alives, every LEASE_MS / KEEP_ALIVE) for LEASE_MS
+# is closed by its peer, and its liveliness tokens go with it: a hung process (SIGSTOP) loses its
+# claims in about a second, not zenoh's default 10 s.
+LEASE_MS = 1000
+KEEP_ALIVE = 4
+# An active skill's heartbeat (ad_arch.server.heartbeat): its period, and how many may be missed
+# before its activator takes it as not responding.
+HEARTBEAT_PERIOD_S = 0.05
+HEARTBEAT_MISSES = 5
 
 
 class ZenohOverrides(TypedDict, total=False):
@@ -124,6 +133,8 @@ class ZenohOptions:
             # default back-off of 1 s growing to 4 s.
             ("connect/retry", {"period_init_ms": RECONNECT_INITIAL_MS, "period_max_ms": RECONNECT_MAX_MS,
                                "period_increase_factor": 1.5}),
+            ("transport/link/tx/lease", LEASE_MS),
+            ("transport/link/tx/keep_alive", KEEP_ALIVE),
         ]
         if self.effective_connect():
             settings.append(("connect/endpoints", list(self.effective_connect())))

@@ -30,16 +30,27 @@ class FusionTiming(str, enum.Enum):
 
 
 class ChildWeight(Message):
-    """Weight of ``child``'s commands; ``channel=None`` applies to every channel without its own."""
+    """Weight of ``child``'s commands; ``channel=None`` applies to every channel without its own.
+
+    ``required``: whether losing the child (it stops, stops responding, or sends nothing for
+    longer than the rule's timeout once it has commanded) stops the actuators and ends the
+    complex skill failed. Every child of a weighted sum is required unless one of its entries
+    says ``required=False``.
+    """
 
     child: str = Field(min_length=1)
     channel: str | None = None
     weight: float
+    required: bool = True
 
 
 class ChildPriority(Message):
+    """``required``: as for :class:`ChildWeight`, but off by default: an arbitration goes on with
+    the others, and fails only when every input is gone."""
+
     child: str = Field(min_length=1)
     priority: int
+    required: bool = False
 
 
 class InputUse(str, enum.Enum):
@@ -47,6 +58,7 @@ class InputUse(str, enum.Enum):
     STALE = "stale"          # older than the rule's timeout: left out
     MISSING = "missing"      # no command received in this activation
     OUTRANKED = "outranked"  # fresh, but a higher priority won
+    LOST = "lost"            # stopped, stopped responding or silent beyond the timeout: left out for good
 
 
 class ChannelValue(Message):
@@ -73,6 +85,26 @@ class FusionDecision(Message):
     result: list[ChannelValue]
     winner: str | None = None
     detail: str = ""
+
+
+class ChildLossCause(str, enum.Enum):
+    SILENT = "silent"            # no command for longer than the rule's timeout, after commanding
+    STOPPED = "stopped"          # its activation ended (failed, crashed, not responding, deactivated)
+    ALL_INPUTS_GONE = "all_inputs_gone"  # arbitration: every child is lost
+
+
+class RequiredChildLost(Message):
+    """Event ``required_child_lost``: a child a combination rule needs is gone.
+
+    ``actuators``: those it fed (stopped at once unless the rule has a ``fallback``); ``fallback``:
+    the child the rule goes on with alone, or None when the complex skill ends failed.
+    """
+
+    child: str
+    cause: ChildLossCause
+    reason: str
+    actuators: list[str] = Field(default_factory=list)
+    fallback: str | None = None
 
 
 class SkillActivation(Message):

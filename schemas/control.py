@@ -65,6 +65,22 @@ class ActivationReply(Message):
     accepted: bool
     reason: str = ""
     reparameterised: bool = False
+    # s without a Heartbeat after which the activator may take the skill as not responding;
+    # None from a server that sends no heartbeat.
+    heartbeat_timeout: float | None = Field(default=None, gt=0.0)
+
+
+class Heartbeat(Message):
+    """Sent every ``period`` s by an active skill's server while its active object is not stuck
+    (no step running for longer than its stall limit). The activator's handle takes the skill as
+    not responding after ``timeout`` s without one."""
+
+    skill: str
+    activation_id: str | None = None
+    seq: int = Field(ge=0)
+    stamp: float
+    period: float = Field(gt=0.0)
+    timeout: float = Field(gt=0.0)
 
 
 class DeactivationRequest(Message):

@@ -28,6 +28,13 @@ grows to ``centre_band`` of the image width (first centre and turn, then drive),
 within ``arrive_tolerance``. Ends succeeded once within ``arrive_tolerance`` of the goal and aligned for
 ``arrive_hold`` s (final error: the distance error, m); failed when the target is lost for
 ``lost_timeout`` s, on a bumper contact, or after ``timeout`` s.
+
+Every child is required (the weighted sums' default): if watch or orientation stops, stops
+responding or sends nothing for the rule's ``timeout``, the framework stops the base and the
+turret at once and approach fails naming it. object_center is no child of approach but its
+``target`` feeds the forward speed: once a target has come, no new one for
+``target_timeout`` s ends approach failed with ``object_center stopped responding``, rather than
+driving on a stale target.
 """
 
 from __future__ import annotations
@@ -66,6 +73,10 @@ class ApproachParams(Params):
     arrive_tolerance: float = Field(default=0.05, gt=0.0, description="m")
     arrive_hold: float = Field(default=0.5, ge=0.0, description="s at the stop distance before succeeding")
     lost_timeout: float = Field(default=2.0, gt=0.0, description="s without seeing the target before failing")
+    target_timeout: float = Field(default=0.25, gt=0.0,
+                                  description="s without a new target from object_center before failing")
+    child_timeout: float = Field(default=0.3, gt=0.0,
+                                 description="s without a command from watch or orientation before failing")
     timeout: float = Field(default=60.0, gt=0.0, description="s before giving up")
     colour: TargetColour = TargetColour.RED
     learn: bool = Field(default=False, description="let watch and orientation go on learning while approaching")
@@ -112,13 +123,17 @@ class Approach(ComplexSkill):
     rate_hz = 20.0
 
     def combination(self, actuator: str, params: Params) -> Combination:
+        assert isinstance(params, ApproachParams)
+        timeout = params.child_timeout
         if actuator == "base":
             return WeightedSum(weights=[
                 ChildWeight(child="orientation", channel="omega", weight=1.0),
                 ChildWeight(child="orientation", channel="v", weight=0.0),
                 ChildWeight(child=self.name, channel="v", weight=1.0),
-                ChildWeight(child=self.name, channel="omega", weight=0.0)], timing=FusionTiming.CHILD_COMMAND)
-        return WeightedSum(weights=[ChildWeight(child="watch", weight=1.0)], timing=FusionTiming.CHILD_COMMAND)
+                ChildWeight(child=self.name, channel="omega", weight=0.0)], timing=FusionTiming.CHILD_COMMAND,
+                timeout=timeout)
+        return WeightedSum(weights=[ChildWeight(child="watch", weight=1.0)], timing=FusionTiming.CHILD_COMMAND,
+                           timeout=timeout)
 
     def on_activate(self, params: ApproachParams) -> None:
         self.config = params
@@ -126,6 +141,8 @@ class Approach(ComplexSkill):
         self.last_seen: float | None = None
         self.arrived_since: float | None = None
         self.error: float | None = None
+        self.last_target: ObjectCenter | None = None
+        self.target_since: float | None = None
         self.tag = uuid.uuid4().hex[:12]
         self.activate("watch", WatchParams(learn=params.learn, network=params.network, colour=params.colour,
                                            tag=self.tag))
@@ -137,6 +154,12 @@ class Approach(ComplexSkill):
         self.started = now if self.started is None else self.started
         if target is not None and target.tag != self.tag:
             target = None  # left in the data object by an earlier activation
+        if target is not None and target is not self.last_target:
+            self.last_target, self.target_since = target, now
+        if self.target_since is not None and now - self.target_since > config.target_timeout:
+            self.fail(f"object_center stopped responding (no new target for {now - self.target_since:.2f} s)",
+                      error=self.error)
+            return {"base": BaseVelocityCommand(v=0.0, omega=0.0)}
         if target is not None and target.found:
             self.last_seen = now
         lost_for = now - (self.last_seen if self.last_seen is not None else self.started)

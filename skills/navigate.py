@@ -11,9 +11,13 @@ The weighted sum of the children's largest commands must stay within the base's 
 (``robot_max_speed``, ``robot_max_turn_rate``: those of ``sim/ctl/info``), since the base
 refuses a command beyond them; activation is refused otherwise, with the numbers.
 
-It succeeds when goto_goal does and fails when goto_goal fails or is lost. If avoid_obstacles
-is lost it goes on with goto_goal alone and says so in a report (and the framework's
-``child_lost`` event).
+It succeeds when goto_goal does and fails when goto_goal fails or is lost. Both children are
+required by default (a weighted sum's default; in the priority rule goto_goal is marked
+required): if one stops, stops responding or goes silent beyond ``timeout``, navigate stops the
+base at once and fails naming it (the framework's ``required_child_lost`` event), so a hung
+avoid_obstacles cannot let goto_goal drive on into an obstacle. Only with avoid_obstacles
+marked ``required: false`` in the weights does navigate go on with goto_goal alone, and say so
+in a report (and the framework's ``child_lost`` event).
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ def _default_weights() -> list[ChildWeight]:
 
 
 def _default_priorities() -> list[ChildPriority]:
-    return [ChildPriority(child=AVOID, priority=2), ChildPriority(child=GOAL, priority=1)]
+    return [ChildPriority(child=AVOID, priority=2), ChildPriority(child=GOAL, priority=1, required=True)]
 
 
 class NavigateParams(Params):

@@ -140,11 +140,12 @@ def used(decision: FusionDecision, child: str) -> InputUse:
     return next(i.use for i in decision.inputs if i.child == child)
 
 
-def navigating(robot: Robot, goal: tuple[float, float] = FAR_EAST) -> tuple[ActivationHandle, Recorder[FusionDecision]]:
+def navigating(robot: Robot, goal: tuple[float, float] = FAR_EAST,
+               params: dict[str, object] | None = None) -> tuple[ActivationHandle, Recorder[FusionDecision]]:
     """navigate toward ``goal``, once both children's commands are being combined."""
     system = robot.system
     decisions = Recorder(system.client.session, system.keys.data("navigate", "fusion_base"), FusionDecision)
-    handle = system.client.activate("navigate", {"x": goal[0], "y": goal[1]})
+    handle = system.client.activate("navigate", {"x": goal[0], "y": goal[1], **(params or {})})
     decisions.wait_for(lambda d: used(d, "goto_goal") is InputUse.USED and used(d, "avoid_obstacles") is InputUse.USED,
                        what="a decision using both children")
     return handle, decisions
@@ -255,7 +256,12 @@ def test_the_sequencer_refuses_two_skills_on_one_actuator_naming_both(ready: Rob
 @pytest.mark.scenario
 def test_a_child_that_crashes_while_commanding_is_dropped_within_the_timeout(scene: Robot) -> None:
     system = scene.system
-    handle, decisions = navigating(scene)
+    # Optional children (those of a weighted sum are required by default): navigate goes on without
+    # avoid_obstacles. A timeout below the heartbeat's 0.25 s, so that the hung child ages out before
+    # its activator takes it as not responding.
+    handle, decisions = navigating(scene, params={"timeout": 0.15, "weights": [
+        {"child": "goto_goal", "weight": 1.0, "required": False},
+        {"child": "avoid_obstacles", "weight": 1.0, "required": False}]})
     lost = EventLog(system, "navigate")
     timeout = system.client.status("navigate").params["timeout"]  # type: ignore[index]
 
@@ -268,12 +274,13 @@ def test_a_child_that_crashes_while_commanding_is_dropped_within_the_timeout(sce
     age = next(i.age for i in stale.inputs if i.child == "avoid_obstacles")
     assert age is not None and timeout < age < timeout + 0.25, stale
     assert used(stale, "goto_goal") is InputUse.USED and stale.detail == ""
-    # A crashed child (its token gone): dropped at once, and a child failure reported.
+    # A crashed child (its token gone): dropped at once, and a child failure reported (if its
+    # heartbeat's timeout has not already found it not responding).
     scene.kill("avoid_obstacles", signal.SIGKILL)
     event = lost.wait_for("child_lost")
     assert isinstance(event.payload, ChildLost)
     assert (event.payload.child, event.payload.state) == ("avoid_obstacles", SkillState.FAILED)
-    assert "was lost" in event.payload.detail
+    assert "was lost" in event.payload.detail or "not responding" in event.payload.detail
     missing = decisions.wait_for(lambda d: used(d, "avoid_obstacles") is InputUse.MISSING, after=len(decisions),
                                  what="a decision showing the lost child missing")
     assert missing.result[0].channel == "v" and missing.result[0].value > 0.0, "goto_goal alone still drives"

@@ -37,16 +37,18 @@ def wait_for_signal() -> None:
 def cmd_list(args: argparse.Namespace) -> int:
     with connect(args) as client:
         statuses = client.list_skills(timeout=args.timeout)
+        hung = [] if args.json else client.not_responding({s.skill for s in statuses}, timeout=args.timeout)
     if args.json:
         print(json.dumps([s.model_dump(mode="json") for s in statuses]))
         return 0
-    if not statuses:
+    if not statuses and not hung:
         print(f"no skills running on robot {ZenohOptions.from_args(args).robot!r}")
         return 0
     rows = [("SKILL", "LEVEL", "KIND", "STATE", "ACTIVATED BY", "DATA OBJECTS")]
     for s in statuses:
         rows.append((s.skill, s.level.value, s.kind.value, s.state.value + (" (always)" if s.always_active else ""),
                      s.activated_by or "-", " ".join(o.key for o in s.outputs) or "-"))
+    rows += [(name, "-", "-", "not responding", "-", "-") for name in hung]
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
     for row in rows:
         print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=False)) + "  " + row[-1])

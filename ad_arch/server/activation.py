@@ -45,6 +45,9 @@ class Activation:
         # True between a successful on_activate and the end of the activation: only then may step run.
         self.ready = False
         self.pending_finish: Outcome | None = None
+        # The process went unheard for longer than its activator waits (see .heartbeat): the
+        # activation is over for the activator, so nothing more is sent for it.
+        self.expired = False
 
     @property
     def active(self) -> bool:

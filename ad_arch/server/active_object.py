@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 import traceback
 from collections.abc import Callable
 
@@ -25,6 +26,7 @@ from ..errors import SkillContractError
 from ..skill import Outcome, Skill
 from .activation import Activation, WakeUp
 from .children import Children
+from .heartbeat import HeartbeatSender
 from .inputs import Inputs
 from .outputs import DataObjects
 
@@ -37,7 +39,7 @@ class ActiveObject:
     def __init__(self, skill: Skill, activation: Activation, wake: WakeUp, clock: Clock, stop: threading.Event, *,
                  inputs: Inputs, outputs: DataObjects, combining: Children | None,
                  on_child_stopped: Callable[[str, SkillReport], None],
-                 finish: Callable[[Outcome], SkillReport]) -> None:
+                 finish: Callable[[Outcome], SkillReport], heartbeat: HeartbeatSender) -> None:
         cls = type(skill)
         self._skill = skill
         self._name = cls.name
@@ -53,6 +55,7 @@ class ActiveObject:
         self._combining = combining
         self._on_child_stopped = on_child_stopped
         self._finish = finish
+        self._heartbeat = heartbeat
         self._notices: list[tuple[str, SkillReport]] = []
         self._delivery = threading.local()
         self.steps = 0
@@ -156,7 +159,11 @@ class ActiveObject:
         if (activation.generation != generation or activation.state is not SkillState.ACTIVE
                 or not activation.ready or activation.pending_finish):
             return
+        beat = self._heartbeat
+        if beat.expired():  # resumed after its activator gave up on it: nothing stale goes out
+            return
         values = self._inputs.take()
+        beat.busy_since = time.monotonic()
         try:
             result = self._skill.step(**values)
             outputs = self._outputs.validate(result)
@@ -164,6 +171,10 @@ class ActiveObject:
         except Exception as exc:
             log.error("%s.step raised:\n%s", self._name, traceback.format_exc())
             activation.pending_finish = Outcome(SkillState.FAILED, detail=f"step raised {type(exc).__name__}: {exc}")
+            return
+        finally:
+            beat.busy_since = None
+        if beat.expired():  # the step itself outlasted the activator's patience
             return
         if self._combining is None:
             self._outputs.send(outputs)

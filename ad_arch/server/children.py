@@ -5,6 +5,13 @@ A complex skill combines and sends at its rate (each step); with a rule whose ``
 ``child_command`` it also combines and sends on each child command, on that command's delivery
 thread (:meth:`Children.send_combined`). Every send of its actuator commands holds the send lock,
 so that they leave in the order they were combined.
+
+When a combiner finds a required child lost (:mod:`ad_arch.composition`), the complex skill halts
+there and then, on whichever thread found it: the stop command goes out on every actuator it
+owns, each ``fusion_<actuator>`` says why, the event ``required_child_lost`` names the child and
+the cause, and the activation is asked to end failed with the reason as its detail. From then on
+only stop commands leave until the activation ends. A rule with a ``fallback`` goes on with that
+child alone instead.
 """
 
 from __future__ import annotations
@@ -19,17 +26,20 @@ import zenoh
 
 from schemas import Message
 from schemas.codec import DecodeError
+from schemas.composition import ChildLossCause, RequiredChildLost
 from schemas.control import InputRejected, SkillReport, SkillState
 
+from ..actuation import zero_command
 from ..client import ActivationHandle, Client
 from ..clock import Clock
-from ..composition import Combiner, ComplexSkill, Selection
+from ..composition import ChildLoss, Combiner, ComplexSkill, Selection
 from ..contract import combine_own_commands
 from ..errors import ADError, CompositionError, SkillContractError
 from ..skill import Outcome, Params
 from ..wire import subscribe_typed
 from .activation import Activation
 from .events import EventManager
+from .heartbeat import HeartbeatSender
 from .inputs import Inputs
 from .outputs import DataObjects
 
@@ -41,7 +51,8 @@ class Children:
 
     def __init__(self, session: zenoh.Session, client: Client, skill: str, activation: Activation, clock: Clock, *,
                  inputs: Inputs, outputs: DataObjects, events: EventManager,
-                 on_stopped: Callable[[str, SkillReport], None], request_finish: Callable[[Outcome], None]) -> None:
+                 on_stopped: Callable[[str, SkillReport], None], request_finish: Callable[[Outcome], None],
+                 heartbeat: HeartbeatSender) -> None:
         self._session = session
         self._client = client
         self._skill = skill
@@ -52,11 +63,16 @@ class Children:
         self._events = events
         self._on_stopped = on_stopped
         self._request_finish = request_finish
+        self._heartbeat = heartbeat
         self._handles: dict[str, ActivationHandle] = {}
         self._combiners: dict[str, Combiner] = {}
         self._command_subs: dict[str, list[zenoh.Subscriber[None]]] = {}
         # Combining and sending the actuator commands (steps and child commands).
         self._send_lock = threading.Lock()
+        # Why the complex skill only sends stop commands now (a required child is lost), or None.
+        self._halted: str | None = None
+        # Children found lost while their activation went on (silent): released without waiting.
+        self._silent: set[str] = set()
 
     def names(self) -> list[str]:
         return sorted(self._handles)
@@ -71,8 +87,11 @@ class Children:
             if activation.generation != generation or self._handles.get(skill) is not handle:
                 return
             self._handles.pop(skill, None)
-            for combiner in list(self._combiners.values()):
-                combiner.forget(skill)
+            if report.state is SkillState.SUCCEEDED:
+                for combiner in list(self._combiners.values()):
+                    combiner.forget(skill)
+            else:
+                self._child_ended(skill, f"{skill} {report.state.value}: {report.detail}".strip())
             self._on_stopped(skill, report)
 
         self._inputs.forget_from(skill)
@@ -107,6 +126,11 @@ class Children:
 
     def deactivate_all(self) -> None:
         handles, self._handles = self._handles, {}
+        silent, self._silent = self._silent, set()
+        for child in silent & set(handles):
+            # It may be hung: its answer is not waited for (the parent's final report would be late).
+            threading.Thread(target=self._release_silent, args=(child, handles.pop(child)),
+                             name=f"{self._skill}-release-{child}", daemon=True).start()
         for child, handle in handles.items():
             try:
                 handle.deactivate(reason=f"parent {self._skill} stopped")
@@ -114,11 +138,53 @@ class Children:
                 log.warning("could not deactivate child %s: %s", child, exc)
             handle.close()
 
+    def _release_silent(self, child: str, handle: ActivationHandle) -> None:
+        try:
+            handle.deactivate(reason=f"parent {self._skill} stopped: {child} was lost")
+        except ADError as exc:
+            log.warning("could not deactivate lost child %s: %s", child, exc)
+        handle.close()
+
+    # ------------------------------------------------------------------ required children
+    def _child_ended(self, child: str, reason: str) -> None:
+        """A child's activation ended otherwise than succeeding (a callback): a loss if a rule needs it."""
+        with self._send_lock:
+            for combiner in list(self._combiners.values()):
+                loss = combiner.child_stopped(child, reason)
+                if loss is not None:
+                    self._lost(combiner, loss)
+
+    def _lost(self, combiner: Combiner, loss: ChildLoss) -> None:
+        """Send lock held: stop, say so, end (or go on with the fallback)."""
+        actuators = sorted(a for a, c in self._combiners.items() if c.feeds(loss.child))
+        fallback = None if combiner.halted else combiner.rule.fallback
+        log.error("%s: required child lost: %s", self._skill, loss.reason)
+        self._events.emit("required_child_lost", RequiredChildLost(
+            child=loss.child, cause=loss.cause, reason=loss.reason, actuators=actuators, fallback=fallback))
+        if loss.cause is ChildLossCause.SILENT:
+            self._silent.add(loss.child)
+        if fallback is not None or self._halted is not None:
+            return
+        self._halted = loss.reason
+        now = self._clock.now()
+        for other in self._combiners.values():
+            selection = other.select(now)
+            self._outputs.send({other.actuator: zero_command(other.schema, self._skill)})
+            self._outputs.send({f"fusion_{other.actuator}": other.decision(selection)})
+        self._request_finish(Outcome(SkillState.FAILED, detail=loss.reason))
+
+    def _check(self, selections: list[tuple[Combiner, Selection]]) -> None:
+        for combiner, selection in selections:
+            for loss in selection.losses:
+                self._lost(combiner, loss)
+
     # ------------------------------------------------------------------ combining
     def set_rules(self, skill: ComplexSkill, actuators: Mapping[str, type[Message]], params: Params) -> None:
         """The combiner of each actuator, by the rule the complex skill gives for these parameters."""
         self._combiners = {a: Combiner(a, schema, skill.combination(a, params), self._skill)
                            for a, schema in actuators.items()}
+        self._halted = None
+        self._silent = set()
 
     def drop_rules(self) -> None:
         with self._send_lock:
@@ -157,12 +223,18 @@ class Children:
         with self._send_lock:
             if not self._activation.ready or self._combiners.get(combiner.actuator) is not combiner:
                 return
+            if self._halted is not None or self._heartbeat.expired():
+                return
             try:
                 selection = combiner.select(self._clock.now())
             except CompositionError as exc:
                 log.error("%s: %s", self._skill, exc)
                 self._request_finish(Outcome(SkillState.FAILED, detail=str(exc)))
                 return
+            if selection.losses:
+                self._check([(combiner, selection)])
+                if self._halted is not None:
+                    return
             self._outputs.send({combiner.actuator: selection.command})
             self._outputs.send({f"fusion_{combiner.actuator}": combiner.decision(selection)})
 
@@ -174,6 +246,11 @@ class Children:
             except Exception as exc:
                 log.error("%s combining failed:\n%s", self._skill, traceback.format_exc())
                 return Outcome(SkillState.FAILED, detail=f"combining raised {type(exc).__name__}: {exc}")
+            if any(selection.losses for _, selection in selections):
+                self._check(selections)
+            if self._halted is not None:
+                # Only the stop leaves on the actuators until the activation ends.
+                combined.update({c.actuator: zero_command(c.schema, self._skill) for c, _ in selections})
             self._outputs.send(combined)
             self._outputs.send({f"fusion_{combiner.actuator}": combiner.decision(selection)
                                 for combiner, selection in selections})

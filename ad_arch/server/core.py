@@ -65,6 +65,7 @@ from .activation import Activation, Undeclarable, WakeUp, run_hook
 from .active_object import ActiveObject
 from .children import Children
 from .events import EventManager, ListenedEvents
+from .heartbeat import HeartbeatSender
 from .inputs import Inputs, input_key
 from .outputs import DataObjects
 from .protocol import ControlProtocol
@@ -105,6 +106,7 @@ class SkillServer:
         self._listened: ListenedEvents
         self._active: ActiveObject
         self._protocol: ControlProtocol
+        self._heartbeat: HeartbeatSender
 
     # ------------------------------------------------------------------ start / stop
     def start(self) -> None:
@@ -118,7 +120,8 @@ class SkillServer:
             session.close()
             raise
         bind(self.skill, self)
-        for target, name in ((self._protocol.serve, "control"), (self._active.run, "active")):
+        for target, name in ((self._protocol.serve, "control"), (self._active.run, "active"),
+                             (self._heartbeat.run, "heartbeat")):
             thread = threading.Thread(target=target, name=f"{self.name}-{name}", daemon=True)
             thread.start()
             self._threads.append(thread)
@@ -145,15 +148,20 @@ class SkillServer:
         self._reports = Reports(session, keys, name, self.activation, clock)
         self._inputs = Inputs(session, keys, cls, self._wake, self._events)
         self._listened = ListenedEvents(self._client)
+        self._heartbeat = HeartbeatSender(session, keys, name, cls.rate_hz, self.activation, self._wake, self._stop)
+        self._declared.append(self._heartbeat)
         self._children = Children(session, self._client, name, self.activation, clock, inputs=self._inputs,
                                   outputs=self._outputs, events=self._events,
-                                  on_stopped=self._child_stopped, request_finish=self.request_finish)
+                                  on_stopped=self._child_stopped, request_finish=self.request_finish,
+                                  heartbeat=self._heartbeat)
         self._active = ActiveObject(self.skill, self.activation, self._wake, clock, self._stop,
                                     inputs=self._inputs, outputs=self._outputs,
                                     combining=self._children if self.is_complex else None,
-                                    on_child_stopped=self._on_child_stopped, finish=self.finish)
+                                    on_child_stopped=self._on_child_stopped, finish=self.finish,
+                                    heartbeat=self._heartbeat)
         self._protocol = ControlProtocol(session, keys, cls, self.activation, self, events=self._events,
-                                         reports=self._reports, declared=self._declared)
+                                         reports=self._reports, declared=self._declared,
+                                         heartbeat_timeout=self._heartbeat.timeout)
         self._declared.append(session.liveliness().declare_subscriber(keys.alive_any(), self._on_liveliness))
         self._declared.append(session.liveliness().declare_token(keys.alive_skill(name)))
 
@@ -207,6 +215,7 @@ class SkillServer:
         activation.params = params
         activation.generation += 1
         activation.pending_finish = None
+        activation.expired = False
         self._inputs.reset()
         self._inputs.connect(self._active.on_trigger)
         error = run_hook(self.name, lambda: self.skill.on_activate(params), "on_activate")
@@ -215,6 +224,7 @@ class SkillServer:
             return error
         self.publish_report(detail=f"activated by {requester.name}")
         activation.ready = True
+        self._heartbeat.start()
         self._wake.notify()
         return None
 

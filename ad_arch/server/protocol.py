@@ -62,8 +62,9 @@ class Lifecycle(Protocol):
 class ControlProtocol:
     def __init__(self, session: zenoh.Session, keys: KeyLayout, skill_cls: type[Skill], activation: Activation,
                  lifecycle: Lifecycle, *, events: EventManager, reports: Reports,
-                 declared: list[Undeclarable]) -> None:
+                 declared: list[Undeclarable], heartbeat_timeout: float | None = None) -> None:
         self._keys = keys
+        self._heartbeat_timeout = heartbeat_timeout
         self._skill_cls = skill_cls
         self._name = name = skill_cls.name
         self._activation = activation
@@ -157,7 +158,8 @@ class ControlProtocol:
 
     def _answer(self, request: ActivationRequest, *, accepted: bool, reason: str = "") -> ActivationReply:
         return ActivationReply(skill=self._name, activation_id=request.activation_id,
-                               accepted=accepted, reason=reason)
+                               accepted=accepted, reason=reason,
+                               heartbeat_timeout=self._heartbeat_timeout if accepted else None)
 
     def _on_activate(self, query: zenoh.Query) -> None:
         try:
@@ -192,7 +194,8 @@ class ControlProtocol:
                     reply(query, key, self._answer(request, accepted=False, reason=error))
                     return
                 reply(query, key, ActivationReply(skill=self._name, activation_id=activation.id or "",
-                                                  accepted=True, reparameterised=True))
+                                                  accepted=True, reparameterised=True,
+                                                  heartbeat_timeout=self._heartbeat_timeout))
                 return
             error = self._lifecycle.begin(request.requester, request.activation_id, params, chain=request.chain)
         reply(query, key, self._answer(request, accepted=error is None, reason=error or ""))

@@ -1,0 +1,87 @@
+"""Hang detection on real processes: a SIGSTOPped skill is reported not responding by its
+activator's handle within its heartbeat timeout, loses its liveliness (and so its claims) within
+about a second of zenoh's lease, and once SIGCONTed ends its activation idle without a stale output."""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import threading
+import time
+from collections.abc import Iterator
+
+import pytest
+import zenoh
+
+from ad_arch.errors import SkillNotResponding
+from ad_arch.testing import System
+from ad_arch.zenoh_config import HEARTBEAT_MISSES, HEARTBEAT_PERIOD_S, LEASE_MS
+from schemas.control import SkillState
+from schemas.demo import Count
+
+pytestmark = pytest.mark.scenario
+
+
+@pytest.fixture
+def system(tmp_path) -> Iterator[System]:  # type: ignore[no-untyped-def]
+    with System(log_dir=tmp_path) as running:
+        yield running
+
+
+def stopped(pid: int) -> None:
+    os.killpg(os.getpgid(pid), signal.SIGSTOP)
+
+
+def resumed(pid: int) -> None:
+    os.killpg(os.getpgid(pid), signal.SIGCONT)
+
+
+def test_a_hung_skill_is_reported_not_responding_and_goes_idle_without_a_stale_output(system: System) -> None:
+    process = system.start_skill("ticker")
+    counts: queue.Queue[int] = queue.Queue()
+    sub = system.client.subscribe("ticker/count", lambda key, value: counts.put(value.value)
+                                  if isinstance(value, Count) else None)
+    handle = system.client.activate("ticker", {})
+    assert handle.heartbeat_timeout == pytest.approx(HEARTBEAT_PERIOD_S * HEARTBEAT_MISSES)
+    while counts.get(timeout=10) < 5:  # stepping, and its counts arrive
+        pass
+    try:
+        stopped(process.pid)
+        t_stop = time.monotonic()
+        final = handle.wait(timeout=5)
+        t_report = time.monotonic() - t_stop
+        assert final.state is SkillState.FAILED, final
+        assert "ticker is not responding" in final.detail, final.detail
+        assert t_report < handle.heartbeat_timeout + 0.25, f"failed report after {t_report:.3f} s"
+        heard = [counts.get_nowait() for _ in range(counts.qsize())]
+        before = max(heard) if heard else 0
+        # until the lease runs out: alive, but answering nothing (what `ad list` shows as not responding)
+        with pytest.raises(SkillNotResponding, match=r"'ticker' .* is not responding"):
+            system.client.status("ticker", timeout=0.2)
+        assert system.client.not_responding(set(), timeout=0.2) == ["ticker"]
+        # zenoh's lease closes the hung session: its token (and any claim) goes in about a second
+        gone = threading.Event()
+        tokens = system.client.session.liveliness().declare_subscriber(
+            system.keys.alive_skill("ticker"),
+            lambda sample: gone.set() if sample.kind == zenoh.SampleKind.DELETE else None)
+        assert gone.wait(timeout=LEASE_MS / 1000 * 3), "the hung skill's token outlived the lease"
+        t_gone = time.monotonic() - t_stop
+        tokens.undeclare()
+        print(f"\nSIGSTOP -> failed report {t_report * 1000:.0f} ms; -> token gone {t_gone * 1000:.0f} ms")
+    finally:
+        resumed(process.pid)
+    system.wait_alive(system.keys.alive_skill("ticker"), process)
+    deadline = time.monotonic() + 10
+    while (status := system.client.status("ticker")).state is SkillState.ACTIVE:
+        assert time.monotonic() < deadline, "the resumed skill is still active"
+    assert status.state is SkillState.IDLE and status.last_report is not None
+    assert status.last_report.final and "was not responding" in status.last_report.detail
+    # at most the sample in flight at the stop; no step ran for the ended activation
+    after = [counts.get_nowait() for _ in range(counts.qsize())]
+    assert all(value <= before + 1 for value in after), (before, after)
+    sub.undeclare()
+    handle.close()
+    # and it serves a new activation as before
+    again = system.client.activate("ticker", {"limit": 3})
+    assert again.wait(timeout=10).state is SkillState.SUCCEEDED
