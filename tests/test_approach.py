@@ -21,9 +21,9 @@ from ad_arch.learning.network import NetworkState
 from ad_arch.learning.skill import memory_key
 from ad_arch.memory import MemoryClient
 from ad_arch.testing import System
+from ad_arch.wire import decode_sample_as
 from experiments.training import InProcessPipeline, LockstepPipeline, run_approach, train_watch
 from experiments.training.launch import ALL_SKILLS, start_memory, start_simulator, start_skills, start_training_system
-from ad_arch.wire import decode_sample_as
 from schemas.control import SkillState
 from schemas.robot import GroundTruth, TurretState
 from schemas.vision import ApproachPhase, ObjectCenter, TargetColour
@@ -113,7 +113,7 @@ def test_a_restarted_watch_reloads_its_network_from_long_term_memory(lockstep: t
         system.keys.data("watch", "network"), lambda s: summaries.put(decode_sample_as(s, NetworkSummary)))
     try:
         pipeline.reset(TRAINING_SEED, "paper")
-        pipeline.activate("watch", {"learn": False})  # type: ignore[arg-type]
+        pipeline.activate("watch", {"learn": False})
         summary = summaries.get(timeout=10)
         assert summary.origin is NetworkOrigin.MEMORY and summary.size == len(stored.centres)
         pipeline.deactivate("watch")

@@ -1,16 +1,16 @@
 """compose.yaml: valid per the Compose specification, and runnable with the local launcher."""
 
+import re
 import signal
 from pathlib import Path
 
 import pytest
 import yaml
 
-from ad_arch.testing import ComposeSystem
 from ad_arch.errors import ComposeFileInvalid
 from ad_arch.launcher.compose import load_compose
 from ad_arch.launcher.validation import compose_schema_source, validate_compose_document
-from ad_arch.testing import System, ad_command, free_port
+from ad_arch.testing import ComposeSystem, System, ad_command, free_port
 from schemas.control import SkillState
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -31,7 +31,7 @@ def test_compose_file_is_valid_per_the_compose_specification():
 def test_a_broken_compose_file_is_rejected_naming_the_path(tmp_path):
     document = yaml.safe_load(COMPOSE.read_text())
     document["services"]["router"]["restart"] = {"policy": "sometimes"}
-    with pytest.raises(ComposeFileInvalid, match="services.router.restart"):
+    with pytest.raises(ComposeFileInvalid, match=re.escape("services.router.restart")):
         validate_compose_document(document, str(COMPOSE))
 
 

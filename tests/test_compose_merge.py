@@ -214,7 +214,7 @@ def test_a_service_an_override_adds_must_be_complete(tmp_path: Path) -> None:
     base, _ = two_file_project(tmp_path)
     partial = write(tmp_path / "partial.yaml", "services:\n  recorder:\n    environment: {A: b}\n")
     project = load_compose([base, partial], environ={}).project
-    with pytest.raises(UnsupportedComposeFeature, match="no command for recorder.*an override file adds"):
+    with pytest.raises(UnsupportedComposeFeature, match=r"no command for recorder.*an override file adds"):
         select_services(project, ["recorder"])
 
 

@@ -19,6 +19,10 @@ from pathlib import Path
 import pytest
 
 from ad_arch.client import ActivationHandle
+from ad_arch.errors import ActivationRefused, ADError, DemoFailed
+from ad_arch.memory import MemoryClient
+from ad_arch.processes import ManagedProcess
+from ad_arch.testing import System, ad_command
 from experiments.composition_demo import (
     EventLog,
     Recorder,
@@ -28,10 +32,6 @@ from experiments.composition_demo import (
     set_scene,
     start_robot,
 )
-from ad_arch.errors import ActivationRefused, ADError, DemoFailed
-from ad_arch.memory import MemoryClient
-from ad_arch.processes import ManagedProcess
-from ad_arch.testing import System, ad_command
 from schemas import encode
 from schemas.composition import FusionDecision, InputUse
 from schemas.control import ChildLost, Event, SkillReport, SkillState
@@ -263,7 +263,7 @@ def test_a_child_that_crashes_while_commanding_is_dropped_within_the_timeout(sce
         {"child": "goto_goal", "weight": 1.0, "required": False},
         {"child": "avoid_obstacles", "weight": 1.0, "required": False}]})
     lost = EventLog(system, "navigate")
-    timeout = system.client.status("navigate").params["timeout"]  # type: ignore[index]
+    timeout = system.client.status("navigate").params["timeout"]
 
     # A hung child (alive, silent): its last command ages out within the rule's timeout.
     scene.kill("avoid_obstacles", signal.SIGSTOP)
@@ -342,9 +342,9 @@ def test_deliberative_skills_run_one_at_a_time_and_memory_outlives_a_restart(sce
         return process
 
     memory = start_memory("memory")
-    extra = [system.start_skill(skill, wait=False) for skill in ("deliberative_sequencer", "remember_place",
-                                                                   "go_to_place")]
-    for process, skill in zip(extra, ("deliberative_sequencer", "remember_place", "go_to_place")):
+    skills = ("deliberative_sequencer", "remember_place", "go_to_place")
+    extra = [system.start_skill(skill, wait=False) for skill in skills]
+    for process, skill in zip(extra, skills, strict=True):
         system.wait_alive(system.keys.alive_skill(skill), process)
     client = system.client
 
@@ -394,7 +394,7 @@ def test_deliberative_skills_run_one_at_a_time_and_memory_outlives_a_restart(sce
 
 
 def test_a_demo_that_does_not_see_what_it_shows_says_what_was_missing(robot: Robot) -> None:
-    with pytest.raises(DemoFailed, match="no truth sample .* within 0.1 s"):
+    with pytest.raises(DemoFailed, match=r"no truth sample .* within 0\.1 s"):
         Recorder(robot.system.client.session, f"{robot.system.keys.prefix}/nothing", GroundTruth).wait_for(
             lambda _: True, timeout=0.1, what="truth sample")
 

@@ -1,5 +1,6 @@
 """Fault drills on the whole system from compose.yaml (local launcher, realtime simulator)."""
 
+import contextlib
 import queue
 import socket
 import threading
@@ -117,10 +118,8 @@ def test_router_restart_recovers_every_session_and_the_robot_stops_meanwhile(tmp
 
         def drive() -> None:
             while streaming.is_set():
-                try:
+                with contextlib.suppress(Exception):  # the router is down: the command goes nowhere, as on a real link
                     sim.command_base(0.2, 0.0)
-                except Exception:  # the router is down: the command goes nowhere, as on a real link
-                    pass
                 streaming.wait(0.05)  # readiness-ok: the command stream's own 20 Hz rate, not a sync
         driver = threading.Thread(target=drive)
         driver.start()

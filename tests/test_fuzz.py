@@ -64,14 +64,16 @@ def msgpack_values(max_leaves: int = 8) -> st.SearchStrategy[Any]:
                         | st.dictionaries(st.text(max_size=8), inner, max_size=4), max_leaves=max_leaves)
 
 
-def _value_for(annotation: Any, name: str, depth: int, hints: Mapping[str, st.SearchStrategy[Any]]) -> st.SearchStrategy[Any]:
+def _value_for(annotation: Any, name: str, depth: int,
+               hints: Mapping[str, st.SearchStrategy[Any]]) -> st.SearchStrategy[Any]:
     """A value for a field: usually of its type with extremes mixed in, sometimes of any type."""
     if name in hints:
         return hints[name] | _typed(annotation, name, depth, hints)
     return _typed(annotation, name, depth, hints) | _typed(annotation, name, depth, hints) | msgpack_values(4)
 
 
-def _typed(annotation: Any, name: str, depth: int, hints: Mapping[str, st.SearchStrategy[Any]]) -> st.SearchStrategy[Any]:
+def _typed(annotation: Any, name: str, depth: int,
+           hints: Mapping[str, st.SearchStrategy[Any]]) -> st.SearchStrategy[Any]:
     origin = typing.get_origin(annotation)
     if origin in (typing.Union, types.UnionType):
         return st.one_of([_typed(arg, name, depth, hints) for arg in typing.get_args(annotation)])
@@ -120,7 +122,8 @@ def _pack(value: Any) -> bytes:
     return msgpack.packb(value, use_bin_type=True)
 
 
-def payloads(schema: type[Message] | None, hints: Mapping[str, st.SearchStrategy[Any]] | None = None) -> st.SearchStrategy[bytes]:
+def payloads(schema: type[Message] | None,
+             hints: Mapping[str, st.SearchStrategy[Any]] | None = None) -> st.SearchStrategy[bytes]:
     strategies = [
         st.binary(max_size=300),                                 # random bytes
         msgpack_values().map(_pack),                            # valid msgpack, wrong shape
@@ -132,8 +135,9 @@ def payloads(schema: type[Message] | None, hints: Mapping[str, st.SearchStrategy
     ]
     if schema is not None:
         strategies += [shaped(schema, hints=hints).map(_pack)] * 6
-        strategies.append(st.tuples(shaped(schema, hints=hints), st.integers(CONTROL_PAYLOAD_LIMIT, 3 * CONTROL_PAYLOAD_LIMIT))
-                          .map(lambda parts: _pack({**parts[0], "padding": "p" * parts[1]})))
+        padding = st.integers(CONTROL_PAYLOAD_LIMIT, 3 * CONTROL_PAYLOAD_LIMIT)
+        oversized = st.tuples(shaped(schema, hints=hints), padding)
+        strategies.append(oversized.map(lambda parts: _pack({**parts[0], "padding": "p" * parts[1]})))
     return st.one_of(strategies)
 
 
@@ -306,7 +310,7 @@ def test_fuzzing_every_skill_endpoint(system: System) -> None:
 def _simulator_available() -> bool:
     import importlib.util
 
-    return importlib.util.find_spec("simulator.server") is not None and importlib.util.find_spec("simulator.remote") is not None
+    return all(importlib.util.find_spec(name) is not None for name in ("simulator.server", "simulator.remote"))
 
 
 class RobotMonitor:
@@ -403,9 +407,11 @@ def test_fuzzing_every_simulator_endpoint(system: System) -> None:
     info = owner.info()
     monitor = RobotMonitor(session, keys, info.limits)
 
-    services: dict[str, type[Message]] = {"pause": NoArguments, "resume": NoArguments, "step": SimStepRequest, "reset": SimResetRequest,
-                "move_object": MoveObjectRequest, "place_robot": PlaceRobotRequest}
-    queryables = [Queryable(keys.sim_ctl(name), schema, optional=all(not f.is_required() for f in schema.model_fields.values()),
+    services: dict[str, type[Message]] = {"pause": NoArguments, "resume": NoArguments, "step": SimStepRequest,
+                                          "reset": SimResetRequest, "move_object": MoveObjectRequest,
+                                          "place_robot": PlaceRobotRequest}
+    queryables = [Queryable(keys.sim_ctl(name), schema,
+                            optional=all(not f.is_required() for f in schema.model_fields.values()),
                             send_well_formed=False) for name, schema in services.items()]
     queryables.append(Queryable(keys.sim_ctl("info"), NoArguments, optional=True))
     for actuator in ("base", "turret"):
@@ -441,7 +447,8 @@ def test_fuzzing_every_simulator_endpoint(system: System) -> None:
     assert tally.messages >= 8000 and tally.malformed_queries >= 2000, tally
     print(f"\nsim fuzz: {tally.queries} queries ({tally.malformed_queries} malformed), {tally.puts} puts, "
           f"{monitor.samples} robot samples checked, owner commands rejected: "
-          f"{ {c: n for (c, s), n in monitor.rejections.items() if s == owner.owner} } in {time.monotonic() - started:.1f}s",
+          f"{ {c: n for (c, s), n in monitor.rejections.items() if s == owner.owner} } "
+          f"in {time.monotonic() - started:.1f}s",
           file=sys.stderr)
 
 
@@ -461,7 +468,8 @@ def test_every_malformed_message_kind_is_generated() -> None:
 
     seen: dict[str, bool] = {"not_msgpack": False, "wrong_shape": False, "non_finite": False, "oversized": False,
                              "well_formed": False}
-    probes = [Queryable("ad/x/skills/tally/ctl/activate/fuzzer", ActivationRequest), Queryable("ad/x/cmd", BaseVelocityCommand)]
+    probes = [Queryable("ad/x/skills/tally/ctl/activate/fuzzer", ActivationRequest),
+              Queryable("ad/x/cmd", BaseVelocityCommand)]
 
     @settings(max_examples=500, database=None, derandomize=True, deadline=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -83,7 +83,7 @@ def test_activation_parameters_are_validated_as_the_server_validates_them() -> N
         try:
             DriveParams.model_validate({"speed": 2.0})
         except Exception as exc:  # the server's reason, word for word
-            assert refused.value.reason == invalid_params_reason(Drive, exc)  # type: ignore[arg-type]
+            assert refused.value.reason == invalid_params_reason(Drive, exc)
         assert h.state is SkillState.IDLE and not h.reports
         with pytest.raises(ActivationRefused, match="stop_at"):
             h.activate(DriveParams.model_construct(speed=0.2, stop_at=-1.0))  # a model is checked too
@@ -100,7 +100,7 @@ def test_inputs_keep_their_latest_value_and_are_checked_by_name_and_type() -> No
         h.step(bumper=BumperState(stamp=0.0, pressed=False))
         h.feed(odometry=odometry(0.2))
         h.step()
-        assert h.skill.seen == [(None, None), (0.1, None), (0.1, False), (0.2, False)]  # type: ignore[attr-defined]
+        assert h.skill.seen == [(None, None), (0.1, None), (0.1, False), (0.2, False)]
         with pytest.raises(HarnessError, match="no input 'ranges'"):
             h.step(ranges=odometry(0.3))
         with pytest.raises(HarnessError, match="takes BumperState"):
@@ -117,7 +117,7 @@ def test_outputs_commands_reports_and_events_are_captured_in_order() -> None:
         assert sent["base"] == BaseVelocityCommand(v=0.25, omega=0.0)
         assert clock.advance(0.1) == pytest.approx(10.1)
         h.step(odometry=odometry(0.3))
-        assert [p.y for p in h.outputs["stamp"]] == [10.0, pytest.approx(10.1)]  # type: ignore[attr-defined]
+        assert [p.y for p in h.outputs["stamp"]] == [10.0, pytest.approx(10.1)]
         assert len(h.actuator_commands["base"]) == 2 and h.outputs["base"] == h.actuator_commands["base"]
         assert [(r.seq, r.state, r.progress, r.detail) for r in h.reports] == [
             (1, SkillState.ACTIVE, None, "activated by harness"),
@@ -135,11 +135,11 @@ def test_finish_ends_the_activation_once_the_step_returns() -> None:
     with SkillHarness(Drive) as h:
         h.activate({"stop_at": 0.5})
         sent = h.step(odometry=odometry(0.7))
-        assert sent["base"].v == 0.2, "what the finishing step returned is still sent"  # type: ignore[attr-defined]
+        assert sent["base"].v == 0.2, "what the finishing step returned is still sent"
         assert h.finish == Outcome(SkillState.SUCCEEDED, pytest.approx(0.2), "there")
         final = h.final_report
         assert final is not None and final.final and final.state is SkillState.SUCCEEDED and final.detail == "there"
-        assert h.state is SkillState.SUCCEEDED and h.skill.deactivated == 1  # type: ignore[attr-defined]
+        assert h.state is SkillState.SUCCEEDED and h.skill.deactivated == 1
         assert h.deactivate() is final, "a skill that ended answers with its final report"
         with pytest.raises(HarnessError, match="not active"):
             h.step()
@@ -187,7 +187,7 @@ def test_memory_in_process_has_the_memory_clients_semantics() -> None:
     assert (first.version, first.writer, first.value_schema) == (1, "tester", Pose2D.schema_name)
     with SkillHarness(Drive, memory=memory) as h:
         h.activate()
-        assert h.skill.start == 1.0  # type: ignore[attr-defined]
+        assert h.skill.start == 1.0
         h.step(odometry=odometry(0.4))
         h.deactivate()
     record = memory.record("skills/drive/last")
@@ -237,7 +237,7 @@ def test_children_are_recorded_and_told_when_they_stop() -> None:
         assert combined["base"] == BaseVelocityCommand(v=0.2, omega=0.1, sender="parent")
         assert isinstance(combined["fusion_base"], FusionDecision) and h.outputs["fusion_base"]
         h.child_stopped("drive", SkillState.FAILED, "crashed")
-        assert h.skill.stopped == [("drive", SkillState.FAILED)]  # type: ignore[attr-defined]
+        assert h.skill.stopped == [("drive", SkillState.FAILED)]
         assert [e.payload for e in h.events] == [ChildLost(child="drive", state=SkillState.FAILED, detail="crashed")]
         assert h.final_report is not None and h.final_report.detail == "drive stopped"
 
@@ -263,7 +263,7 @@ def test_a_child_runner_runs_the_children_in_process() -> None:
         final = h.deactivate()
         assert final.state is SkillState.IDLE and child.final_report is not None
         assert child.final_report.detail == "deactivated by parent: parent parent stopped"
-        assert h.skill.stopped == [], "a child its parent released did not stop on its own"  # type: ignore[attr-defined]
+        assert h.skill.stopped == [], "a child its parent released did not stop on its own"
 
 
 class ActivatorParams(Params):

@@ -24,18 +24,18 @@ SEEDS = range(20)
 
 
 def small_params(**overrides: object) -> NetworkParams:
-    fields: dict[str, object] = dict(
-        n_inputs=2,
-        n_outputs=2,
-        beta=1.0,
-        nu=0.3,
-        sigma_rbf=0.2,
-        a_min=0.2,
-        sigma_action_initial=0.5,
-        sigma_action_min=0.05,
-        reward_k=4.0,
-        seed=0,
-    )
+    fields: dict[str, object] = {
+        "n_inputs": 2,
+        "n_outputs": 2,
+        "beta": 1.0,
+        "nu": 0.3,
+        "sigma_rbf": 0.2,
+        "a_min": 0.2,
+        "sigma_action_initial": 0.5,
+        "sigma_action_min": 0.05,
+        "reward_k": 4.0,
+        "seed": 0,
+    }
     fields.update(overrides)
     return NetworkParams.model_validate(fields)
 

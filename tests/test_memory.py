@@ -1,5 +1,6 @@
 """Long-term memory as a real process: typed records, wildcards, persistence across kill -9."""
 
+import re
 import signal
 import threading
 
@@ -54,7 +55,7 @@ def test_a_missing_record_is_told_apart_from_a_missing_memory(system, tmp_path):
 
 def test_wrong_type_and_bad_writes_are_refused(memory, system):
     memory.store("x", Count(value=1, stamp=0.0))
-    with pytest.raises(MemoryError_, match="holds ad.Count, not ad.MemoryRecord"):
+    with pytest.raises(MemoryError_, match=re.escape("holds ad.Count, not ad.MemoryRecord")):
         memory.load("x", MemoryRecord)
     replies = list(system.client.session.get(system.keys.memory("x"), payload=b"\xc1", timeout=2))
     assert replies[0].err is not None and b"not valid msgpack" in replies[0].err.payload.to_bytes()

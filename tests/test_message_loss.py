@@ -11,6 +11,7 @@ This file is also the flood skill's program: ``python -m tests.test_message_loss
 
 from __future__ import annotations
 
+import itertools
 import os
 import sys
 import threading
@@ -23,6 +24,7 @@ import zenoh.ext
 from pydantic import Field
 
 from ad_arch import Level, Params, Skill, SkillKind
+from ad_arch.processes import ManagedProcess
 from ad_arch.testing import System
 from ad_arch.wire import decode_sample_as
 from ad_arch.zenoh_config import ZenohOptions, open_session
@@ -88,10 +90,10 @@ class SequenceRecorder:
                 self.changed.wait(remaining)
 
     def gaps(self) -> list[tuple[int, int]]:
-        return [(a, b) for a, b in zip(self.seqs, self.seqs[1:]) if b != a + 1]
+        return [(a, b) for a, b in itertools.pairwise(self.seqs) if b != a + 1]
 
 
-def start_flood(system: System):  # type: ignore[no-untyped-def]
+def start_flood(system: System) -> ManagedProcess:
     repo = str(Path(__file__).resolve().parents[1])
     env = {"PYTHONPATH": os.pathsep.join([repo, os.environ.get("PYTHONPATH", "")])}
     process = system.start("flood", [sys.executable, "-m", "tests.test_message_loss"], env=env)
@@ -151,12 +153,14 @@ def test_dropped_commands_are_counted_by_zenoh_miss_detection(system: System) ->
     sender = open_session(system.options)
     try:
         subscriber = zenoh.ext.declare_advanced_subscriber(
-            receiver, key, on_sample, recovery=zenoh.ext.RecoveryConfig(periodic_queries=None, heartbeat=True), subscriber_detection=True)
+            receiver, key, on_sample, recovery=zenoh.ext.RecoveryConfig(periodic_queries=None, heartbeat=True),
+            subscriber_detection=True)
         subscriber.sample_miss_listener(on_miss)
         publisher = zenoh.ext.declare_advanced_publisher(
             sender, key, congestion_control=zenoh.CongestionControl.DROP, express=True,
             cache=zenoh.ext.CacheConfig(max_samples=1),
-            sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=0.1, sporadic_heartbeat=None), publisher_detection=True)
+            sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=0.1, sporadic_heartbeat=None),
+            publisher_detection=True)
         # Miss detection counts from the first sample a subscriber sees: probe until one arrives.
         n = 0
         with changed:

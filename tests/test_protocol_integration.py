@@ -4,7 +4,6 @@ import json
 import queue
 import signal
 import subprocess
-import threading
 import time
 
 import msgpack
@@ -21,7 +20,6 @@ from schemas.control import (
     EventRegistration,
     Level,
     Requester,
-    SkillReport,
     SkillState,
 )
 from schemas.demo import Count
@@ -101,9 +99,9 @@ def test_reactivation_by_the_holder_reparameterises_and_others_are_refused(demo)
     again = demo.client.activate("ticker", {"increment": 5})
     assert again.reparameterised and again.activation_id == handle.activation_id
     assert demo.client.status("ticker").params["increment"] == 5
-    with Client.connect(demo.options) as other:
-        with pytest.raises(ActivationRefused, match=f"activated by '{demo.client.requester.name}'"):
-            other.activate("ticker")
+    with Client.connect(demo.options) as other, \
+            pytest.raises(ActivationRefused, match=f"activated by '{demo.client.requester.name}'"):
+        other.activate("ticker")
     handle.deactivate()
 
 
@@ -124,10 +122,10 @@ def test_lower_level_activation_is_refused_with_the_reason(demo):
 
 def test_a_registered_skills_name_with_another_level_is_refused(demo):
     posing = Requester(name="watch", level=Level.DELIBERATIVE)  # watch is an automatic skill
-    with Client.connect(demo.options, requester=posing) as client:
-        with pytest.raises(ActivationRefused, match="'watch' is a registered automatic skill but declared level "
-                                                    "deliberative"):
-            client.activate("tally")
+    with Client.connect(demo.options, requester=posing) as client, \
+            pytest.raises(ActivationRefused, match="'watch' is a registered automatic skill but declared level "
+                                                   "deliberative"):
+        client.activate("tally")
     assert demo.client.status("tally").state is SkillState.IDLE
 
 
@@ -136,7 +134,8 @@ def test_parameter_violating_the_schema_names_the_field(demo):
         demo.client.activate("tally", {"target": 0})
     with pytest.raises(ActivationRefused, match=r"colour: Extra inputs are not permitted"):
         demo.client.activate("tally", {"colour": "red"})
-    with pytest.raises(ActivationRefused, match=r"increment: Input should be a finite number|increment: Input should be a valid integer"):
+    with pytest.raises(ActivationRefused,
+                       match=r"increment: Input should be a finite number|increment: Input should be a valid integer"):
         demo.client.activate("tally", {"increment": float("nan")})
 
 
@@ -153,14 +152,16 @@ def test_malformed_msgpack_gets_an_error_reply_and_the_skill_keeps_serving(demo,
 
 @pytest.mark.parametrize("op", ["activate", "deactivate", "listeners"])
 def test_a_request_for_someone_other_than_the_caller_in_its_key_is_refused(demo, op):
-    impostor = Client(demo.client.session, demo.robot, requester=Requester(name="tally-impostor", level=Level.AUTOMATIC))
+    impostor = Client(demo.client.session, demo.robot,
+                      requester=Requester(name="tally-impostor", level=Level.AUTOMATIC))
     message = {"activate": ActivationRequest(requester=Requester(name="navigate", level=Level.DELIBERATIVE),
                                              activation_id="x", params={}),
                "deactivate": DeactivationRequest(requester=Requester(name="navigate", level=Level.DELIBERATIVE)),
                "listeners": EventRegistration(listener="navigate", subscribe=True)}[op]
     with pytest.raises(RemoteError, match=r"'navigate' is not the caller 'tally-impostor'.*ctl/<operation>/navigate"):
         impostor.query(demo.keys.ctl("tally", op, "tally-impostor"), message, Ack, timeout=2)
-    assert demo.client.status("tally").state is SkillState.IDLE and "navigate" not in demo.client.status("tally").listeners
+    status = demo.client.status("tally")
+    assert status.state is SkillState.IDLE and "navigate" not in status.listeners
 
 
 def test_data_object_query_with_a_payload_is_refused(demo):
@@ -217,4 +218,4 @@ def test_a_reactivated_producer_s_old_value_is_not_taken_as_new(demo):
     # ticker's data object still holds 8 from that run; tally activates ticker afresh, so it must count again
     reports = list(demo.client.activate("tally", {"target": 5}).reports(timeout=10))
     assert reports[-1].state is SkillState.SUCCEEDED and reports[-1].detail == "counted to 5"
-    assert [r.error for r in reports if r.error is not None][0] == 4.0
+    assert next(r.error for r in reports if r.error is not None) == 4.0

@@ -267,7 +267,7 @@ def coordination(**overrides: object) -> RouteCoordination:
         base_variants={"door_passing": [fast, careful]},
         adaptable_gains={"door_pass_odometry": {"speed": 0.1, "door_speed": 0.1},
                          "door_pass_sonar": {"speed": 0.1, "door_speed": 0.1, "centring": 0.5}},
-        **overrides)  # type: ignore[arg-type]
+        **overrides)
 
 
 def feed(c: RouteCoordination, context: str, rewards: dict[str, float], rng: np.random.Generator,

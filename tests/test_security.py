@@ -152,7 +152,8 @@ def test_protocol_demo_under_the_secure_profile(secure):
     assert secure.client.status("ticker").state is SkillState.IDLE
     events: queue.Queue = queue.Queue()
     subscription = secure.client.events("ticker", events.put)
-    assert secure.client.activate("ticker", {"event_every": 2, "limit": 4}).wait(timeout=5).state is SkillState.SUCCEEDED
+    handle = secure.client.activate("ticker", {"event_every": 2, "limit": 4})
+    assert handle.wait(timeout=5).state is SkillState.SUCCEEDED
     assert [events.get(timeout=5).payload.value for _ in range(2)] == [2, 4]
     subscription.close()
 
@@ -234,9 +235,9 @@ def test_a_skill_activates_under_its_own_name_only(secure):
     with Client.connect(options, requester=Requester(name="tally", level=Level.DELIBERATIVE)) as tally:
         assert tally.activate("ticker", {"limit": 2}).wait(timeout=5).state is SkillState.SUCCEEDED
     # tally's credentials, the name of a deliberative skill: the router drops the request.
-    with Client.connect(options, requester=Requester(name="navigate", level=Level.DELIBERATIVE)) as posing:
-        with pytest.raises(SkillNotFound, match="access may also have been denied"):
-            posing.activate("ticker", {"limit": 2}, timeout=1.0)
+    with Client.connect(options, requester=Requester(name="navigate", level=Level.DELIBERATIVE)) as posing, \
+            pytest.raises(SkillNotFound, match="access may also have been denied"):
+        posing.activate("ticker", {"limit": 2}, timeout=1.0)
     status = secure.client.status("ticker")
     assert status.state is SkillState.SUCCEEDED and status.activated_by is None
 
@@ -358,8 +359,8 @@ def test_the_protocol_demo_runs_from_compose_under_the_secure_profile(tmp_path):
 def test_the_approach_demo_runs_under_the_secure_profile(tmp_path):
     """The main job (compose.yaml's seven services, then the learned visual approach) with
     compose.secure.yaml over it: every link TLS with client certificates, passwords, the ACL."""
-    from experiments.demo import APPROACH_SERVICES
     from ad_arch.security.testing import secure_compose_system
+    from experiments.demo import APPROACH_SERVICES
     from experiments.training.demo import run_approach_demo
 
     with secure_compose_system(tmp_path, APPROACH_SERVICES, project_dir=ROOT) as system:

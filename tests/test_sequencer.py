@@ -63,7 +63,7 @@ def test_timeouts_and_bad_sequences(demo):
     with pytest.raises(ActivationRefused, match=r"goes to unknown \['nowhere'\]"):
         demo.client.activate("sequencer", {"steps": [{"name": "a", "skills": [{"skill": "ticker"}],
                                                       "on_success": "nowhere"}]})
-    with pytest.raises(ActivationRefused, match="no skill 'tiker'.*Did you mean 'ticker'"):
+    with pytest.raises(ActivationRefused, match=r"no skill 'tiker'.*Did you mean 'ticker'"):
         demo.client.activate("sequencer", {"steps": [{"name": "a", "skills": [{"skill": "tiker"}],
                                                       "on_success": "succeed"}]})
 

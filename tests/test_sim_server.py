@@ -592,7 +592,7 @@ def test_reflex_commands_are_checked_like_commands(system: System) -> None:
 
 
 def test_the_reflex_timeout_counts_wall_time_in_realtime(system: System) -> None:
-    sim, _ = start_sim(system, "--start", "approach", "--mode", "realtime", "--reflex-timeout", "0.15")
+    start_sim(system, "--start", "approach", "--mode", "realtime", "--reflex-timeout", "0.15")
     states = Samples(system.client.session, system.keys.actuator("base", "state"), ActuatorState)
     reflex = system.client.requester.name
     put_reflex(system, reflex, 0.0, 0.5)

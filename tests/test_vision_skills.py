@@ -19,8 +19,8 @@ from pydantic import ValidationError
 
 from ad_arch.learning.messages import LearningStep, NetworkOrigin, NetworkSummary
 from ad_arch.testing import System
-from experiments.training.launch import start_simulator, start_skills
 from ad_arch.wire import decode_sample_as
+from experiments.training.launch import start_simulator, start_skills
 from schemas import Message
 from schemas.control import ActuatorMode, Event, SkillReport, SkillState
 from schemas.robot import CameraImage, PixelEncoding
