@@ -58,6 +58,7 @@ class KeepApproaching:
     def __init__(self, system: System) -> None:
         self.system = system
         self.runs = 0
+        self.outcomes: dict[str, int] = {}
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
 
@@ -68,10 +69,10 @@ class KeepApproaching:
                 handle: ActivationHandle = client.activate("approach", SHIPPED, timeout=3.0)
                 while not self.stop.is_set() and handle.final is None:
                     self.stop.wait(0.2)
-                if handle.final is None:
-                    handle.deactivate()
+                final = handle.final or handle.deactivate()
                 handle.close()
                 self.runs += 1
+                self.outcomes[final.state.value] = self.outcomes.get(final.state.value, 0) + 1
                 client.query(self.system.keys.sim_ctl("reset"), SimResetRequest(), SimInfo, timeout=3.0)
             except ADError as exc:
                 print(f"approach run: {exc}")
@@ -127,7 +128,7 @@ def main() -> int:
         wall = wall1 - wall0
         cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
         dropped0 = {b["name"]: b["dropped"].get("camera", 0) for b in state0["browsers"]}
-        print(f"ad web with the approach system ({keeper.runs} approach runs finished) and {args.browsers} "
+        print(f"ad web with the approach system (approach runs: {keeper.outcomes}) and {args.browsers} "
               f"browsers, {wall:.1f} s measured:")
         print(f"  server CPU: {100.0 * cpu / wall:.1f} % of one core (target < 15 %)")
         print(f"  camera published: {(published1 - published0) / wall:.1f} fps; "

@@ -2,7 +2,8 @@
 `ad web` as a process, and a headless Chromium on the page.
 
 One system and one browser for the module; the checks run in order (the approach is activated
-from the page's form, then watch is killed during a second approach). With ``CI`` set, a browser
+from the page's form; the simulator is paused, resumed and reset from the page; then watch is
+killed during a second approach). With ``CI`` set, a browser
 that cannot start is a failure, not a skip. Screenshots of the whole page during the approach are
 written to ``$AD_WEB_SCREENSHOTS`` (``docs/img`` regenerates the README's:
 ``AD_WEB_SCREENSHOTS=docs/img MUJOCO_GL=egl .venv/bin/python -m pytest -q tests/test_web_browser.py``).
@@ -59,6 +60,7 @@ class Page:
 
     def __init__(self, driver: Any) -> None:
         self.driver = driver
+        self.start: tuple[float, float] | None = None  # the robot's ground truth before anything moved it
 
     def js(self, script: str, *args: Any) -> Any:
         return self.driver.execute_script(script, *args)
@@ -146,6 +148,7 @@ def test_every_skill_is_listed_with_its_state(page: Page) -> None:
     rows = wait_for(lambda: (r := page.skill_rows()) and all(s in r for s in SKILLS) and r, "every skill's row")
     for skill in SKILLS:
         assert rows[skill] == {"state": "idle", "liveness": "alive"}, (skill, rows[skill])
+    page.start = wait_for(page.truth, "the ground truth")
 
 
 def test_the_camera_image_updates(page: Page) -> None:
@@ -205,9 +208,42 @@ def test_bad_input_gets_an_error_in_the_page_and_changes_nothing(page: Page, liv
     wait_for(lambda: page.frame() > frame, "the page to keep updating", timeout=10)
 
 
+def test_the_log_filters_by_skill_and_event_name(page: Page) -> None:
+    page.js("""const s = document.getElementById('log-skill'); s.value = 'approach';
+               s.dispatchEvent(new Event('change'));""")
+    sources = page.js("return [...document.querySelectorAll('#log li')].map(l => l.dataset.source);")
+    assert sources and set(sources) == {"approach"}, sources
+    page.js("""const s = document.getElementById('log-skill'); s.value = '';
+               s.dispatchEvent(new Event('change'));
+               const n = document.getElementById('log-name'); n.value = 'found';
+               n.dispatchEvent(new Event('input'));""")
+    names = page.js("return [...document.querySelectorAll('#log li')].map(l => l.dataset.name);")
+    assert names and all("found" in name for name in names), names
+    page.js("""const n = document.getElementById('log-name'); n.value = ''; n.dispatchEvent(new Event('input'));""")
+
+
+def test_the_simulators_pause_resume_and_reset_from_the_page(page: Page) -> None:
+    def clock() -> str:
+        return str(page.js("return document.getElementById('clock').textContent;"))
+
+    page.click("sim-pause")
+    wait_for(lambda: "(paused)" in clock(), "the clock paused", timeout=10)
+    paused_at = clock()
+    page.click("sim-resume")
+    wait_for(lambda: "(paused)" not in clock() and clock() != paused_at, "the clock running again", timeout=10)
+    moved = wait_for(page.truth, "the ground truth")
+    page.click("sim-reset")
+    wait_for(lambda: "sim: done" in page.result(), "the reset's answer", timeout=10)
+    assert page.start is not None and math.dist(moved, page.start) > 0.3
+    wait_for(lambda: math.dist(page.truth() or moved, page.start or moved) < 0.05, "the robot back at its start",
+             timeout=10)
+
+
 def test_killing_watch_marks_it_dead_within_1s_and_shows_approachs_failed_report(
         page: Page, live: tuple[System, str]) -> None:
     system, _ = live
+    # The previous check reset the simulator: the robot is far from the target, so this approach
+    # is still under way when watch is killed.
     page.choose_skill("approach")
     page.js("""const s = document.getElementById('param-network'); s.value = JSON.stringify('shipped');""")
     page.click("activate")
@@ -221,4 +257,4 @@ def test_killing_watch_marks_it_dead_within_1s_and_shows_approachs_failed_report
     failed = wait_for(lambda: [line for line in page.log_lines() if " approach report failed" in line],
                       "approach's failed report in the log", timeout=10)
     assert "watch" in failed[-1], failed
-    assert page.skill_rows()["approach"]["state"] == "failed"
+    wait_for(lambda: page.skill_rows()["approach"]["state"] == "failed", "approach's row failed", timeout=2)

@@ -248,11 +248,13 @@ class SystemObserver:
 
     def _poll_status(self) -> None:
         while not self._stop.wait(self.status_period):
+            # A status describes its skill at some time after the query went out: a report that
+            # arrives later is newer than the status (see skills_view).
+            now = time.monotonic()
             try:
                 statuses = self.client.list_skills(timeout=STATUS_TIMEOUT_S)
             except (ADError, zenoh.ZError):
                 continue  # one bad reply or a closing session: the next round asks again
-            now = time.monotonic()
             with self._lock:
                 for status in statuses:
                     self._status[status.skill] = status
