@@ -179,11 +179,4 @@ def level_of_registered(name: str) -> Level | None:
 def loaded_class(name: str) -> type[Skill] | None:
     """The class of skill ``name`` if this process has it already (registered or loaded); None
     otherwise. Loads nothing: a client validates activation parameters with it when it can."""
-    with _lock:
-        return _SKILLS.get(name)
-
-
-def loaded_class(name: str) -> type[Skill] | None:
-    """The class of skill ``name`` if this process has it already (registered or loaded); None
-    otherwise. Loads nothing: a client validates activation parameters with it when it can."""
     return _SKILLS.get(name)

@@ -1,5 +1,6 @@
 """The `ad` command line: every command is listed, and the light ones stay light."""
 
+import ast
 import subprocess
 import sys
 from importlib.metadata import entry_points
@@ -9,7 +10,7 @@ from ad_arch.cli.core import CORE_NAMES
 from ad_arch.cli.program import all_commands
 from ad_arch.testing import ad_command
 
-# What this distribution's pyproject.toml declares (a reinstall picks up a change).
+# Some of what this distribution's pyproject.toml declares (a reinstall picks up a change).
 PLUGIN_NAMES = {"sim", "sim-snapshot", "train", "figures", "approach-demo", "teach", "refinement-figures", "demo"}
 HEAVY_MODULES = ("mujoco", "cv2", "matplotlib", "cryptography", "ad_arch.launcher.commands", "experiments.training",
                  "experiments.teaching", "simulator.world", "simulator.cli", "skills", "pytest")
@@ -37,7 +38,8 @@ def test_ad_help_lists_every_command_on_one_line_each():
     listed = {words[0]: words[1] if len(words) > 1 else "" for words in lines}
     assert len(lines) == len(listed)  # each command once
     commands = all_commands()
-    assert set(listed) == {c.name for c in commands} == CORE_NAMES | PLUGIN_NAMES
+    declared = {e.name for e in entry_points(group=COMMANDS_GROUP)}
+    assert set(listed) == {c.name for c in commands} == CORE_NAMES | declared
     for command in commands:
         assert listed[command.name] == command.help  # its help on the same line, whole
 
@@ -66,6 +68,22 @@ def test_healthcheck_commands_read_no_entry_points_and_import_nothing_heavy():
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "[]"
+
+
+def test_a_skill_loads_alone_and_a_requester_check_loads_only_the_requester():
+    code = ("import sys\n"
+            "from ad_arch.registry import level_of_registered, skill_class\n"
+            "skill_class('ticker')\n"
+            "print(sorted(m for m in sys.modules if m.startswith('skills.')))\n"
+            "print(level_of_registered('watch').value, level_of_registered('user-1'))\n"
+            "print(sorted(m for m in sys.modules if m.startswith('skills.')))\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    alone, levels, after = result.stdout.splitlines()
+    assert (alone, levels) == ("['skills.ticker']", "automatic None")
+    loaded = set(ast.literal_eval(after))  # watch's module and what it imports, none of the others
+    assert {"skills.ticker", "skills.watch"} <= loaded and not loaded & {"skills.tally", "skills.approach",
+                                                                         "skills.docking", "skills.navigate"}
 
 
 def test_a_command_gets_its_own_arguments_only():

@@ -13,9 +13,10 @@ from pathlib import Path
 
 import pytest
 
+from ad_arch.extras import EXTRAS
 from ad_arch.testing import ad_command
 
-EVERY_EXTRA = "mujoco,cv2,cryptography,matplotlib"
+EVERY_EXTRA = ",".join(EXTRAS)  # the top-level module of every extra
 LOG_RECORD = re.compile(r"\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d+ \S+ (DEBUG|INFO) ")
 
 BLOCKER = '''

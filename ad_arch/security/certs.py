@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 else:  # cryptography is the secure extra: without it, `ad certs` names the extra to install
-    _WHAT = "the secure profile's certificates (`ad certs`)"
+    _WHAT = "`ad certs` (the secure profile's certificates)"
     x509 = require("cryptography.x509", _WHAT)
     hashes = require("cryptography.hazmat.primitives.hashes", _WHAT)
     serialization = require("cryptography.hazmat.primitives.serialization", _WHAT)
