@@ -11,10 +11,12 @@ written to ``$AD_WEB_SCREENSHOTS`` (``docs/img`` regenerates the README's:
 
 from __future__ import annotations
 
+import base64
 import json
 import math
 import os
 import signal
+import socket
 import time
 import urllib.error
 import urllib.request
@@ -206,6 +208,31 @@ def test_bad_input_gets_an_error_in_the_page_and_changes_nothing(page: Page, liv
                                                                     for s in before]
     frame = page.frame()
     wait_for(lambda: page.frame() > frame, "the page to keep updating", timeout=10)
+
+
+def test_a_stalled_browser_is_skipped_for_and_never_slows_the_page(page: Page, live: tuple[System, str]) -> None:
+    """A client that opens the feed and stops reading: once the socket's buffers are full its camera
+    slot is overwritten (frames skipped for it), while the page goes on receiving frames."""
+    _, url = live
+    host, port = url.removeprefix("http://").split(":")
+    stalled = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    stalled.connect((host, int(port)))
+    try:
+        key = base64.b64encode(os.urandom(16)).decode()
+        stalled.sendall(f"GET /ws HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                        f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n".encode())
+        assert b"101" in stalled.recv(64)  # switched protocols; from now on it reads nothing
+        first, started = page.frame(), time.monotonic()
+
+        def skipped() -> int:
+            with urllib.request.urlopen(f"{url}/api/state", timeout=5) as reply:
+                return max(b["dropped"].get("camera", 0) for b in json.loads(reply.read())["browsers"])
+        wait_for(lambda: skipped() >= 10, "frames skipped for the stalled client", timeout=20, period=0.5)
+        page_fps = (page.frame() - first) / (time.monotonic() - started)
+        assert page_fps > 5.0, page_fps
+    finally:
+        stalled.close()
 
 
 def test_the_log_filters_by_skill_and_event_name(page: Page) -> None:

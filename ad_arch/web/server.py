@@ -20,6 +20,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import socket
 import struct
 from importlib import resources
 from typing import Any
@@ -37,6 +38,7 @@ cv2 = require("cv2", "`ad web` (its camera view)")
 CAMERA_MAGIC = b"ADJ1"  # a camera message: magic, u32 header length, JSON header, JPEG bytes
 VIEW_PERIODS_S = {"skills": 0.2, "actuators": 0.2, "robot": 0.1, "learning": 1.0}
 VIEW_TICK_S = 0.05
+SEND_BUFFER_BYTES = 64 * 1024
 STATIC_FILES = {"index.html": "text/html", "app.js": "text/javascript", "style.css": "text/css"}
 
 
@@ -175,6 +177,11 @@ class WebServer:
     # ------------------------------------------------------------------ WebSocket
     async def _ws(self, request: Any) -> Any:
         ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=1 << 20)
+        sock = request.transport.get_extra_info("socket") if request.transport is not None else None
+        if sock is not None:
+            # A small kernel buffer: a browser that reads slowly holds a few frames there, not
+            # seconds of them, and its slot then skips to the newest (skip, don't queue).
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
         await ws.prepare(request)
         self._browsers += 1
         feed = ClientFeed(ws, f"browser-{self._browsers}")
