@@ -43,6 +43,7 @@ LOG_LENGTH = 500
 TRAIL_LENGTH = 600
 TRAIL_MIN_STEP_M = 0.01
 LEARNING_POINTS = 1500
+SHOWN_SENSORS = ("camera", "odometry", "ranges")
 
 
 @dataclass
@@ -123,7 +124,8 @@ class SystemObserver:
             # One subscription for every skill key (data, reports, events), split by key below: the
             # secure profile's access rules grant the user role ``skills/**``.
             session.declare_subscriber(f"{keys.prefix}/skills/**", self._on_skill_key),
-            session.declare_subscriber(f"{keys.prefix}/sensors/*", store),
+            # The sensors the page draws (the others would only cost a callback each sample).
+            *(session.declare_subscriber(keys.sensor(name), store) for name in SHOWN_SENSORS),
             session.declare_subscriber(f"{keys.prefix}/actuators/*/state", store),
             session.declare_subscriber(keys.sim_clock(), store),
             session.declare_subscriber(keys.sim_truth(), store),
@@ -176,10 +178,6 @@ class SystemObserver:
                 with self._lock:
                     series = self._learning.setdefault(step.skill, deque(maxlen=LEARNING_POINTS))
                     series.append((step.stamp, step.reinforcement, step.network_size))
-        elif key == self.keys.sensor("odometry"):
-            odom = self._decode(key, payload, encoding)
-            if isinstance(odom, Odometry):
-                self._follow_odometry(odom)
 
     def _follow_odometry(self, odom: Odometry) -> None:
         align = self._align
@@ -255,6 +253,9 @@ class SystemObserver:
                 statuses = self.client.list_skills(timeout=STATUS_TIMEOUT_S)
             except (ADError, zenoh.ZError):
                 continue  # one bad reply or a closing session: the next round asks again
+            odom = self.latest_as(self.keys.sensor("odometry"), Odometry)
+            if odom is not None:  # the trail grows with no browser connected too
+                self._follow_odometry(odom)
             with self._lock:
                 for status in statuses:
                     self._status[status.skill] = status
@@ -375,7 +376,10 @@ class SystemObserver:
         return {"actuators": actuators}
 
     def robot_view(self) -> dict[str, Any]:
+        """Top-down: the trail is sampled here, at the view's rate (odometry comes at 100 Hz)."""
         odom = self.latest_as(self.keys.sensor("odometry"), Odometry)
+        if odom is not None:
+            self._follow_odometry(odom)
         truth = self.latest_as(self.keys.sim_truth(), GroundTruth)
         ranges = self.latest_as(self.keys.sensor("ranges"), RangeScan)
         clock = self.latest_as(self.keys.sim_clock(), SimClock)
