@@ -79,9 +79,10 @@ def test_a_slow_browser_gets_the_latest_value_and_never_holds_up_the_writer() ->
             feed.offer("camera", f"frame {i}".encode())
             await asyncio.sleep(0)
         offering = loop.time() - started
-        while feed.slots or len(socket.received) < 2:
+        deadline = loop.time() + 5.0
+        while socket.received[-1:] != [b"frame 199"]:  # until the newest frame has gone out
+            assert loop.time() < deadline, socket.received
             await asyncio.sleep(0.01)
-        await asyncio.sleep(0.06)
         task.cancel()
         return socket, feed, offering
 
