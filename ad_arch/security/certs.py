@@ -129,7 +129,8 @@ def issue_certificate(authority: IssuedCertificate, common_name: str, *, hosts: 
         raise ConfigError(f"certificate {common_name!r} must be usable as a server, a client, or both")
     key = ec.generate_private_key(ec.SECP256R1())
     not_before, not_after = _validity(days)
-    usages = ([ExtendedKeyUsageOID.SERVER_AUTH] if server else []) + ([ExtendedKeyUsageOID.CLIENT_AUTH] if client else [])
+    usages = ([ExtendedKeyUsageOID.SERVER_AUTH] if server else []) + (
+        [ExtendedKeyUsageOID.CLIENT_AUTH] if client else [])
     alternative_names = _subject_alternative_names(list(dict.fromkeys([common_name, *hosts])))
     authority_key = authority.certificate.extensions.get_extension_for_class(x509.SubjectKeyIdentifier).value
     certificate = (
