@@ -107,3 +107,13 @@ services:
       - ${AD_CERTS_DIR}/certs/tally.pem:${AD_CERTS_DIR}/certs/tally.pem:ro
       - ${AD_CERTS_DIR}/certs/tally.key:${AD_CERTS_DIR}/certs/tally.key:ro
       - ${AD_CERTS_DIR}/config/tally.json5:${AD_CERTS_DIR}/config/tally.json5:ro
+
+  web:
+    environment:
+      AD_ZENOH_CONNECT: *tls-endpoint
+      AD_ZENOH_CONFIG: ${AD_CERTS_DIR:?set AD_CERTS_DIR to the absolute path of the directory made by ad certs}/config/web.json5
+    volumes:
+      - ${AD_CERTS_DIR}/ca/ca.pem:${AD_CERTS_DIR}/ca/ca.pem:ro
+      - ${AD_CERTS_DIR}/certs/web.pem:${AD_CERTS_DIR}/certs/web.pem:ro
+      - ${AD_CERTS_DIR}/certs/web.key:${AD_CERTS_DIR}/certs/web.key:ro
+      - ${AD_CERTS_DIR}/config/web.json5:${AD_CERTS_DIR}/config/web.json5:ro

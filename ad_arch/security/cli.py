@@ -12,6 +12,7 @@ from .profile import (
     DEFAULT_ACTUATOR_OWNERS,
     DEFAULT_ROUTER_HOSTS,
     DEFAULT_SKILLS,
+    DEFAULT_USERS,
     ROUTER,
     SecurityProfile,
     parse_owner_table,
@@ -59,7 +60,7 @@ def cmd_certs(args: argparse.Namespace) -> int:
     profile = SecurityProfile(
         robot=args.robot or os.environ.get("AD_ROBOT") or DEFAULT_ROBOT,
         skills=tuple(args.skill) if args.skill else DEFAULT_SKILLS,
-        users=tuple(args.user) if args.user else ("user",),
+        users=tuple(args.user) if args.user else DEFAULT_USERS,
         actuator_owners=parse_owner_table(args.owner, "--owner") if args.owner else dict(DEFAULT_ACTUATOR_OWNERS),
         reflex_owners=parse_owner_table(args.reflex, "--reflex"),
         router_hosts=tuple(args.router_host) if args.router_host else DEFAULT_ROUTER_HOSTS,
