@@ -1,4 +1,4 @@
-"""Hierarchical skill refinement after Kaiser & Dillmann (1997), as pure logic.
+"""Hierarchical skill refinement after Kaiser & Dillmann (1997), as a library.
 
 Modules, one concept each:
 
@@ -19,9 +19,9 @@ Modules, one concept each:
 * :mod:`~ad_arch.refinement.arrays`: ``FloatArray`` and the checks of the procedures' inputs.
 * :mod:`~ad_arch.refinement.skill`: ``ModelledSkill`` and ``RefinedSkill``, skills whose hooks run
   these models (the runtime side).
-* :mod:`~experiments.refinement_figures`: Table 1 and Fig. 11 as PNG, and ``ad refinement-figures``.
-
-The teacher's sessions (demonstrations, feedback, refinement) are ``experiments.teaching``.
+The models and procedures are pure logic (numpy only); ``skill`` runs them in a skill's hooks.
+The papers' experiments built on them live above the framework: the teacher's sessions in
+``experiments.teaching``, Table 1 and Fig. 11 in ``experiments.refinement_figures``.
 """
 
 from ad_arch.refinement.cloning import (
