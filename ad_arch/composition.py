@@ -17,10 +17,14 @@ Required children. A rule says per child whether it is required (every child of 
 ``WeightedSum`` unless marked ``required=False``; in a ``Priority`` only the children marked
 ``required=True``, and all of them together: when every input is gone). A required child is
 lost when its activation ends (it failed, crashed or stopped responding: see the heartbeat in
-:mod:`ad_arch.server.heartbeat`) or when, having commanded, it sends nothing for longer than the
-timeout. Then the combiner halts: it sends the stop command, says why in its decision, and the
-complex skill ends failed naming the child (``watch stopped responding (no command for 0.32 s)``),
-unless the rule names a ``fallback`` child, which then goes on alone.
+:mod:`ad_arch.server.heartbeat`) or when, having commanded, it sends nothing for the rule's
+``silence`` (default: twice the timeout). Then the combiner halts: it sends the stop command,
+says why in its decision, and the complex skill ends failed naming the child (``watch stopped
+responding (no command for 0.62 s)``), unless the rule names a ``fallback`` child, which then
+goes on alone. Before that, while a required child's latest command is older than half the
+timeout (:meth:`Combiner.late`), the complex skill holds every actuator it owns at the stop
+command: it resumes if the child catches up, so a late command costs a brief stop, not the
+activation.
 
 The rule's ``timing`` says when the combination goes out: at the complex skill's rate, or also
 on each child command (:class:`schemas.composition.FusionTiming`; bench/bench_proxy.py measures
@@ -67,6 +71,12 @@ class WeightedSum(Params):
     method: FusionMethod = FusionMethod.WEIGHTED_SUM
     # The child that goes on alone when a required child is lost (instead of failing).
     fallback: str | None = None
+    # s of silence (after its first command) before a required child is lost; default: twice the timeout.
+    silence: float | None = Field(default=None, gt=0.0)
+
+    @property
+    def silence_limit(self) -> float:
+        return self.silence if self.silence is not None else 2.0 * self.timeout
 
     @model_validator(mode="after")
     def _no_duplicates(self) -> WeightedSum:
@@ -107,6 +117,12 @@ class Priority(Params):
     method: FusionMethod = FusionMethod.PRIORITY
     # The child that goes on alone when a required child is lost (instead of failing).
     fallback: str | None = None
+    # s of silence (after its first command) before a required child is lost; default: twice the timeout.
+    silence: float | None = Field(default=None, gt=0.0)
+
+    @property
+    def silence_limit(self) -> float:
+        return self.silence if self.silence is not None else 2.0 * self.timeout
 
     @model_validator(mode="after")
     def _unique(self) -> Priority:
@@ -221,6 +237,16 @@ class Combiner:
         with self._lock:
             self._latest.pop(child, None)
 
+    def late(self, now: float) -> str | None:
+        """A required child whose latest command is older than half the timeout, or None."""
+        hold = self.rule.timeout / 2.0
+        latest = self._latest
+        for child in self._watched:
+            entry = latest.get(child)
+            if entry is not None and now - entry.received > hold and child not in self._lost:
+                return f"{child} late (no command for {now - entry.received:.2f} s)"
+        return None
+
     def feeds(self, child: str) -> bool:
         return child in self._children
 
@@ -269,9 +295,10 @@ class Combiner:
         with self._lock:
             latest = dict(self._latest)
             timeout = self.rule.timeout
+            silence = self.rule.silence_limit
             for child in self._watched:
                 entry = latest.get(child)
-                if entry is not None and child not in self._lost and now - entry.received > timeout:
+                if entry is not None and child not in self._lost and now - entry.received > silence:
                     losses.append(self._lose(child, ChildLossCause.SILENT,
                                              f"{child} stopped responding (no command for "
                                              f"{now - entry.received:.2f} s)"))

@@ -45,7 +45,7 @@ KEEP_ALIVE = 4
 # An active skill's heartbeat (ad_arch.server.heartbeat): its period, and how many may be missed
 # before its activator takes it as not responding.
 HEARTBEAT_PERIOD_S = 0.05
-HEARTBEAT_MISSES = 5
+HEARTBEAT_MISSES = 10
 
 
 class ZenohOverrides(TypedDict, total=False):

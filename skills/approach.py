@@ -34,7 +34,7 @@ responding or sends nothing for the rule's ``timeout``, the framework stops the 
 turret at once and approach fails naming it. object_center is no child of approach but its
 ``target`` feeds the forward speed: once a target has come, no new one for
 ``target_timeout`` s ends approach failed with ``object_center stopped responding``, rather than
-driving on a stale target.
+driving on a stale target (it stops driving after ``target_hold``, 0.15 s).
 """
 
 from __future__ import annotations
@@ -73,7 +73,9 @@ class ApproachParams(Params):
     arrive_tolerance: float = Field(default=0.05, gt=0.0, description="m")
     arrive_hold: float = Field(default=0.5, ge=0.0, description="s at the stop distance before succeeding")
     lost_timeout: float = Field(default=2.0, gt=0.0, description="s without seeing the target before failing")
-    target_timeout: float = Field(default=0.25, gt=0.0,
+    target_hold: float = Field(default=0.15, gt=0.0,
+                               description="s without a new target from object_center before the forward speed is 0")
+    target_timeout: float = Field(default=0.5, gt=0.0,
                                   description="s without a new target from object_center before failing")
     child_timeout: float = Field(default=0.3, gt=0.0,
                                  description="s without a command from watch or orientation before failing")
@@ -156,10 +158,12 @@ class Approach(ComplexSkill):
             target = None  # left in the data object by an earlier activation
         if target is not None and target is not self.last_target:
             self.last_target, self.target_since = target, now
-        if self.target_since is not None and now - self.target_since > config.target_timeout:
-            self.fail(f"object_center stopped responding (no new target for {now - self.target_since:.2f} s)",
-                      error=self.error)
+        target_age = now - self.target_since if self.target_since is not None else 0.0
+        if target_age > config.target_timeout:
+            self.fail(f"object_center stopped responding (no new target for {target_age:.2f} s)", error=self.error)
             return {"base": BaseVelocityCommand(v=0.0, omega=0.0)}
+        if target_age > config.target_hold:
+            target = None  # too old to drive on
         if target is not None and target.found:
             self.last_seen = now
         lost_for = now - (self.last_seen if self.last_seen is not None else self.started)

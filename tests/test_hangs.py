@@ -42,24 +42,25 @@ def test_a_hung_skill_is_reported_not_responding_and_goes_idle_without_a_stale_o
     counts: queue.Queue[int] = queue.Queue()
     sub = system.client.subscribe("ticker/count", lambda key, value: counts.put(value.value)
                                   if isinstance(value, Count) else None)
-    handle = system.client.activate("ticker", {})
+    final_at: list[float] = []
+    handle = system.client.activate("ticker", {}, on_final=lambda report: final_at.append(time.monotonic()))
     assert handle.heartbeat_timeout == pytest.approx(HEARTBEAT_PERIOD_S * HEARTBEAT_MISSES)
     while counts.get(timeout=10) < 5:  # stepping, and its counts arrive
         pass
     try:
         stopped(process.pid)
         t_stop = time.monotonic()
+        # until the lease runs out: alive, but answering nothing (what `ad list` shows as not responding)
+        with pytest.raises(SkillNotResponding, match=r"'ticker' .* is not responding"):
+            system.client.status("ticker", timeout=0.2)
+        assert system.client.not_responding(set(), timeout=0.2) == ["ticker"]
         final = handle.wait(timeout=5)
-        t_report = time.monotonic() - t_stop
+        t_report = final_at[0] - t_stop
         assert final.state is SkillState.FAILED, final
         assert "ticker is not responding" in final.detail, final.detail
         assert t_report < handle.heartbeat_timeout + 0.25, f"failed report after {t_report:.3f} s"
         heard = [counts.get_nowait() for _ in range(counts.qsize())]
         before = max(heard) if heard else 0
-        # until the lease runs out: alive, but answering nothing (what `ad list` shows as not responding)
-        with pytest.raises(SkillNotResponding, match=r"'ticker' .* is not responding"):
-            system.client.status("ticker", timeout=0.2)
-        assert system.client.not_responding(set(), timeout=0.2) == ["ticker"]
         # zenoh's lease closes the hung session: its token (and any claim) goes in about a second
         gone = threading.Event()
         tokens = system.client.session.liveliness().declare_subscriber(

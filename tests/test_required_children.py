@@ -18,7 +18,8 @@ def cmd(v: float, omega: float = 0.0) -> BaseVelocityCommand:
 def weighted(**kwargs: object) -> Combiner:
     rule = WeightedSum(weights=[ChildWeight(child="a", weight=1.0),
                                 ChildWeight(child="b", weight=1.0, required=bool(kwargs.pop("b_required", True))),
-                                ChildWeight(child="owner", weight=1.0)], timeout=0.15, **kwargs)  # type: ignore[arg-type]
+                                ChildWeight(child="owner", weight=1.0)], timeout=0.15, silence=0.15,
+                       **kwargs)  # type: ignore[arg-type]
     return Combiner("base", BaseVelocityCommand, rule, "owner")
 
 
@@ -87,7 +88,8 @@ def test_a_fallback_must_be_a_child_of_the_rule() -> None:
 
 def priority(required: bool = False) -> Combiner:
     rule = Priority(priorities=[ChildPriority(child="avoid", priority=2),
-                                ChildPriority(child="goal", priority=1, required=required)], timeout=0.15)
+                                ChildPriority(child="goal", priority=1, required=required)], timeout=0.15,
+                    silence=0.15)
     return Combiner("base", BaseVelocityCommand, rule, "owner")
 
 
@@ -104,3 +106,21 @@ def test_priority_children_are_optional_unless_marked_and_all_gone_halts() -> No
     marked.offer("goal", cmd(0.3), 0.0)
     losses = marked.select(0.2).losses
     assert [loss.child for loss in losses] == ["goal"] and marked.halted
+
+
+def test_a_required_child_running_late_is_named_before_it_is_lost() -> None:
+    combiner = weighted()
+    combiner.offer("a", cmd(0.2), 0.0)
+    combiner.offer("b", cmd(0.1), 0.05)
+    assert combiner.late(0.07) is None
+    assert combiner.late(0.1) == "a late (no command for 0.10 s)"  # past half the 0.15 s timeout
+    combiner.offer("a", cmd(0.2), 0.1)
+    assert combiner.late(0.12) is None, "caught up"
+
+
+def test_silence_defaults_to_twice_the_timeout() -> None:
+    rule = WeightedSum(weights=[ChildWeight(child="a", weight=1.0)], timeout=0.3)
+    assert rule.silence_limit == pytest.approx(0.6)
+    combiner = Combiner("base", BaseVelocityCommand, rule, "owner")
+    combiner.offer("a", cmd(0.2), 0.0)
+    assert combiner.select(0.5).losses == () and combiner.select(0.61).losses[0].child == "a"

@@ -26,7 +26,7 @@ import zenoh
 
 from schemas import Message
 from schemas.codec import DecodeError
-from schemas.composition import ChildLossCause, RequiredChildLost
+from schemas.composition import ChannelValue, ChildLossCause, FusionDecision, RequiredChildLost
 from schemas.control import InputRejected, SkillReport, SkillState
 
 from ..actuation import zero_command
@@ -235,8 +235,10 @@ class Children:
                 self._check([(combiner, selection)])
                 if self._halted is not None:
                     return
-            self._outputs.send({combiner.actuator: selection.command})
-            self._outputs.send({f"fusion_{combiner.actuator}": combiner.decision(selection)})
+            late = self._late(selection.stamp)
+            command = selection.command if late is None else zero_command(combiner.schema, self._skill)
+            self._outputs.send({combiner.actuator: command})
+            self._outputs.send({f"fusion_{combiner.actuator}": self._described(combiner, selection, late)})
 
     def send_step(self, outputs: Mapping[str, Message]) -> Outcome | None:
         """A step's outputs, its actuator commands combined with the children's; the failure, if combining failed."""
@@ -248,13 +250,31 @@ class Children:
                 return Outcome(SkillState.FAILED, detail=f"combining raised {type(exc).__name__}: {exc}")
             if any(selection.losses for _, selection in selections):
                 self._check(selections)
-            if self._halted is not None:
-                # Only the stop leaves on the actuators until the activation ends.
+            late = None
+            if self._halted is not None or (late := self._late(self._clock.now())) is not None:
+                # Only the stop leaves on the actuators: until the activation ends, or the late child catches up.
                 combined.update({c.actuator: zero_command(c.schema, self._skill) for c, _ in selections})
             self._outputs.send(combined)
-            self._outputs.send({f"fusion_{combiner.actuator}": combiner.decision(selection)
+            self._outputs.send({f"fusion_{combiner.actuator}": self._described(combiner, selection, late)
                                 for combiner, selection in selections})
         return None
+
+    def _late(self, now: float) -> str | None:
+        """A required child of any rule running late: then every actuator is held at the stop."""
+        for combiner in self._combiners.values():
+            late = combiner.late(now)
+            if late is not None:
+                return late
+        return None
+
+    @staticmethod
+    def _described(combiner: Combiner, selection: Selection, late: str | None) -> FusionDecision:
+        decision = combiner.decision(selection)
+        if late is None or selection.halted:
+            return decision
+        return decision.model_copy(update={"result": [ChannelValue(channel=c.channel, value=0.0)
+                                                      for c in decision.result],
+                                           "detail": f"holding at stop: {late}"})
 
     def _combine(self, outputs: Mapping[str, Message]) -> tuple[dict[str, Message], list[tuple[Combiner, Selection]]]:
         """The complex skill's own commands join its children's; each actuator gets the combination
