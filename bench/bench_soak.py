@@ -91,9 +91,15 @@ def random_start(sim: SimRemote, rng: random.Random) -> None:
                     truth.robot.theta + rng.uniform(-0.3, 0.3))
 
 
-def still_after(sim: SimRemote, over: float = 0.5) -> bool:
-    first = sim.latest("sim/truth", GroundTruth)
+def still_after(sim: SimRemote, over: float = 0.5, settle: float = 0.3) -> bool:
+    """Whether the robot moves less than 1 cm over ``over`` s, from ``settle`` s (sim time) on: the
+    watchdog's 0.2 s and the braking."""
+    stopped = sim.latest("sim/truth", GroundTruth)
     deadline = time.monotonic() + 5.0
+    first = stopped
+    while first.stamp - stopped.stamp < settle and time.monotonic() < deadline:
+        time.sleep(0.05)
+        first = sim.latest("sim/truth", GroundTruth)
     while time.monotonic() < deadline:
         last = sim.latest("sim/truth", GroundTruth)
         if last.stamp - first.stamp >= over:
