@@ -47,6 +47,7 @@ from schemas.control import (
 from .contract import invalid_params_reason
 from .errors import (
     ActivationRefused,
+    ADError,
     InvalidParameters,
     RemoteError,
     RequestTimeout,
@@ -101,7 +102,11 @@ class Client:
             self._token = session.liveliness().declare_token(self.keys.alive_client(self.requester.name))
 
     @classmethod
-    def connect(cls, options: ZenohOptions, *, requester: Requester | None = None) -> Client:
+    def connect(cls, options: ZenohOptions | None = None, *, requester: Requester | None = None) -> Client:
+        """A client on its own session; without ``options``, those of the environment
+        (``AD_ZENOH_*``, ``AD_ROBOT``: :meth:`ZenohOptions.from_env`)."""
+        if options is None:
+            options = ZenohOptions.from_env()
         return cls(open_session(options), options.robot, requester=requester, owns_session=True)
 
     def close(self) -> None:
@@ -419,6 +424,18 @@ class ActivationHandle:
         if report.activation_id == self.activation_id:
             self._deliver(report)
         return report
+
+    def __enter__(self) -> ActivationHandle:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        """Deactivate if the activation is still running, then stop following it."""
+        try:
+            if self.final is None:
+                with contextlib.suppress(ADError):  # the skill is gone: nothing is left to end
+                    self.deactivate(reason="the activating block ended")
+        finally:
+            self.close()
 
     def close(self) -> None:
         _watch.unwatch(self)

@@ -60,7 +60,8 @@ class SkillNotFound(ADError):
         running = ", ".join(sorted(live)) if live else "none"
         super().__init__(
             f"no skill {skill!r} is running on robot {robot!r}.{hint} Running skills: {running}. "
-            f"Start it with `ad run {skill}` (or check AD_ROBOT and the zenoh endpoints; if access "
+            f"{'Or start' if close else 'Start'} it with `ad run {close[0] if close else skill}` "
+            "(or check AD_ROBOT and the zenoh endpoints; if access "
             "control is on, access may also have been denied)."
         )
 

@@ -50,6 +50,18 @@ def check_name(name: str, what: str) -> str:
     return name
 
 
+WILDCARDS = ("*", "**")
+
+
+def _name_or_wildcard(name: str, what: str) -> str:
+    return name if name in WILDCARDS else check_name(name, what)
+
+
+def is_wildcard(key: str) -> bool:
+    """Whether a key expression may match more than one key."""
+    return any(chunk in WILDCARDS or "*" in chunk for chunk in key.split("/"))
+
+
 @dataclass(frozen=True)
 class KeyLayout:
     robot: str
@@ -149,11 +161,12 @@ class KeyLayout:
         return "/".join([f"{self.prefix}/memory", *(check_name(p, "memory key") for p in path)])
 
     def resolve(self, ref: str) -> str:
-        """A user's short reference to a full key.
+        """A user's short reference to a full key expression.
 
         ``skill/object`` is a data object, ``sensors/<name>`` a sensor, ``memory/<path>`` a
         long-term memory record; ``sim/...`` and ``actuators/...`` are under the robot's prefix;
-        anything starting with ``ad/`` is already a key expression.
+        anything starting with ``ad/`` is already a key expression. A name may be a wildcard,
+        ``*`` (one chunk) or ``**`` (any): ``watch/*``, ``sensors/*``, ``*/status``.
         """
         if ref.startswith(f"{ROOT}/"):
             return ref
@@ -164,14 +177,17 @@ class KeyLayout:
                 f"or a full key starting with '{ROOT}/'"
             )
         if head == "sensors":
-            return self.sensor(tail)
+            return f"{self.prefix}/sensors/{_name_or_wildcard(tail, 'sensor name')}"
         if head == "sim":
             return f"{self.prefix}/sim/{tail}"
         if head == "actuators":
             return f"{self.prefix}/actuators/{tail}"
         if head == "memory":
             return f"{self.prefix}/memory/{tail}"
-        return self.data(head, tail)
+        skill = _name_or_wildcard(head, "skill name")
+        if skill == "**":
+            raise KeyLayoutError(f"cannot resolve {ref!r}: the skill of SKILL/OBJECT is a name or '*'")
+        return f"{self.prefix}/skills/{skill}/data/{_name_or_wildcard(tail, 'data object name')}"
 
     def skill_of(self, key: str) -> str | None:
         """The skill name inside a key under ``ad/<robot>/skills/`` or ``alive/skills/``."""

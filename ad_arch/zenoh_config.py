@@ -148,15 +148,22 @@ class ZenohOptions:
 
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    """The zenoh options, with zenoh's own tools' short forms (``-m``, ``-e``, ``-l``, ``-c``)
+    where the command does not already use that letter."""
+    taken = set(parser._option_string_actions)
+
+    def flags(short: str, long: str) -> list[str]:
+        return [long] if short in taken else [short, long]
+
     group = parser.add_argument_group("zenoh")
-    group.add_argument("--zenoh-mode", choices=MODES, default=None,
+    group.add_argument(*flags("-m", "--zenoh-mode"), dest="zenoh_mode", choices=MODES, default=None,
                        help="zenoh session mode (env AD_ZENOH_MODE)")
-    group.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+    group.add_argument(*flags("-e", "--connect"), dest="connect", action="append", default=None, metavar="ENDPOINT",
                        help=f"endpoint to connect to, repeatable (env AD_ZENOH_CONNECT; default {DEFAULT_ENDPOINT})")
-    group.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+    group.add_argument(*flags("-l", "--listen"), dest="listen", action="append", default=None, metavar="ENDPOINT",
                        help="endpoint to listen on, repeatable (env AD_ZENOH_LISTEN)")
     group.add_argument("--robot", default=None, help=f"robot namespace (env AD_ROBOT; default {DEFAULT_ROBOT})")
-    group.add_argument("--zenoh-config", default=None, metavar="FILE",
+    group.add_argument(*flags("-c", "--zenoh-config"), dest="zenoh_config", default=None, metavar="FILE",
                        help="zenoh JSON5 config applied before the options above (env AD_ZENOH_CONFIG)")
 
 

@@ -109,7 +109,7 @@ def test_unknown_skill_gets_suggestions(demo):
     with pytest.raises(SkillNotFound, match="Did you mean 'tally'"):
         demo.client.activate("talley", timeout=1.0)
     result = run_ad(demo, "status", "tickr", check=False)
-    assert result.returncode == 2 and "Did you mean 'ticker'" in result.stderr
+    assert result.returncode == 3 and "Did you mean 'ticker'" in result.stderr  # 3: nothing answered
 
 
 def test_lower_level_activation_is_refused_with_the_reason(demo):

@@ -11,6 +11,7 @@ import argparse
 from .command import Command, registering
 from .services import SERVICE_COMMANDS
 from .skills import SKILL_COMMANDS
+from .topics import TOPIC_COMMANDS
 
 
 def _launcher_arguments(name: str) -> Command:
@@ -42,6 +43,7 @@ def _certs_arguments(parser: argparse.ArgumentParser) -> None:
 
 CORE_COMMANDS: tuple[Command, ...] = (
     *SKILL_COMMANDS,
+    *TOPIC_COMMANDS,
     *SERVICE_COMMANDS,
     *(_launcher_arguments(name) for name in ("up", "down", "ps", "logs")),
     Command("certs", "make a development CA, per-service certificates and secure zenoh configs", _certs_arguments),

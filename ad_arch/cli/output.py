@@ -31,6 +31,11 @@ def show(value: object, as_json: bool) -> str:
     return json.dumps(data, indent=2, default=_json_default)
 
 
+def one_line(value: object) -> str:
+    """``value`` as one line of JSON for a terminal: binary fields as their size, as :func:`show` does."""
+    return json.dumps(json.loads(show(value, False)))
+
+
 def _json_default(value: object) -> object:
     if isinstance(value, bytes):
         return base64.b64encode(value).decode()

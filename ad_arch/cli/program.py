@@ -8,14 +8,17 @@ so ``ad ping`` and ``ad alive`` start as fast as a zenoh session allows.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from ..errors import ADError, MissingExtra
 from ..extras import EXTRAS
 from .command import Command, plugin_commands
 from .core import CORE_COMMANDS, CORE_NAMES
+from .failure import EXIT_CODES, USAGE, report_error
 from .skills import cmd_activate
 
 
@@ -44,6 +47,13 @@ class _Parser(argparse.ArgumentParser):
 
     commands: tuple[Command, ...] = ()
 
+    def error(self, message: str) -> NoReturn:
+        if "--json" in sys.argv[1:]:  # a script asked for JSON: a usage error is one JSON object too
+            print(json.dumps({"error": f"{self.prog}: {message}", "hint": f"see `{self.prog} --help`",
+                              "exit": USAGE}), file=sys.stderr)
+            sys.exit(USAGE)
+        super().error(message)
+
     def format_usage(self) -> str:
         width = max((len(c.name) for c in self.commands), default=0)
         listing = "".join(f"  {c.name:<{width}}  {c.help}\n" for c in self.commands)
@@ -69,8 +79,12 @@ def build_parser(command: str | None = None, *, plugins: bool = True) -> argpars
     """The ``ad`` parser with a line for every command, and the arguments of ``command`` only.
 
     Without ``plugins``, the core commands alone (no entry point is read)."""
-    parser = _Parser(prog="ad", description="AD architecture skill servers over zenoh", formatter_class=_CommandLines)
+    from .. import __version__
+
+    parser = _Parser(prog="ad", description="AD architecture skill servers over zenoh", formatter_class=_CommandLines,
+                     epilog=EXIT_CODES + "; with --json an error is one JSON object {error, hint, exit} on stderr")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("--version", action="version", version=f"ad {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", title="commands")
     parser.commands = all_commands(plugins=plugins)
     for each in parser.commands:
@@ -109,19 +123,31 @@ def parse_command_line(argv: Sequence[str]) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    as_json = "--json" in argv
     try:
         args = parse_command_line(argv)
         logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                             format="%(asctime)s %(name)s %(levelname)s %(message)s")
         return int(args.handler(args))
     except ADError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return report_error(exc, as_json=as_json)
     except ModuleNotFoundError as exc:
         missing = _missing_extra(exc, command_name(argv))
         if missing is None:
             raise
-        print(f"error: {missing}", file=sys.stderr)
-        return 2
+        return report_error(missing, as_json=as_json)
+    except BrokenPipeError:
+        # The reader went away (`ad status ticker | head -1`): nothing more to say, and nowhere to.
+        _silence_stdout()
+        return 0
     except KeyboardInterrupt:
         return 130
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that flushing it at exit raises no second BrokenPipeError."""
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)

@@ -117,6 +117,24 @@ def cmd_schemas_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_schemas_list(args: argparse.Namespace) -> int:
+    from schemas import registered_schemas
+
+    names = list(registered_schemas())
+    print(json.dumps(names) if args.json else "\n".join(names))
+    return 0
+
+
+def cmd_schemas_show(args: argparse.Namespace) -> int:
+    from .topics import schema_class
+
+    cls = schema_class(args.name)
+    schema = cls.model_json_schema()
+    schema["$id"] = cls.schema_name
+    print(json.dumps(schema) if args.json else json.dumps(schema, indent=2))
+    return 0
+
+
 def _router_arguments(parser: argparse.ArgumentParser) -> None:
     add_standard_arguments(parser, timeout=None, json_flag=False)
     parser.set_defaults(handler=cmd_router)
@@ -151,6 +169,13 @@ def _schemas_arguments(parser: argparse.ArgumentParser) -> None:
     export = schemas_sub.add_parser("export", help="write one JSON Schema per message to DIR")
     export.add_argument("dir")
     export.set_defaults(handler=cmd_schemas_export)
+    listing = schemas_sub.add_parser("list", help="the name of every message schema")
+    listing.add_argument("--json", action="store_true", help="machine-readable output")
+    listing.set_defaults(handler=cmd_schemas_list)
+    show = schemas_sub.add_parser("show", help="one message's JSON Schema (as ros2 interface show)")
+    show.add_argument("name", help="a schema name, e.g. ad.Count or Count")
+    show.add_argument("--json", action="store_true", help="on one line")
+    show.set_defaults(handler=cmd_schemas_show)
 
 
 SERVICE_COMMANDS = (
@@ -159,5 +184,5 @@ SERVICE_COMMANDS = (
     Command("alive", "exit 0 if a liveliness token is present (healthchecks)", _alive_arguments),
     Command("memory", "serve the long-term memory from a directory", _memory_arguments),
     Command("run", "serve a registered skill (--list: every skill)", _run_arguments),
-    Command("schemas", "message schemas (export DIR: one JSON Schema per message)", _schemas_arguments),
+    Command("schemas", "message schemas (list; show NAME; export DIR)", _schemas_arguments),
 )

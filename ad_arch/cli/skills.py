@@ -9,10 +9,12 @@ import threading
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from ..errors import ADError
+from ..errors import RequestTimeout
+from ..keys import is_wildcard
 from ..zenoh_config import ZenohOptions
 from .command import Command, add_standard_arguments
-from .output import exit_code, print_report, show
+from .failure import NO_ANSWER, UsageError
+from .output import exit_code, one_line, print_report, show
 
 if TYPE_CHECKING:
     from ..client import Client
@@ -55,10 +57,39 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_data_object(client: Client, key: str, timeout: float) -> None:
+    """Refuse at once a data object its skill does not have, naming the ones it has."""
+    skill = client.keys.skill_of(key)
+    if skill is None or "/data/" not in key or is_wildcard(key):
+        return
+    obj = key.rsplit("/", 1)[-1]
+    outputs = [o.name for o in client.status(skill, timeout=timeout).outputs]
+    if obj not in outputs:
+        raise UsageError(f"skill {skill!r} has no data object {obj!r}; its data objects: "
+                         f"{', '.join(sorted(outputs)) or 'none'}")
+
+
 def cmd_get(args: argparse.Namespace) -> int:
     with connect(args) as client:
-        value = client.get(args.ref, timeout=args.timeout)
-    print(show(value, args.json))
+        key = client.keys.resolve(args.ref)
+        if not is_wildcard(key):
+            _check_data_object(client, key, args.timeout)
+            value = client.get(args.ref, timeout=args.timeout)
+            print(show(value, args.json))
+            return 0
+        from ..wire import decode_any
+
+        found: dict[str, object] = {}
+        for answer in client.session.get(key, timeout=args.timeout):
+            if answer.ok is not None:
+                found[str(answer.ok.key_expr)] = decode_any(answer.ok.payload, answer.ok.encoding)
+    if not found:
+        raise RequestTimeout(f"nothing answered {key} within {args.timeout:g}s; `ad keys` lists the live keys")
+    if args.json:
+        print(json.dumps({k: json.loads(show(v, True)) for k, v in sorted(found.items())}))
+    else:
+        for k, v in sorted(found.items()):
+            print(f"{k}: {one_line(v)}")
     return 0
 
 
@@ -72,34 +103,38 @@ def cmd_sub(args: argparse.Namespace) -> int:
             if args.json:
                 print(json.dumps({"key": key, "value": json.loads(show(value, True))}), flush=True)
             else:
-                print(f"{key}: {show(value, True)}", flush=True)
+                print(f"{key}: {one_line(value)}", flush=True)
             if remaining[0] is not None:
                 remaining[0] -= 1
                 if remaining[0] <= 0:
                     done.set()
 
     with connect(args) as client:
+        _check_data_object(client, client.keys.resolve(args.ref), args.timeout)
         sub = client.subscribe(args.ref, on_sample)
         if args.count is not None:
             done.wait(args.timeout)
         else:
             wait_for_signal()
         sub.undeclare()
-    return 0 if args.count is None or done.is_set() else 1
+    return 0 if args.count is None or done.is_set() else NO_ANSWER
 
 
 def parse_params(pairs: Sequence[str], params_json: str | None) -> dict[str, Any]:
     """Activation parameters from ``key=value`` words (JSON values, else text) and ``--params-json``."""
     params: dict[str, Any] = {}
     if params_json:
-        loaded = json.loads(params_json)
+        try:
+            loaded = json.loads(params_json)
+        except json.JSONDecodeError as exc:
+            raise UsageError(f"--params-json is not JSON ({exc}); give one object, e.g. '{{\"target\": 5}}'") from exc
         if not isinstance(loaded, dict):
-            raise ADError(f"--params-json must be a JSON object, got {type(loaded).__name__}")
+            raise UsageError(f"--params-json must be a JSON object, got {type(loaded).__name__}")
         params.update(loaded)
     for pair in pairs:
         key, sep, raw = pair.partition("=")
         if not sep or not key:
-            raise ADError(f"parameter {pair!r} is not key=value (e.g. target=5, or use --params-json)")
+            raise UsageError(f"parameter {pair!r} is not key=value (e.g. target=5, or use --params-json)")
         try:
             params[key] = json.loads(raw)
         except json.JSONDecodeError:
@@ -149,7 +184,7 @@ def cmd_events(args: argparse.Namespace) -> int:
 
     def on_event(event: Any) -> None:
         print(event.model_dump_json() if args.json else
-              f"[{event.source}] #{event.seq} {event.name} {show(event.payload, True) if event.payload else ''}",
+              f"[{event.source}] #{event.seq} {event.name} {one_line(event.payload) if event.payload else ''}",
               flush=True)
         seen[0] += 1
         if args.count is not None and seen[0] >= args.count:

@@ -1,0 +1,77 @@
+"""How ``ad`` ends on an error: its exit status, and one message (or JSON object) without traceback.
+
+    0  ok
+    1  the operation failed (a skill ended failed, a request was refused, a process failed)
+    2  bad usage or input (unknown option, malformed parameters, unknown key or schema)
+    3  nothing answered (no skill, router or value within the timeout)
+
+An error goes to stderr, as ``error: MESSAGE`` or, with ``--json``, as one JSON object
+``{"error": MESSAGE, "hint": WHAT TO DO, "exit": STATUS}``.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+
+from ..errors import (
+    ActivationRefused,
+    ADError,
+    ConfigError,
+    DemoFailed,
+    InvalidParameters,
+    ProcessStartError,
+    ProjectStartFailed,
+    ProjectStopFailed,
+    RemoteError,
+    RequestTimeout,
+    SimRequestRefused,
+    SkillNotFound,
+)
+
+OK, FAILED, USAGE, NO_ANSWER = 0, 1, 2, 3
+EXIT_CODES = ("exit status: 0 ok, 1 the operation failed, 2 bad usage or input, "
+              "3 nothing answered (no skill, router or value in time)")
+
+_RUST_SOURCE = re.compile(r"\s*(?:at\s+)?[^\s]*\.rs:\d+(?::\d+)?\.?")
+_HINTS = {
+    USAGE: "see `ad COMMAND --help` for what the command takes",
+    NO_ANSWER: "check that the system is up (`ad ping`, `ad list`), AD_ROBOT and the zenoh endpoints",
+    FAILED: "see the message; `ad status SKILL` shows a skill's state",
+}
+
+
+class UsageError(ADError):
+    """Input the command cannot use, found by the command itself (exit status 2)."""
+
+
+def exit_status(exc: BaseException) -> int:
+    """The exit status an error ends ``ad`` with: what did not answer is 3, what was tried and
+    failed is 1, and every other error is the user's input (2)."""
+    if isinstance(exc, (SkillNotFound, RequestTimeout)):
+        return NO_ANSWER
+    if isinstance(exc, ConfigError) and ("reachable" in str(exc) or "cannot open a zenoh session" in str(exc)):
+        return NO_ANSWER
+    if isinstance(exc, InvalidParameters):
+        return USAGE
+    if isinstance(exc, (ActivationRefused, RemoteError, ProcessStartError, ProjectStartFailed, ProjectStopFailed,
+                        SimRequestRefused, DemoFailed)):
+        return FAILED
+    return USAGE
+
+
+def clean(message: str) -> str:
+    """``message`` without the Rust source locations zenoh's errors carry."""
+    return _RUST_SOURCE.sub("", message)
+
+
+def report_error(exc: BaseException, *, as_json: bool) -> int:
+    """Print ``exc`` for the user (no traceback) and return the exit status."""
+    status = exit_status(exc)
+    message = clean(str(exc))
+    if as_json:
+        print(json.dumps({"error": message, "hint": _HINTS[status], "exit": status}), file=sys.stderr)
+    else:
+        print(f"error: {message}", file=sys.stderr)
+    return status

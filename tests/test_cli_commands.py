@@ -1,0 +1,192 @@
+"""`ad` against a real system: wildcards, new commands, JSON errors, exit codes, no tracebacks."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from ad_arch.testing import System, ad_command
+
+
+@pytest.fixture(scope="module")
+def ticking(tmp_path_factory):
+    with System(log_dir=tmp_path_factory.mktemp("logs")) as system:
+        system.start_skill("ticker")
+        handle = system.client.activate("ticker", {})
+        yield system
+        handle.close()
+
+
+def ad(system: System, *args: str, timeout: float = 30) -> subprocess.CompletedProcess[str]:
+    result = subprocess.run(ad_command(*args), capture_output=True, text=True, timeout=timeout,
+                            env={**os.environ, **system.env})
+    assert "Traceback" not in result.stderr, result.stderr
+    return result
+
+
+def test_short_refs_take_wildcards(ticking):
+    got = ad(ticking, "get", "*/count", "--json")
+    assert got.returncode == 0, got.stderr
+    assert json.loads(got.stdout)[ticking.keys.data("ticker", "count")]["value"] > 0
+    sub = ad(ticking, "sub", "ticker/*", "--count", "2", "--json")
+    assert sub.returncode == 0, sub.stderr
+    assert all(json.loads(line)["key"].startswith(ticking.keys.skill("ticker")) for line in sub.stdout.splitlines())
+
+
+def test_an_unknown_data_object_lists_the_skills_at_once(ticking):
+    result = ad(ticking, "get", "ticker/nope", "--timeout", "20", timeout=10)
+    assert result.returncode == 2
+    assert "no data object 'nope'; its data objects: count" in result.stderr
+
+
+def test_a_typo_is_not_repeated_in_the_advice(ticking):
+    result = ad(ticking, "status", "tikcer")
+    assert result.returncode == 3
+    assert "Did you mean 'ticker'?" in result.stderr and "ad run tikcer" not in result.stderr
+
+
+def test_errors_are_json_objects_with_json(ticking):
+    for args, code in ((("activate", "ticker", "--params-json", "{bad"), 2),
+                       (("get", "nobody/count", "--timeout", "0.3"), 3),
+                       (("pub", "actuators/base/cmd", "vx=1"), 2),
+                       (("get",), 2)):
+        result = ad(ticking, *args, "--json")
+        assert result.returncode == code, (args, result.stderr)
+        error = json.loads(result.stderr.strip().splitlines()[-1])
+        assert error["error"] and error["hint"] and error["exit"] == code
+
+
+def test_pub_validates_against_the_keys_schema_and_refuses_actuators(ticking):
+    good = ad(ticking, "pub", "ticker/count", "value=3", "stamp=1.0", "--json")
+    assert good.returncode == 0, good.stderr
+    assert json.loads(good.stdout) == {"key": ticking.keys.data("ticker", "count"), "schema": "ad.Count", "sent": 1}
+    bad = ad(ticking, "pub", "ticker/count", "value=-3", "stamp=1.0")
+    assert bad.returncode == 2 and "value" in bad.stderr
+    actuator = ad(ticking, "pub", "actuators/base/cmd", "vx=1")
+    assert actuator.returncode == 2 and "ad activate" in actuator.stderr
+
+
+def test_hz_keys_call_and_schemas_show(ticking):
+    hz = ad(ticking, "hz", "ticker/count", "--duration", "1.5", "--json")
+    assert hz.returncode == 0, hz.stderr
+    assert 15 < json.loads(hz.stdout.splitlines()[-1])["rate"] < 25  # ticker runs at 20 Hz
+    keys = ad(ticking, "keys", "--json")
+    assert {"key": ticking.keys.data("ticker", "count"), "schema": "ad.Count",
+            "publisher": "skill ticker"} in json.loads(keys.stdout)
+    call = ad(ticking, "call", "ticker/status", "--json")
+    assert call.returncode == 0 and json.loads(call.stdout)["skill"] == "ticker"
+    sim = ad(ticking, "call", "sim/reset", "start=paper", "--timeout", "0.3")
+    assert sim.returncode == 3 and "ad alive sim" in sim.stderr
+    schema = ad(ticking, "schemas", "show", "Count")
+    assert json.loads(schema.stdout)["$id"] == "ad.Count"
+
+
+def test_binary_fields_are_their_size_on_one_line():
+    import numpy as np
+
+    from ad_arch.cli.output import one_line
+    from schemas import decode_as, encode
+    from schemas.robot import CameraImage
+
+    frame = decode_as(encode(CameraImage.from_array(np.zeros((240, 320, 3), np.uint8), stamp=1.0)), CameraImage)
+    assert json.loads(one_line(frame))["data"] == "<230400 bytes>"
+
+
+def test_zenoh_short_options_and_no_rust_paths():
+    from ad_arch.cli import build_parser
+    from ad_arch.cli.failure import clean
+
+    args = build_parser("get").parse_args(["get", "x/y", "-m", "peer", "-e", "tcp/a:1", "-l", "tcp/b:2", "-c", "z.json5"])
+    assert (args.zenoh_mode, args.connect, args.listen, args.zenoh_config) == ("peer", ["tcp/a:1"], ["tcp/b:2"],
+                                                                              "z.json5")
+    assert build_parser("up").parse_args(["up", "-f", "a.yaml"]).file[0].name == "a.yaml"  # up keeps its -f
+    assert clean("Unable to connect! at /root/.cargo/zenoh/src/net/runtime/orchestrator.rs:447.") == \
+        "Unable to connect!"
+
+
+def test_a_broken_pipe_is_silent(ticking):
+    with subprocess.Popen(ad_command("status", "ticker"), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          env={**os.environ, **ticking.env}) as reader:
+        assert reader.stdout is not None and reader.stderr is not None
+        reader.stdout.close()  # the reader is gone before anything is written: every write fails
+        assert reader.wait(timeout=20) == 0
+        assert reader.stderr.read() == b""
+
+
+def test_every_core_command_takes_bad_input_without_traceback(ticking):
+    from ad_arch.cli.core import CORE_NAMES
+
+    from ad_arch.cli import main
+
+    for name in sorted(CORE_NAMES):  # in this process: argparse's exit, no traceback
+        with pytest.raises(SystemExit) as exited:
+            main([name, "--bogus-option"])
+        assert exited.value.code == 2, name
+    for args in (("activate", "ticker", "increment=0"), ("activate", "ticker", "--params-json", "[1]"),
+                 ("get", "a b"), ("sub", "sensors/a*b"), ("run", "nosuchskill"), ("hz", "x/y", "--window", "1"),
+                 ("call", "sim/nothing"), ("schemas", "show", "ad.Nothing"), ("config", "-f", "/nonexistent.yaml"),
+                 ("alive", "skills/a b")):
+        result = ad(ticking, *args)
+        assert result.returncode in (1, 2, 3), (args, result.stderr)
+
+
+def test_version_from_the_package_metadata():
+    from importlib.metadata import version
+
+    import ad_arch
+
+    assert ad_arch.__version__ == version("ad_arch")
+    result = subprocess.run(ad_command("--version"), capture_output=True, text=True, timeout=30)
+    assert result.stdout.strip() == f"ad {ad_arch.__version__}"
+
+
+def test_config_prints_the_merged_compose_files(tmp_path):
+    import yaml
+
+    (tmp_path / "compose.yaml").write_text("services:\n  a:\n    command: ad run ${SKILL:-ticker}\n")
+    (tmp_path / "over.yaml").write_text("services:\n  a:\n    environment:\n      X: '1'\n")
+    result = subprocess.run(ad_command("config", "-f", str(tmp_path / "compose.yaml"), "-f", str(tmp_path / "over.yaml")),
+                            capture_output=True, text=True, timeout=30, env={**os.environ, "SKILL": "tally"})
+    assert result.returncode == 0, result.stderr
+    merged = yaml.safe_load(result.stdout)
+    assert merged["services"]["a"]["command"] == "ad run tally" and merged["services"]["a"]["environment"]["X"] == "1"
+    assert sys.executable  # the CLI runs under this interpreter (ad_command)
+
+
+def test_the_client_connects_from_the_environment_and_a_handle_deactivates_on_exit(monkeypatch):
+    from ad_arch import Client, SkillState, ZenohOptions
+
+    assert ZenohOptions.__module__ == "ad_arch.zenoh_config"
+    with System() as system:
+        system.start_skill("ticker")
+        for name, value in system.env.items():
+            monkeypatch.setenv(name, value)
+        with Client.connect() as client:
+            assert client.robot == system.robot
+            with client.activate("ticker", {}) as handle:
+                assert client.status("ticker").state is SkillState.ACTIVE
+            assert handle.final is not None and handle.final.final
+            assert client.status("ticker").state is not SkillState.ACTIVE
+
+
+def test_subscribe_gives_decoded_values_and_rejects_the_rest_apart(ticking):
+    from ad_arch.wire import encoding_of
+    from schemas.demo import Count
+
+    key = ticking.keys.data("nobody", "count")
+    values, errors = [], []
+    sub = ticking.client.subscribe(key, lambda _k, v: values.append(v), on_error=lambda _k, e: errors.append(e))
+    try:
+        ticking.client.session.put(key, b"\xc1 not msgpack", encoding=encoding_of(Count))
+        ticking.client.session.put(key, __import__("schemas").encode(Count(value=1, stamp=0.0)),
+                                   encoding=encoding_of(Count))
+        import time
+
+        deadline = time.monotonic() + 5
+        while not (values and errors) and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        sub.undeclare()
+    assert values == [Count(value=1, stamp=0.0)] and len(errors) == 1
