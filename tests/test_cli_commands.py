@@ -190,3 +190,21 @@ def test_subscribe_gives_decoded_values_and_rejects_the_rest_apart(ticking):
     finally:
         sub.undeclare()
     assert values == [Count(value=1, stamp=0.0)] and len(errors) == 1
+
+
+def test_the_training_progress_line_is_rewritten_on_a_terminal_only():
+    import io
+    from types import SimpleNamespace
+
+    from experiments.training.cli import ProgressLine
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    cycle = SimpleNamespace(index=1, steps_to_reach=40, outcome=None, network_size=7)
+    log, terminal = io.StringIO(), Terminal()
+    ProgressLine("watch", enabled=True, stream=log)(cycle, 2)
+    ProgressLine("watch", enabled=True, stream=terminal)(cycle, 2)
+    assert log.getvalue() == "watch cycle 1/2: goal in 40 steps, nodes 7\n"
+    assert terminal.getvalue().startswith("\rwatch [")

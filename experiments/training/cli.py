@@ -21,7 +21,7 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from ad_arch.client import Client
 from ad_arch.errors import ConfigError, MemoryError_
@@ -43,22 +43,28 @@ BAR_WIDTH = 24
 
 
 class ProgressLine:
-    """One line on stderr, rewritten after each cycle."""
+    """On a terminal, one line on stderr rewritten after each cycle; elsewhere (a log, a pipe),
+    one plain line per cycle: a ``\r`` would garble the log."""
 
-    def __init__(self, skill: str, enabled: bool) -> None:
+    def __init__(self, skill: str, enabled: bool, stream: TextIO | None = None) -> None:
         self.skill, self.enabled = skill, enabled
+        self.stream = stream if stream is not None else sys.stderr
 
     def __call__(self, result: CycleResult, cycles: int) -> None:
         if not self.enabled:
             return
-        filled = round(BAR_WIDTH * result.index / cycles)
         reached = (f"goal in {result.steps_to_reach} steps" if result.steps_to_reach is not None
                    else result.outcome.value)
-        sys.stderr.write(f"\r{self.skill} [{'#' * filled}{'.' * (BAR_WIDTH - filled)}] cycle {result.index}/{cycles}: "
-                         f"{reached:<18} nodes {result.network_size:<3}")
+        if not self.stream.isatty():
+            self.stream.write(f"{self.skill} cycle {result.index}/{cycles}: {reached}, nodes {result.network_size}\n")
+            self.stream.flush()
+            return
+        filled = round(BAR_WIDTH * result.index / cycles)
+        self.stream.write(f"\r{self.skill} [{'#' * filled}{'.' * (BAR_WIDTH - filled)}] cycle {result.index}/{cycles}: "
+                          f"{reached:<18} nodes {result.network_size:<3}")
         if result.index == cycles:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+            self.stream.write("\n")
+        self.stream.flush()
 
 
 def add_train_arguments(subparsers: Any) -> argparse.ArgumentParser:
