@@ -287,6 +287,7 @@ class _HeartbeatWatch:
     """One thread per process, while any handle is watched: fails the handles whose skill went silent."""
 
     POLL_S = 0.02
+    STALL_S = 0.25
 
     def __init__(self) -> None:
         self._handles: set[ActivationHandle] = set()
@@ -306,14 +307,22 @@ class _HeartbeatWatch:
             self._handles.discard(handle)
 
     def _run(self) -> None:
+        previous = time.monotonic()
         while True:
             with self._condition:
                 while not self._handles:
                     self._condition.wait()
                 handles = list(self._handles)
             now = time.monotonic()
+            # This process itself was stopped or starved (its heartbeats queued unheard): nobody is
+            # judged on that gap; each watched skill gets a fresh timeout from now.
+            stalled = now - previous > self.STALL_S
+            previous = now
             for handle in handles:
-                handle._check_heartbeat(now)
+                if stalled:
+                    handle._heard = max(handle._heard, now)
+                else:
+                    handle._check_heartbeat(now)
             time.sleep(self.POLL_S)  # readiness-ok: the watch's own polling period
 
 
