@@ -208,3 +208,18 @@ def test_the_training_progress_line_is_rewritten_on_a_terminal_only():
     ProgressLine("watch", enabled=True, stream=terminal)(cycle, 2)
     assert log.getvalue() == "watch cycle 1/2: goal in 40 steps, nodes 7\n"
     assert terminal.getvalue().startswith("\rwatch [")
+
+
+def test_the_healthchecks_and_listings_print_json_too(ticking, tmp_path):
+    ping = ad(ticking, "ping", "--json")
+    assert ping.returncode == 0 and json.loads(ping.stdout)["router"]
+    alive = ad(ticking, "alive", "skills/ticker", "--json")
+    assert alive.returncode == 0 and json.loads(alive.stdout) == {"key": ticking.keys.alive_skill("ticker"),
+                                                                  "alive": True}
+    gone = ad(ticking, "alive", "skills/nobody", "--json", "--timeout", "0.3")
+    assert gone.returncode == 1 and json.loads(gone.stdout)["alive"] is False
+    listed = ad(ticking, "run", "--list", "--json")
+    assert {"name": "ticker", "installed": True}.items() <= next(
+        e for e in json.loads(listed.stdout) if e["name"] == "ticker").items()
+    exported = ad(ticking, "schemas", "export", str(tmp_path), "--json")
+    assert json.loads(exported.stdout)["schemas"] == len(list(tmp_path.glob("*.json")))

@@ -13,6 +13,7 @@ import sys
 import threading
 from pathlib import Path
 
+from ..errors import RequestTimeout
 from ..zenoh_config import ZenohOptions, open_session
 from .command import Command, add_standard_arguments
 from .skills import wait_for_signal
@@ -38,9 +39,8 @@ def cmd_ping(args: argparse.Namespace) -> int:
     routers = list(session.info.routers_zid())
     session.close()
     if not routers:
-        print("connected, but no router answered", file=sys.stderr)
-        return 1
-    print(f"router {routers[0]} reachable")
+        raise RequestTimeout("connected, but no router answered; start one with `ad router`")
+    print(json.dumps({"router": str(routers[0])}) if args.json else f"router {routers[0]} reachable")
     return 0
 
 
@@ -55,11 +55,13 @@ def cmd_alive(args: argparse.Namespace) -> int:
         found = any(r.ok is not None for r in session.liveliness().get(key, timeout=args.timeout))
     finally:
         session.close()
-    if not found:
+    if args.json:
+        print(json.dumps({"key": key, "alive": found}))
+    elif found:
+        print(f"{key}: alive")
+    else:
         print(f"{key}: not alive", file=sys.stderr)
-        return 1
-    print(f"{key}: alive")
-    return 0
+    return 0 if found else 1
 
 
 def cmd_memory(args: argparse.Namespace) -> int:
@@ -82,6 +84,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..registry import skill_class, skill_entries
 
     if args.list or not args.name:
+        if args.json:
+            print(json.dumps([{"name": e.name, "installed": e.skill_cls is not None,
+                               "level": e.skill_cls.level.value if e.skill_cls is not None else None,
+                               "kind": e.skill_cls.kind.value if e.skill_cls is not None else None,
+                               "extra": e.missing.extra if e.missing is not None else None,
+                               "summary": e.summary} for e in skill_entries()]))
+            return 0
         for entry in skill_entries():
             if entry.skill_cls is None:
                 extra = entry.missing.extra if entry.missing is not None else "?"
@@ -113,7 +122,8 @@ def cmd_schemas_export(args: argparse.Namespace) -> int:
         schema = cls.model_json_schema()
         schema["$id"] = name
         (out / f"{name}.json").write_text(json.dumps(schema, indent=2) + "\n")
-    print(f"wrote {len(registered_schemas())} schemas to {out}")
+    print(json.dumps({"dir": str(out), "schemas": len(registered_schemas())}) if args.json
+          else f"wrote {len(registered_schemas())} schemas to {out}")
     return 0
 
 
@@ -141,12 +151,12 @@ def _router_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _ping_arguments(parser: argparse.ArgumentParser) -> None:
-    add_standard_arguments(parser, timeout=None, json_flag=False)
+    add_standard_arguments(parser, timeout=None)
     parser.set_defaults(handler=cmd_ping)
 
 
 def _alive_arguments(parser: argparse.ArgumentParser) -> None:
-    add_standard_arguments(parser, json_flag=False)
+    add_standard_arguments(parser)
     parser.add_argument("what", help="skills/NAME, sim, memory, clients/NAME")
     parser.set_defaults(handler=cmd_alive)
 
@@ -158,7 +168,7 @@ def _memory_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_arguments(parser: argparse.ArgumentParser) -> None:
-    add_standard_arguments(parser, timeout=None, json_flag=False)
+    add_standard_arguments(parser, timeout=None)
     parser.add_argument("name", nargs="?")
     parser.add_argument("--list", action="store_true", help="list registered skills")
     parser.set_defaults(handler=cmd_run)
@@ -168,6 +178,7 @@ def _schemas_arguments(parser: argparse.ArgumentParser) -> None:
     schemas_sub = parser.add_subparsers(dest="schemas_command", required=True)
     export = schemas_sub.add_parser("export", help="write one JSON Schema per message to DIR")
     export.add_argument("dir")
+    export.add_argument("--json", action="store_true", help="machine-readable output")
     export.set_defaults(handler=cmd_schemas_export)
     listing = schemas_sub.add_parser("list", help="the name of every message schema")
     listing.add_argument("--json", action="store_true", help="machine-readable output")
