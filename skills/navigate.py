@@ -70,7 +70,7 @@ class NavigateParams(Params):
     robot_max_turn_rate: float = Field(default=2.0, gt=0.0, description="the base's |omega| limit, rad/s")
 
     @model_validator(mode="after")
-    def _rule_is_valid(self) -> "NavigateParams":
+    def _rule_is_valid(self) -> NavigateParams:
         named = [w.child for w in self.weights] if self.method is FusionMethod.WEIGHTED_SUM \
             else [p.child for p in self.priorities]
         for child in named:
