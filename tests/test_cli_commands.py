@@ -3,7 +3,6 @@
 import json
 import os
 import subprocess
-import sys
 
 import pytest
 
@@ -98,7 +97,8 @@ def test_zenoh_short_options_and_no_rust_paths():
     from ad_arch.cli import build_parser
     from ad_arch.cli.failure import clean
 
-    args = build_parser("get").parse_args(["get", "x/y", "-m", "peer", "-e", "tcp/a:1", "-l", "tcp/b:2", "-c", "z.json5"])
+    args = build_parser("get").parse_args(["get", "x/y", "-m", "peer", "-e", "tcp/a:1", "-l", "tcp/b:2",
+                                           "-c", "z.json5"])
     assert (args.zenoh_mode, args.connect, args.listen, args.zenoh_config) == ("peer", ["tcp/a:1"], ["tcp/b:2"],
                                                                               "z.json5")
     assert build_parser("up").parse_args(["up", "-f", "a.yaml"]).file[0].name == "a.yaml"  # up keeps its -f
@@ -116,9 +116,8 @@ def test_a_broken_pipe_is_silent(ticking):
 
 
 def test_every_core_command_takes_bad_input_without_traceback(ticking):
-    from ad_arch.cli.core import CORE_NAMES
-
     from ad_arch.cli import main
+    from ad_arch.cli.core import CORE_NAMES
 
     for name in sorted(CORE_NAMES):  # in this process: argparse's exit, no traceback
         with pytest.raises(SystemExit) as exited:
@@ -147,12 +146,12 @@ def test_config_prints_the_merged_compose_files(tmp_path):
 
     (tmp_path / "compose.yaml").write_text("services:\n  a:\n    command: ad run ${SKILL:-ticker}\n")
     (tmp_path / "over.yaml").write_text("services:\n  a:\n    environment:\n      X: '1'\n")
-    result = subprocess.run(ad_command("config", "-f", str(tmp_path / "compose.yaml"), "-f", str(tmp_path / "over.yaml")),
-                            capture_output=True, text=True, timeout=30, env={**os.environ, "SKILL": "tally"})
+    files = ("-f", str(tmp_path / "compose.yaml"), "-f", str(tmp_path / "over.yaml"))
+    result = subprocess.run(ad_command("config", *files), capture_output=True, text=True, timeout=30,
+                            env={**os.environ, "SKILL": "tally"})
     assert result.returncode == 0, result.stderr
     merged = yaml.safe_load(result.stdout)
     assert merged["services"]["a"]["command"] == "ad run tally" and merged["services"]["a"]["environment"]["X"] == "1"
-    assert sys.executable  # the CLI runs under this interpreter (ad_command)
 
 
 def test_the_client_connects_from_the_environment_and_a_handle_deactivates_on_exit(monkeypatch):
@@ -223,3 +222,14 @@ def test_the_healthchecks_and_listings_print_json_too(ticking, tmp_path):
         e for e in json.loads(listed.stdout) if e["name"] == "ticker").items()
     exported = ad(ticking, "schemas", "export", str(tmp_path), "--json")
     assert json.loads(exported.stdout)["schemas"] == len(list(tmp_path.glob("*.json")))
+
+
+def test_every_commands_parser_builds_with_the_short_zenoh_options():
+    from ad_arch.cli import build_parser
+    from ad_arch.cli.program import all_commands
+
+    for command in all_commands():  # an option clash would raise here
+        parser = build_parser(command.name)
+        assert parser is not None
+    web = build_parser("web").parse_args(["web", "--listen", "127.0.0.1:0"])
+    assert web.listen == "127.0.0.1:0"  # ad web's --listen stays the page's address
