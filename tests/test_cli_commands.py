@@ -233,3 +233,18 @@ def test_every_commands_parser_builds_with_the_short_zenoh_options():
         assert parser is not None
     web = build_parser("web").parse_args(["web", "--listen", "127.0.0.1:0"])
     assert web.listen == "127.0.0.1:0"  # ad web's --listen stays the page's address
+
+
+def test_short_refs_resolve_wildcards_and_still_refuse_bad_names():
+    from ad_arch.errors import KeyLayoutError
+    from ad_arch.keys import KeyLayout, is_wildcard
+
+    keys = KeyLayout("r")
+    assert keys.resolve("watch/*") == "ad/r/skills/watch/data/*"
+    assert keys.resolve("sensors/*") == "ad/r/sensors/*"
+    assert keys.resolve("*/status") == "ad/r/skills/*/data/status"
+    assert keys.resolve("watch/**") == "ad/r/skills/watch/data/**"
+    assert is_wildcard(keys.resolve("*/status")) and not is_wildcard(keys.resolve("watch/turret"))
+    for bad in ("sensors/a*b", "a b/x", "**/x"):
+        with pytest.raises(KeyLayoutError):
+            keys.resolve(bad)
