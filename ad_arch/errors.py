@@ -256,4 +256,5 @@ class SkillNotResponding(SkillNotFound):
             f"skill {skill!r} on robot {robot!r} is not responding: its process is alive (liveliness "
             f"token present) but answered nothing in time. It may be stopped (SIGSTOP), deadlocked or "
             f"overloaded; see its log, or `ad ps`, and restart it if it stays so (its session is closed "
-            f"when zenoh's lease of about a second runs out)",)
+            f"when zenoh's lease of about a second runs out). If access control is on, access may also "
+            f"have been denied: check that this client's credentials may call it as the requester it names",)
