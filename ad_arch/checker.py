@@ -12,11 +12,12 @@ from schemas import Message
 from schemas.control import Level, SkillKind
 
 from .composition import ComplexSkill
+from .contract import BUILTIN_EVENTS, BUILTIN_OBJECTS
 from .errors import SkillContractError
 from .keys import check_name
 from .skill import Input, Params, Skill
 
-RESERVED_EVENTS = ("input_rejected", "child_lost")
+RESERVED_EVENTS: tuple[str, ...] = tuple(BUILTIN_EVENTS)
 
 
 def skill_problems(skill_cls: type[Skill]) -> list[str]:
@@ -56,6 +57,10 @@ def skill_problems(skill_cls: type[Skill]) -> list[str]:
             bad(f"input {input_name!r} schema must be a Message subclass")
         if not input_name.isidentifier():
             bad(f"input name {input_name!r} must be a Python identifier (it is a step() argument)")
+    for reserved in BUILTIN_OBJECTS:
+        if reserved in skill_cls.outputs or reserved in skill_cls.actuators:
+            bad(f"data object name {reserved!r} is reserved by the framework (its server publishes it); "
+                "rename the output")
     for out, schema in skill_cls.outputs.items():
         try:
             check_name(out, "output name")

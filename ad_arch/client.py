@@ -44,7 +44,7 @@ from schemas.control import (
     SkillStatus,
 )
 
-from .contract import invalid_params_reason
+from .contract import HEARTBEAT_OBJECT, invalid_params_reason
 from .errors import (
     ActivationRefused,
     ADError,
@@ -352,7 +352,7 @@ class ActivationHandle:
         self.heartbeat_timeout: float | None = None
         self._heard = time.monotonic()
         self._beats: zenoh.Subscriber[None] | None = subscribe_typed(
-            client.session, keys.data(skill, "heartbeat"), Heartbeat, self._on_heartbeat)
+            client.session, keys.data(skill, HEARTBEAT_OBJECT), Heartbeat, self._on_heartbeat)
 
     def _accepted(self, answer: ActivationReply) -> None:
         self.reparameterised = answer.reparameterised

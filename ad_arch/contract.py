@@ -28,6 +28,11 @@ if TYPE_CHECKING:
     from .composition import Combiner, Selection
     from .skill import Skill
 
+# Every active skill's server publishes this data object (ad_arch.server.heartbeat): no skill may
+# declare an output or actuator of that name (the checker keeps it free).
+HEARTBEAT_OBJECT = "heartbeat"
+BUILTIN_OBJECTS: tuple[str, ...] = (HEARTBEAT_OBJECT,)
+
 # Every skill has these events besides its own (the checker keeps skills from declaring them).
 BUILTIN_EVENTS: Mapping[str, type[Message]] = {"input_rejected": InputRejected, "child_lost": ChildLost,
                                                 "required_child_lost": RequiredChildLost}

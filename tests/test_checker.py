@@ -33,6 +33,21 @@ def test_checker_lists_every_problem():
         check_skill(Broken)
 
 
+def test_the_framework_s_own_names_are_reserved():
+    class Clashing(Skill):
+        name = "clashing"
+        outputs = {"heartbeat": Count}
+        events = {"required_child_lost": None}
+        rate_hz = 10.0
+
+        def step(self):
+            return None
+
+    problems = " | ".join(skill_problems(Clashing))
+    assert "data object name 'heartbeat' is reserved" in problems
+    assert "event name 'required_child_lost' is reserved" in problems
+
+
 def test_always_active_needs_default_params():
     class Needs(Params):
         gain: float

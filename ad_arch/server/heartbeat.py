@@ -24,13 +24,13 @@ import zenoh
 from schemas import encode
 from schemas.control import Heartbeat, SkillState
 
+from ..contract import HEARTBEAT_OBJECT
 from ..keys import KeyLayout
 from ..skill import Outcome
 from ..wire import encoding_of
 from ..zenoh_config import HEARTBEAT_MISSES, HEARTBEAT_PERIOD_S
 from .activation import Activation, WakeUp
 
-HEARTBEAT_OBJECT = "heartbeat"
 # A step may run this long (or two periods of the skill's rate, if longer) before the skill is stuck.
 STALL_LIMIT_S = 0.5
 # The process takes its own activation as ended after a gap of this share of the timeout (a little
