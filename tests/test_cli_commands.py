@@ -3,6 +3,8 @@
 import json
 import os
 import subprocess
+import threading
+from typing import Any
 
 import pytest
 
@@ -176,16 +178,21 @@ def test_subscribe_gives_decoded_values_and_rejects_the_rest_apart(ticking):
 
     key = ticking.keys.data("nobody", "count")
     values, errors = [], []
-    sub = ticking.client.subscribe(key, lambda _k, v: values.append(v), on_error=lambda _k, e: errors.append(e))
+    both = threading.Event()
+
+    def keep(into: list) -> Any:
+        def callback(_key: str, item: Any) -> None:
+            into.append(item)
+            if values and errors:
+                both.set()
+        return callback
+
+    sub = ticking.client.subscribe(key, keep(values), on_error=keep(errors))
     try:
         ticking.client.session.put(key, b"\xc1 not msgpack", encoding=encoding_of(Count))
         ticking.client.session.put(key, __import__("schemas").encode(Count(value=1, stamp=0.0)),
                                    encoding=encoding_of(Count))
-        import time
-
-        deadline = time.monotonic() + 5
-        while not (values and errors) and time.monotonic() < deadline:
-            time.sleep(0.01)
+        assert both.wait(5), (values, errors)
     finally:
         sub.undeclare()
     assert values == [Count(value=1, stamp=0.0)] and len(errors) == 1

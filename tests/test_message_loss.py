@@ -74,7 +74,7 @@ class SequenceRecorder:
     def on_event(self, sample: zenoh.Sample) -> None:
         event = decode_sample_as(sample, Event)
         if self.delay:
-            time.sleep(self.delay)
+            time.sleep(self.delay)  # readiness-ok: the slow subscriber being simulated
         with self.changed:
             self.seqs.append(event.seq)
             assert isinstance(event.payload, Count)
@@ -139,7 +139,7 @@ def test_dropped_commands_are_counted_by_zenoh_miss_detection(system: System) ->
     changed = threading.Condition()
 
     def on_sample(sample: zenoh.Sample) -> None:
-        time.sleep(SLOW_CALLBACK_S)
+        time.sleep(SLOW_CALLBACK_S)  # readiness-ok: the slow subscriber being simulated
         with changed:
             received.append(int(sample.payload.to_string()))
             changed.notify_all()

@@ -14,7 +14,7 @@ import signal
 import struct
 import subprocess
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import msgpack
@@ -26,6 +26,7 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
+from ad_arch import testing
 from ad_arch.client import Client
 from ad_arch.errors import RecordingError, RecordingFileError, RecordingOutputError, RecordingSchemaMismatch
 from ad_arch.keys import KeyLayout
@@ -52,12 +53,8 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
         yield system
 
 
-def wait_for(condition: object, what: str, timeout: float = WAIT_S) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():  # type: ignore[operator]
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
+def wait_for(condition: Callable[[], object], what: str, timeout: float = WAIT_S) -> None:
+    testing.wait_for(condition, what, timeout)
 
 
 @pytest.fixture(scope="module")
@@ -291,7 +288,7 @@ def test_a_foxglove_websocket_client_subscribes_to_the_camera_and_receives_frame
             except OSError:
                 if time.monotonic() > deadline:
                     raise
-                await asyncio.sleep(0.05)
+                await asyncio.sleep(0.05)  # readiness-ok: a port starting to serve sends no signal
         async with ws:
             camera: dict[str, object] | None = None
             while camera is None:  # the bridge advertises a channel when its first sample arrives

@@ -56,13 +56,17 @@ class _SlowSocket:
 
     closed = False
 
-    def __init__(self, delay: float) -> None:
+    def __init__(self, delay: float, last: bytes) -> None:
         self.delay = delay
         self.received: list[str | bytes] = []
+        self.last = last
+        self.got_last = asyncio.Event()
 
     async def send_str(self, text: str) -> None:
-        await asyncio.sleep(self.delay)
+        await asyncio.sleep(self.delay)  # readiness-ok: the browser's slowness being simulated
         self.received.append(text)
+        if text == self.last:
+            self.got_last.set()
 
     async def send_bytes(self, data: bytes) -> None:
         await self.send_str(data)  # type: ignore[arg-type]
@@ -70,19 +74,16 @@ class _SlowSocket:
 
 def test_a_slow_browser_gets_the_latest_value_and_never_holds_up_the_writer() -> None:
     async def scenario() -> tuple[_SlowSocket, ClientFeed, float]:
-        socket = _SlowSocket(delay=0.05)
+        socket = _SlowSocket(delay=0.05, last=b"frame 199")
         feed = ClientFeed(socket, "slow")
         task = asyncio.create_task(feed.run())
         loop = asyncio.get_running_loop()
         started = loop.time()
         for i in range(200):  # the server offers 200 frames, far faster than this browser reads
             feed.offer("camera", f"frame {i}".encode())
-            await asyncio.sleep(0)
+            await asyncio.sleep(0)  # readiness-ok: yields to the feed's task, no time passes
         offering = loop.time() - started
-        deadline = loop.time() + 5.0
-        while socket.received[-1:] != [b"frame 199"]:  # until the newest frame has gone out
-            assert loop.time() < deadline, socket.received
-            await asyncio.sleep(0.01)
+        await asyncio.wait_for(socket.got_last.wait(), 5.0)  # until the newest frame has gone out
         task.cancel()
         return socket, feed, offering
 
@@ -111,7 +112,7 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[System, str]
                     except aiohttp.ClientError:
                         pass
                     assert process.poll() is None, process.log_tail()
-                    await asyncio.sleep(0.05)
+                    await asyncio.sleep(0.05)  # readiness-ok: a port starting to serve sends no signal
                 raise AssertionError(f"ad web did not serve:\n{process.log_tail()}")
         asyncio.run(healthy())
         yield system, url
@@ -235,10 +236,12 @@ def test_a_stopped_skill_is_marked_not_responding_or_dead_then_alive_again(web: 
             await _until(ws, "skills", liveness("alive"))
             system.processes["ticker"].signal(signal.SIGSTOP)
             try:
-                await _until(ws, "skills", liveness("not_responding", "dead"), timeout=3)
+                hung = await _until(ws, "skills", liveness("not_responding", "dead"), timeout=3)
+                assert liveness("not_responding", "dead")(hung)
             finally:
                 system.processes["ticker"].signal(signal.SIGCONT)
-            await _until(ws, "skills", liveness("alive"), timeout=10)
+            back = await _until(ws, "skills", liveness("alive"), timeout=10)
+            assert liveness("alive")(back)
     asyncio.run(session())
 
 
@@ -260,7 +263,7 @@ def test_under_the_secure_profile_the_view_runs_with_the_user_roles_config(tmp_p
                         ws = await http.ws_connect(f"{url}/ws")
                         break
                     except aiohttp.ClientError:
-                        await asyncio.sleep(0.05)
+                        await asyncio.sleep(0.05)  # readiness-ok: a port starting to serve sends no signal
                 else:
                     raise AssertionError(system.processes["web"].log_tail())
                 async with ws:

@@ -26,6 +26,7 @@ from typing import Any
 
 import pytest
 
+from ad_arch import testing
 from ad_arch.errors import BrowserUnavailable
 from ad_arch.testing import System, ad_command, free_port
 from ad_arch.web.browser import full_page_png, start_chromium
@@ -37,14 +38,7 @@ WAIT_S = 30.0
 
 
 def wait_for(condition: Callable[[], Any], what: str, timeout: float = WAIT_S, period: float = 0.05) -> Any:
-    deadline = time.monotonic() + timeout
-    while True:
-        value = condition()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(period)
+    return testing.wait_for(condition, what, timeout, period)
 
 
 def wait_http(url: str, timeout: float = WAIT_S) -> None:

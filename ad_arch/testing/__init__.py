@@ -15,7 +15,7 @@ import contextlib
 
 from .harness import ChildRunner, InProcessActivation, ManualClock, SkillHarness
 from .memory import InProcessMemory
-from .system import ComposeSystem, ComposeSystemError, NotReady, System, ad_command, free_port
+from .system import ComposeSystem, ComposeSystemError, NotReady, System, ad_command, free_port, wait_for
 
 with contextlib.suppress(ImportError):  # without pytest there are no fixtures
     from .system import ad_system as ad_system
@@ -33,4 +33,5 @@ __all__ = [
     "System",
     "ad_command",
     "free_port",
+    "wait_for",
 ]

@@ -51,6 +51,20 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
+def wait_for(condition: Callable[[], Any], what: str, timeout: float = 10.0, period: float = 0.02) -> Any:
+    """Poll ``condition`` until it returns a true value (returned) or ``timeout`` runs out
+    (NotReady naming ``what``). Only for a condition nothing signals, such as a file growing or
+    a port starting to serve; wait on liveliness, an event or a report where there is one."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise NotReady(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(period)  # readiness-ok: the poll of a condition that sends no signal, with a deadline
+
+
 def ad_command(*args: str) -> list[str]:
     """``ad ARGS`` run with this interpreter, so tests need no PATH set-up."""
     return [sys.executable, "-m", "ad_arch.cli", *args]
