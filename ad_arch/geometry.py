@@ -8,20 +8,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
 
+from schemas.maps import PoseLike
 
-class PlanarPose(Protocol):
-    """A position and heading in the plane."""
-
-    @property
-    def x(self) -> float: ...
-
-    @property
-    def y(self) -> float: ...
-
-    @property
-    def theta(self) -> float: ...
+# A position and heading in the plane: the protocol the site maps already declare.
+PlanarPose = PoseLike
 
 
 def wrap_angle(angle: float) -> float:

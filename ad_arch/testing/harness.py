@@ -44,7 +44,7 @@ from __future__ import annotations
 import logging
 import math
 import traceback
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from types import TracebackType
 from typing import Any, TypeAlias
 
@@ -152,13 +152,6 @@ class InProcessActivation(ActivationHandle):
                                  "step the harness first")
         self._read += 1
         return self._received[self._read - 1]
-
-    def reports(self, timeout: float) -> Iterator[SkillReport]:
-        while True:
-            report = self.next_report(timeout)
-            yield report
-            if report.final:
-                return
 
     def wait(self, timeout: float) -> SkillReport:
         if self.final is None:
