@@ -183,7 +183,7 @@ def test_a_skill_without_credentials_cannot_open_a_session(secure, tmp_path):
     plain_client = secure.start("ticker-plain-client", ad_command("run", "ticker"),
                                 env={"AD_ZENOH_CONNECT": f"tcp/127.0.0.1:{secure.port}"})
     for process in (no_config, wrong_password, plain_tcp, plain_client):
-        assert process.wait(timeout=30) == 3, process.log_tail()  # 3: nothing answered (README, exit statuses)
+        assert process.wait(timeout=30) == 3, process.log_tail()  # 3: nothing answered (docs/using.md, exit statuses)
         assert "cannot open a zenoh session" in process.log_tail(), process.log_tail()
     assert secure.client.live_skills() == []
 

@@ -5,7 +5,7 @@ One system and one browser for the module; the checks run in order (the approach
 from the page's form; the simulator is paused, resumed and reset from the page; then watch is
 killed during a second approach). With ``CI`` set, a browser
 that cannot start is a failure, not a skip. Screenshots of the whole page during the approach are
-written to ``$AD_WEB_SCREENSHOTS`` (``docs/img`` regenerates the README's:
+written to ``$AD_WEB_SCREENSHOTS`` (``docs/img`` regenerates the one in docs/web.md:
 ``AD_WEB_SCREENSHOTS=docs/img MUJOCO_GL=egl .venv/bin/python -m pytest -q tests/test_web_browser.py``).
 """
 
