@@ -70,6 +70,11 @@ def default_user_name() -> str:
     return f"user-{host}-{os.getpid()}-{next(_counter)}"
 
 
+def _unanswered(code: str, message: str) -> bool:
+    """zenoh's error reply in place of a queryable that never replied (its process is hung)."""
+    return code == "remote" and message == "Timeout"
+
+
 def activation_values(skill: str, params: Message | Mapping[str, Any] | None) -> dict[str, Any]:
     """The activation parameters for ``skill`` as sent: JSON values.
 
@@ -123,8 +128,10 @@ class Client:
         self.close()
 
     # ------------------------------------------------------------------ queries
-    def query(self, key: str, request: Message | None, reply_cls: type[M], *, timeout: float) -> list[M]:
-        """Every replier's answer to ``key`` as ``reply_cls``; an error reply raises RemoteError."""
+    def query(self, key: str, request: Message | None, reply_cls: type[M], *, timeout: float,
+              skip_unanswered: bool = False) -> list[M]:
+        """Every replier's answer to ``key`` as ``reply_cls``; an error reply raises RemoteError,
+        except, with ``skip_unanswered``, zenoh's own for a queryable that never replied (a hung process)."""
         kwargs: dict[str, Any] = {"timeout": timeout, "target": zenoh.QueryTarget.ALL,
                                   "consolidation": zenoh.ConsolidationMode.NONE}
         if request is not None:
@@ -138,6 +145,8 @@ class Client:
                     raise SchemaError(f"reply on {key} did not decode: {exc}") from exc
             else:
                 err = error_of(answer.err)
+                if skip_unanswered and _unanswered(err.code, err.message):
+                    continue
                 raise RemoteError(key, err.code, err.message)
         return answers
 
@@ -146,7 +155,7 @@ class Client:
             answers = self.query(key, request, reply_cls, timeout=timeout)
         except RemoteError as exc:
             # zenoh's own answer for a queryable that never replied: is the process hung?
-            if exc.code == "remote" and exc.remote_message == "Timeout" and self.not_responding(
+            if _unanswered(exc.code, exc.remote_message) and self.not_responding(
                     set(), timeout=min(timeout, 1.0), among=[skill]):
                 raise SkillNotResponding(skill, self.robot, self.live_skills(timeout=min(timeout, 1.0))) from None
             raise
@@ -188,7 +197,8 @@ class Client:
         return sorted(names)
 
     def list_skills(self, *, timeout: float = 2.0) -> list[SkillStatus]:
-        statuses = self.query(self.keys.all_status(), None, SkillStatus, timeout=timeout)
+        """The status of every skill that answers; a hung one is left out (``not_responding`` names it)."""
+        statuses = self.query(self.keys.all_status(), None, SkillStatus, timeout=timeout, skip_unanswered=True)
         return sorted(statuses, key=lambda s: s.skill)
 
     def status(self, skill: str, *, timeout: float = 2.0) -> SkillStatus:
@@ -339,6 +349,9 @@ class ActivationHandle:
         self.activation_id = activation_id
         self.reparameterised = False
         self.final: SkillReport | None = None
+        # Whether the final report is this handle's own, for a skill that stopped sending heartbeats:
+        # its process may still run its activation (heartbeats lost on the way), so it is still to be ended.
+        self.unresponsive = False
         self._on_final = on_final
         self._reports: queue.Queue[SkillReport] = queue.Queue()
         self._done = threading.Event()
@@ -373,6 +386,7 @@ class ActivationHandle:
         if timeout is None or silence <= timeout or self.final is not None:
             return
         _watch.unwatch(self)
+        self.unresponsive = True
         self._deliver(SkillReport(
             skill=self.skill, activation_id=self.activation_id, seq=0, stamp=time.time(),
             state=SkillState.FAILED, final=True,

@@ -4,17 +4,22 @@ about a second of zenoh's lease, and once SIGCONTed ends its activation idle wit
 
 from __future__ import annotations
 
+import json
 import os
 import queue
 import signal
 import threading
 import time
+import uuid
 from collections.abc import Iterator
 
 import pytest
 import zenoh
 
+from ad_arch.cli import main
+from ad_arch.contract import HEARTBEAT_OBJECT
 from ad_arch.errors import SkillNotResponding
+from ad_arch.keys import KeyLayout
 from ad_arch.testing import System
 from ad_arch.zenoh_config import HEARTBEAT_MISSES, HEARTBEAT_PERIOD_S, LEASE_MS
 from schemas.control import SkillState
@@ -37,7 +42,8 @@ def resumed(pid: int) -> None:
     os.killpg(os.getpgid(pid), signal.SIGCONT)
 
 
-def test_a_hung_skill_is_reported_not_responding_and_goes_idle_without_a_stale_output(system: System) -> None:
+def test_a_hung_skill_is_reported_not_responding_and_goes_idle_without_a_stale_output(
+        system: System, capsys: pytest.CaptureFixture[str]) -> None:
     process = system.start_skill("ticker")
     counts: queue.Queue[int] = queue.Queue()
     sub = system.client.subscribe("ticker/count", lambda key, value: counts.put(value.value)
@@ -54,6 +60,11 @@ def test_a_hung_skill_is_reported_not_responding_and_goes_idle_without_a_stale_o
         with pytest.raises(SkillNotResponding, match=r"'ticker' .* is not responding"):
             system.client.status("ticker", timeout=0.2)
         assert system.client.not_responding(set(), timeout=0.2) == ["ticker"]
+        # `ad list --json` lists it too, with its state (in this process: a new one would outlive the lease)
+        assert main(["list", "--json", "--robot", system.robot, "--connect", system.endpoint,
+                     "--timeout", "0.3"]) == 0
+        listed = {entry["skill"]: entry for entry in json.loads(capsys.readouterr().out)}
+        assert listed["ticker"]["state"] == "not_responding", listed
         final = handle.wait(timeout=5)
         t_report = final_at[0] - t_stop
         assert final.state is SkillState.FAILED, final
@@ -86,3 +97,30 @@ def test_a_hung_skill_is_reported_not_responding_and_goes_idle_without_a_stale_o
     # and it serves a new activation as before
     again = system.client.activate("ticker", {"limit": 3})
     assert again.wait(timeout=10).state is SkillState.SUCCEEDED
+
+
+def test_a_parent_ends_the_activation_of_a_child_it_takes_as_not_responding(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """ticker keeps running but its heartbeats are lost on the way (the router drops them, as a
+    congested link drops what it may): tally, its activator, takes it as not responding and
+    tells it to end its activation, rather than leaving it active with nobody to end it."""
+    robot = f"test-{uuid.uuid4().hex[:8]}"
+    beats = KeyLayout(robot).data("ticker", HEARTBEAT_OBJECT)
+    config = tmp_path / "router.json5"
+    config.write_text(json.dumps({"access_control": {
+        "enabled": True, "default_permission": "allow",
+        "rules": [{"id": "lose-ticker-beats", "messages": ["put"], "flows": ["ingress"], "permission": "deny",
+                   "key_exprs": [beats]}],
+        "subjects": [{"id": "loopback", "interfaces": ["lo"]}],
+        "policies": [{"rules": ["lose-ticker-beats"], "subjects": ["loopback"]}]}}))
+    with System(robot=robot, log_dir=tmp_path, router_env={"AD_ZENOH_CONFIG": str(config)}) as system:
+        system.start_skill("ticker")
+        system.start_skill("tally")
+        handle = system.client.activate("tally", {"target": 1_000_000})  # it activates ticker before answering
+        try:
+            deadline = time.monotonic() + 5
+            while (status := system.client.status("ticker")).state is SkillState.ACTIVE:
+                assert time.monotonic() < deadline, f"ticker still active, activated by {status.activated_by}"
+                time.sleep(0.05)  # readiness-ok: polling its status until it ends
+            assert status.last_report is not None and "not responding" in status.last_report.detail, status
+        finally:
+            handle.close()

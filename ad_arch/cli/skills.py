@@ -19,6 +19,9 @@ from .output import exit_code, one_line, print_report, show
 if TYPE_CHECKING:
     from ..client import Client
 
+# `ad list`'s state of a skill that is alive (its liveliness token) but answers no status.
+NOT_RESPONDING = "not_responding"
+
 
 def connect(args: argparse.Namespace) -> Client:
     """A client with the zenoh options of the command line."""
@@ -39,9 +42,12 @@ def wait_for_signal() -> None:
 def cmd_list(args: argparse.Namespace) -> int:
     with connect(args) as client:
         statuses = client.list_skills(timeout=args.timeout)
-        hung = [] if args.json else client.not_responding({s.skill for s in statuses}, timeout=args.timeout)
+        hung = client.not_responding({s.skill for s in statuses}, timeout=args.timeout)
     if args.json:
-        print(json.dumps([s.model_dump(mode="json") for s in statuses]))
+        # A hung skill answers no status: only its name and robot are known, and that it is not responding.
+        robot = ZenohOptions.from_args(args).robot
+        print(json.dumps([s.model_dump(mode="json") for s in statuses]
+                         + [{"skill": name, "robot": robot, "state": NOT_RESPONDING} for name in hung]))
         return 0
     if not statuses and not hung:
         print(f"no skills running on robot {ZenohOptions.from_args(args).robot!r}")
@@ -50,7 +56,7 @@ def cmd_list(args: argparse.Namespace) -> int:
     for s in statuses:
         rows.append((s.skill, s.level.value, s.kind.value, s.state.value + (" (always)" if s.always_active else ""),
                      s.activated_by or "-", " ".join(o.key for o in s.outputs) or "-"))
-    rows += [(name, "-", "-", "not responding", "-", "-") for name in hung]
+    rows += [(name, "-", "-", NOT_RESPONDING.replace("_", " "), "-", "-") for name in hung]
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
     for row in rows:
         print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=False)) + "  " + row[-1])

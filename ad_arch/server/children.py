@@ -45,6 +45,11 @@ from .outputs import DataObjects
 
 log = logging.getLogger("ad.server")
 
+# How long the deactivation of a child taken as not responding waits for its answer (on its own
+# thread): a child stopped for longer than zenoh's lease has lost its session, and ends its
+# activation itself when it runs again.
+DEACTIVATE_UNRESPONSIVE_S = 2.0
+
 
 class Children:
     """Child activations (released with the parent's activation) and the combiners of a complex skill."""
@@ -87,6 +92,11 @@ class Children:
             if activation.generation != generation or self._handles.get(skill) is not handle:
                 return
             self._handles.pop(skill, None)
+            if handle.unresponsive:
+                # Taken as hung here; it may still be running its activation (its heartbeats lost on
+                # the way): it is told to end it, without waiting for its answer.
+                threading.Thread(target=self._end_unresponsive, args=(skill, handle),
+                                 name=f"{self._skill}-end-{skill}", daemon=True).start()
             if report.state is SkillState.SUCCEEDED:
                 for combiner in list(self._combiners.values()):
                     combiner.forget(skill)
@@ -143,6 +153,14 @@ class Children:
             handle.deactivate(reason=f"parent {self._skill} stopped: {child} was lost")
         except ADError as exc:
             log.warning("could not deactivate lost child %s: %s", child, exc)
+        handle.close()
+
+    def _end_unresponsive(self, child: str, handle: ActivationHandle) -> None:
+        try:
+            self._client.deactivate(child, timeout=DEACTIVATE_UNRESPONSIVE_S,
+                                    reason=f"{self._skill} took {child} as not responding")
+        except ADError as exc:
+            log.info("%s: the deactivation of %s, not responding, had no answer: %s", self._skill, child, exc)
         handle.close()
 
     # ------------------------------------------------------------------ required children
