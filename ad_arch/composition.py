@@ -45,12 +45,10 @@ from pydantic import Field, model_validator
 
 from schemas import Message
 from schemas.composition import (
-    ChannelValue,
     ChildLossCause,
     ChildPriority,
     ChildWeight,
     FusionDecision,
-    FusionInput,
     FusionMethod,
     FusionTiming,
     InputUse,
@@ -220,6 +218,19 @@ class Combiner:
         self._halted: str | None = None
         self._children = sorted(rule.children())
         self._watched = [c for c in self._children if c != owner and rule.required(c)]
+        # The rule's constants, worked out once: a child command's combination is a hot path
+        # (bench/bench_proxy.py), and its decision repeats them on every command.
+        self._validate = schema.__pydantic_validator__.validate_python
+        self._weights: dict[str, list[tuple[str, float]]] = {}
+        self._described_weights: dict[str, list[ChildWeight]] = {}
+        self._priorities: dict[str, int] = {}
+        if isinstance(rule, WeightedSum):
+            for child in self._children:
+                pairs = [(c, rule.weight(child, c) or 0.0) for c in self.channels]
+                self._weights[child] = pairs
+                self._described_weights[child] = [ChildWeight(child=child, channel=c, weight=w) for c, w in pairs]
+        else:
+            self._priorities = {child: rule.priority(child) or 0 for child in self._children}
 
     def allows(self, child: str) -> bool:
         return child in self.rule.children()
@@ -328,12 +339,16 @@ class Combiner:
         elif isinstance(self.rule, WeightedSum):
             result = self._weighted(fresh)
         else:
-            winner = max(fresh, key=lambda child: self.rule.priority(child) or 0)  # type: ignore[union-attr]
-            result = fresh[winner].model_copy(update={"sender": self.owner})
+            winner = max(fresh, key=self._priorities.__getitem__)
+            result = fresh[winner]
+            if getattr(result, "sender", None) != self.owner:
+                result = result.model_copy(update={"sender": self.owner})
         return Selection(stamp=now, command=result, uses=uses, winner=winner, fresh=bool(fresh) and not halted,
                          losses=tuple(losses), halted=halted)
 
     def decision(self, selection: Selection) -> FusionDecision:
+        # Built as one nested map and validated once: a model per channel value costs more than
+        # the command it describes (bench/bench_proxy.py).
         inputs = [self._describe(child, use, age, command, selection.winner)
                   for child, (use, age, command) in selection.uses.items()]
         if selection.halted:
@@ -343,36 +358,41 @@ class Combiner:
             detail = f"going on with {self.rule.fallback} alone: {', '.join(lost)} lost" if lost else ""
         else:
             detail = "no fresh command from any child: stopping"
-        return FusionDecision(actuator=self.actuator, stamp=selection.stamp, method=self.rule.method, inputs=inputs,
-                              result=self._values(selection.command), winner=selection.winner, detail=detail)
+        decision: FusionDecision = _validate_decision({
+            "actuator": self.actuator, "stamp": selection.stamp, "method": self.rule.method, "inputs": inputs,
+            "result": self._values(selection.command), "winner": selection.winner, "detail": detail})
+        return decision
 
     def _describe(self, child: str, use: InputUse, age: float | None, command: Message | None,
-                  winner: str | None) -> FusionInput:
+                  winner: str | None) -> dict[str, object]:
         if isinstance(self.rule, WeightedSum):
-            weights = [ChildWeight(child=child, channel=c, weight=self.rule.weight(child, c) or 0.0)
-                       for c in self.channels]
-            return FusionInput(child=child, use=use, age=age, command=self._values(command), weights=weights)
+            return {"child": child, "use": use, "age": age, "command": self._values(command),
+                    "weights": self._described_weights[child]}
         if use is InputUse.USED and child != winner:
             use = InputUse.OUTRANKED
-        return FusionInput(child=child, use=use, age=age, command=self._values(command),
-                           priority=self.rule.priority(child))
+        return {"child": child, "use": use, "age": age, "command": self._values(command),
+                "priority": self._priorities[child]}
 
-    def _values(self, command: Message | None) -> list[ChannelValue]:
+    def _values(self, command: Message | None) -> list[dict[str, object]]:
         if command is None:
             return []
-        return [ChannelValue(channel=c, value=float(getattr(command, c))) for c in self.channels]
+        return [{"channel": c, "value": float(getattr(command, c))} for c in self.channels]
 
     def _weighted(self, fresh: Mapping[str, Message]) -> Message:
-        assert isinstance(self.rule, WeightedSum)
-        totals = dict.fromkeys(self.channels, 0.0)
+        totals: dict[str, object] = dict.fromkeys(self.channels, 0.0)
         for child, message in fresh.items():
-            for channel in self.channels:
-                weight = self.rule.weight(child, channel) or 0.0
-                totals[channel] += weight * float(getattr(message, channel))
-        bad = [c for c, v in totals.items() if not math.isfinite(v)]
+            for channel, weight in self._weights[child]:
+                totals[channel] += weight * float(getattr(message, channel))  # type: ignore[operator]
+        bad = [c for c, v in totals.items() if not math.isfinite(v)]  # type: ignore[arg-type]
         if bad:
             raise CompositionError(f"weighted sum on {self.actuator!r} overflowed on {bad}")
-        return self.schema.model_validate({**totals, "sender": self.owner})
+        totals["sender"] = self.owner
+        # Validated still: a schema's bounds on a channel hold for the sum as for any command.
+        result: Message = self._validate(totals)
+        return result
+
+
+_validate_decision = FusionDecision.__pydantic_validator__.validate_python
 
 
 class ComplexSkill(Skill):

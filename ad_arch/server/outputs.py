@@ -78,7 +78,8 @@ class DataObjects:
         for out, message in outputs.items():
             link = self.links.get(out)
             reflex = self._reflex_pubs.get(out)
-            if link is not None or reflex is not None:
+            if (link is not None or reflex is not None) and getattr(message, "sender", None) != self._skill:
+                # A combination is already the skill's own: no copy on the proxy's hot path.
                 message = message.model_copy(update={"sender": self._skill})
             wire = encode(message)
             if link is not None:
