@@ -75,6 +75,22 @@ def _unanswered(code: str, message: str) -> bool:
     return code == "remote" and message == "Timeout"
 
 
+def detached_user_name() -> str:
+    """The name a user's detached activations are held under: the same for every command the user
+    runs on this host (``user-<login>-<host>``), so a later one may re-parameterise them."""
+    import getpass
+
+    try:
+        login = getpass.getuser()
+    except (KeyError, OSError):  # no login name for this uid (e.g. a container's)
+        login = str(os.getuid())
+
+    def chunk(text: str) -> str:
+        return "".join(c if c.isalnum() or c in "-_." else "-" for c in text).strip("-.") or "x"
+
+    return f"user-{chunk(login)}-{chunk(socket.gethostname())}"
+
+
 def activation_values(skill: str, params: Message | Mapping[str, Any] | None) -> dict[str, Any]:
     """The activation parameters for ``skill`` as sent: JSON values.
 
@@ -257,12 +273,17 @@ class Client:
     # ------------------------------------------------------------------ activation
     def activate(self, skill: str, params: Message | Mapping[str, Any] | None = None, *,
                  timeout: float = 2.0, on_final: Callable[[SkillReport], None] | None = None,
-                 chain: list[str] | None = None) -> ActivationHandle:
+                 chain: list[str] | None = None, detach: bool = False) -> ActivationHandle:
         """Activate ``skill`` with ``params`` (its parameter model, or a mapping: see
-        :func:`activation_values`); the handle follows the activation to its final report."""
+        :func:`activation_values`); the handle follows the activation to its final report.
+
+        The activation ends when this client's liveliness token goes away (the client closes or
+        its process dies), unless ``detach``: then it outlives the client until a deactivation
+        (``client.deactivate``, ``ad deactivate``) or the skill's own watchdogs end it. Only a
+        user's client may detach (a skill's activations end with it)."""
         values = activation_values(skill, params)
         request = ActivationRequest(requester=self.requester, activation_id=uuid.uuid4().hex, params=values,
-                                    chain=list(chain or []))
+                                    chain=list(chain or []), detached=detach)
         handle = ActivationHandle(self, skill, request.activation_id, on_final)
         try:
             answer = self._one(skill, self.keys.ctl(skill, "activate", self.requester.name), request,
@@ -419,14 +440,15 @@ class ActivationHandle:
             if self._on_final is not None:
                 self._on_final(report)
 
-    def next_report(self, timeout: float) -> SkillReport:
+    def next_report(self, timeout: float | None) -> SkillReport:
+        """The next report; within ``timeout`` s (None: however long it takes)."""
         try:
             return self._reports.get(timeout=timeout)
         except queue.Empty:
             raise RequestTimeout(f"no report from {self.skill!r} within {timeout}s") from None
 
-    def reports(self, timeout: float) -> Iterator[SkillReport]:
-        """Reports until the final one; each must arrive within ``timeout``."""
+    def reports(self, timeout: float | None) -> Iterator[SkillReport]:
+        """Reports until the final one; each must arrive within ``timeout`` (None: no limit)."""
         while True:
             report = self.next_report(timeout)
             yield report

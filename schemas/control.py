@@ -57,6 +57,10 @@ class ActivationRequest(Message):
     # The activators above the requester, root first: a skill whose actuator is held by one of
     # them sends its commands through its data objects instead of claiming the actuator.
     chain: list[str] = Field(default_factory=list)
+    # A user's activation that outlives the requester: not ended when the requester's liveliness
+    # token goes away, only by a deactivation (or by the skill's own watchdogs). A skill may not
+    # detach what it activates: its children end with it.
+    detached: bool = False
 
 
 class ActivationReply(Message):
@@ -132,6 +136,8 @@ class SkillStatus(Message):
     always_active: bool
     state: SkillState
     activated_by: str | None = None
+    # The activation was requested detached: it survives its activator, `ad deactivate` ends it.
+    detached: bool = False
     activation_id: str | None = None
     params_schema: str
     params: dict[str, Any] | None = None

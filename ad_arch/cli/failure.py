@@ -4,6 +4,7 @@
     1  the operation failed (a skill ended failed, a request was refused, a process failed)
     2  bad usage or input (unknown option, malformed parameters, unknown key or schema)
     3  nothing answered (no skill, router or value within the timeout)
+  130  interrupted by Ctrl-C (SIGINT); 143 by SIGTERM (a followed activation is deactivated first)
 
 An error goes to stderr, as ``error: MESSAGE`` or, with ``--json``, as one JSON object
 ``{"error": MESSAGE, "hint": WHAT TO DO, "exit": STATUS}``.
@@ -31,8 +32,9 @@ from ..errors import (
 )
 
 OK, FAILED, USAGE, NO_ANSWER = 0, 1, 2, 3
+INTERRUPTED, TERMINATED = 128 + 2, 128 + 15  # the shells' status for death by SIGINT, SIGTERM
 EXIT_CODES = ("exit status: 0 ok, 1 the operation failed, 2 bad usage or input, "
-              "3 nothing answered (no skill, router or value in time)")
+              "3 nothing answered (no skill, router or value in time), 130 Ctrl-C, 143 SIGTERM")
 
 _RUST_SOURCE = re.compile(r"\s*(?:at\s+)?[^\s]*\.rs:\d+(?::\d+)?\.?")
 _HINTS = {

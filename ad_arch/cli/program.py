@@ -18,7 +18,7 @@ from ..errors import ADError, MissingExtra
 from ..extras import EXTRAS
 from .command import Command, plugin_commands
 from .core import CORE_COMMANDS, CORE_NAMES
-from .failure import EXIT_CODES, USAGE, report_error
+from .failure import EXIT_CODES, INTERRUPTED, USAGE, report_error
 from .skills import cmd_activate
 
 
@@ -141,7 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _silence_stdout()
         return 0
     except KeyboardInterrupt:
-        return 130
+        return INTERRUPTED
 
 
 def _silence_stdout() -> None:

@@ -5,19 +5,22 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import sys
 import threading
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
+
+from schemas.control import Requester
 
 from ..errors import RequestTimeout
 from ..keys import is_wildcard
 from ..zenoh_config import ZenohOptions
 from .command import Command, add_standard_arguments
-from .failure import NO_ANSWER, UsageError
+from .failure import INTERRUPTED, NO_ANSWER, OK, TERMINATED, UsageError
 from .output import exit_code, one_line, print_report, show
 
 if TYPE_CHECKING:
-    from ..client import Client
+    from ..client import ActivationHandle, Client
 
 # `ad list`'s state of a skill that is alive (its liveliness token) but answers no status.
 NOT_RESPONDING = "not_responding"
@@ -55,7 +58,8 @@ def cmd_list(args: argparse.Namespace) -> int:
     rows = [("SKILL", "LEVEL", "KIND", "STATE", "ACTIVATED BY", "DATA OBJECTS")]
     for s in statuses:
         rows.append((s.skill, s.level.value, s.kind.value, s.state.value + (" (always)" if s.always_active else ""),
-                     s.activated_by or "-", " ".join(o.key for o in s.outputs) or "-"))
+                     (s.activated_by or "-") + (" (detached)" if s.detached else ""),
+                     " ".join(o.key for o in s.outputs) or "-"))
     rows += [(name, "-", "-", NOT_RESPONDING.replace("_", " "), "-", "-") for name in hung]
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
     for row in rows:
@@ -148,26 +152,75 @@ def parse_params(pairs: Sequence[str], params_json: str | None) -> dict[str, Any
     return params
 
 
+class _Terminated(Exception):
+    """SIGTERM arrived while a command followed an activation."""
+
+
+def _raise_terminated(*_: object) -> None:
+    raise _Terminated
+
+
 def cmd_activate(args: argparse.Namespace) -> int:
     params = parse_params(args.params, args.params_json)
-    with connect(args) as client:
-        handle = client.activate(args.skill, params, timeout=args.timeout)
-        if not args.wait:
-            verb = "re-parameterised" if handle.reparameterised else "activated"
-            print(f"{args.skill} {verb} (activation {handle.activation_id})")
-            handle.close()
-            return 0
-        try:
-            final = None
-            for report in handle.reports(timeout=args.report_timeout):
-                print_report(report, args.json)
-                final = report
-        except KeyboardInterrupt:
-            final = handle.deactivate(reason="interrupted from the command line")
-            print_report(final, args.json)
-        handle.close()
+    if args.detach:
+        return _activate_detached(args, params)
+    # Ctrl-C and SIGTERM both end the activation before the command exits (and SIGINT may have
+    # been ignored by whoever started us: following without it could not be stopped cleanly).
+    previous = {signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler),
+                signal.SIGTERM: signal.signal(signal.SIGTERM, _raise_terminated)}
+    try:
+        with connect(args) as client:
+            handle = client.activate(args.skill, params, timeout=args.timeout)
+            try:
+                return _follow(handle, args)
+            finally:
+                handle.close()
+    except _Terminated:  # before the activation was accepted: nothing of ours is running
+        return TERMINATED
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _follow(handle: ActivationHandle, args: argparse.Namespace) -> int:
+    """Print the activation's reports until its final one; on Ctrl-C or SIGTERM, deactivate it."""
+    if handle.reparameterised:  # an always-active skill: its activation is not ours to follow or end
+        print(json.dumps({"skill": handle.skill, "activation_id": handle.activation_id, "reparameterised": True})
+              if args.json else f"{handle.skill} re-parameterised (activation {handle.activation_id})")
+        return OK
+    if not args.json:
+        print(f"following {handle.skill} (activation {handle.activation_id}) until its final report; "
+              "Ctrl-C deactivates it, `--detach` leaves it running", file=sys.stderr, flush=True)
+    final = None
+    try:
+        for report in handle.reports(timeout=args.report_timeout):
+            print_report(report, args.json)
+            final = report
+    except (KeyboardInterrupt, _Terminated) as stop:
+        interrupted = isinstance(stop, KeyboardInterrupt)
+        final = handle.deactivate(reason=f"{'Ctrl-C' if interrupted else 'SIGTERM'} to `ad activate`")
+        print_report(final, args.json)
+        return INTERRUPTED if interrupted else TERMINATED
     assert final is not None
     return exit_code(final)
+
+
+def _activate_detached(args: argparse.Namespace, params: dict[str, Any]) -> int:
+    """Activate under the user's own name, not bound to this command: it runs on after the exit."""
+    from ..client import Client, detached_user_name
+
+    requester = Requester(name=detached_user_name())
+    with Client.connect(ZenohOptions.from_args(args), requester=requester) as client:
+        handle = client.activate(args.skill, params, timeout=args.timeout, detach=True)
+        handle.close()
+    verb = "re-parameterised" if handle.reparameterised else "activated"
+    if args.json:
+        print(json.dumps({"skill": args.skill, "activation_id": handle.activation_id, "activated_by": requester.name,
+                          "detached": True, "reparameterised": handle.reparameterised}))
+    else:
+        print(f"{args.skill} {verb}, detached, held by {requester.name} (activation {handle.activation_id}); "
+              f"`ad deactivate {args.skill}` ends it")
+    return OK
 
 
 def cmd_deactivate(args: argparse.Namespace) -> int:
@@ -230,9 +283,12 @@ def _activate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("skill")
     parser.add_argument("params", nargs="*", metavar="key=value", help="values are JSON (5, true, \"x\") or plain text")
     parser.add_argument("--params-json", default=None, help="parameters as one JSON object")
-    parser.add_argument("--wait", action="store_true", help="print reports until the final one; exit 1 if it failed")
-    parser.add_argument("--report-timeout", type=float, default=60.0,
-                        help="with --wait: longest silence between reports")
+    how = parser.add_mutually_exclusive_group()
+    how.add_argument("--detach", action="store_true",
+                     help="leave it running under your name after the command exits; `ad deactivate` ends it")
+    how.add_argument("--wait", action="store_true", help="follow it to its final report (the default)")
+    parser.add_argument("--report-timeout", type=float, default=None, metavar="SECONDS",
+                        help="give up following after this long without a report (default: no limit)")
     parser.set_defaults(handler=cmd_activate)
 
 
@@ -261,7 +317,7 @@ SKILL_COMMANDS = (
     Command("list", "list live skills", _list_arguments),
     Command("get", "latest value of a data object, sensor or key", _get_arguments),
     Command("sub", "follow a data object, sensor or key", _sub_arguments),
-    Command("activate", "activate a skill with parameters", _activate_arguments),
+    Command("activate", "activate a skill and follow it to its final report (or --detach)", _activate_arguments),
     Command("deactivate", "deactivate a skill", _deactivate_arguments),
     Command("status", "status of a skill", _status_arguments),
     Command("events", "follow a skill's events", _events_arguments),

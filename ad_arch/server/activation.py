@@ -36,6 +36,8 @@ class Activation:
         self.lock = threading.RLock()
         self.state = SkillState.IDLE
         self.holder: str | None = None
+        # Requested detached: the holder's liveliness token going away does not end it.
+        self.detached = False
         self.id: str | None = None
         self.params: Message | None = None
         # The activators above this skill, its own activator last: who may hold its actuators.

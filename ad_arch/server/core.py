@@ -196,13 +196,14 @@ class SkillServer:
         gone = str(sample.key_expr).rsplit("/", 1)[-1]
         self._events.forget(gone)
         activation = self.activation
-        if gone == activation.holder and activation.active and not self.skill_cls.always_active:
+        if gone == activation.holder and activation.active and not self.skill_cls.always_active \
+                and not activation.detached:
             # Nobody is left to deactivate us or to read our reports: stop, as a deactivation would.
             self.request_finish(Outcome(SkillState.IDLE, detail=f"activator {gone!r} was lost"))
 
     # ------------------------------------------------------------------ lifecycle (lock held)
     def begin(self, requester: Requester, activation_id: str, params: Message, *,
-              chain: list[str]) -> str | None:
+              chain: list[str], detached: bool = False) -> str | None:
         """Claim actuators, connect inputs, run on_activate; returns the refusal reason, or None."""
         refusal = self._acquire_actuators(requester, chain, params)
         if refusal:
@@ -211,6 +212,7 @@ class SkillServer:
         activation.chain = [*chain, requester.name]
         activation.state = SkillState.ACTIVE
         activation.holder = requester.name
+        activation.detached = detached
         activation.id = activation_id
         activation.params = params
         activation.generation += 1
@@ -277,6 +279,7 @@ class SkillServer:
         activation.pending_finish = None
         report = self._reports.publish(error=outcome.error, detail=outcome.detail, final=True)
         activation.holder = None
+        activation.detached = False
         self._wake.notify()
         return report
 
@@ -365,7 +368,8 @@ class SkillServer:
         return SkillStatus(
             skill=name, robot=self.options.robot, level=cls.level, kind=cls.kind,
             always_active=cls.always_active, state=activation.state, activated_by=activation.holder,
-            activation_id=activation.id, params_schema=cls.params.schema_name, params=params,
+            detached=activation.detached, activation_id=activation.id, params_schema=cls.params.schema_name,
+            params=params,
             inputs=inputs, outputs=outputs, actuators=actuators, events=events, listeners=self._events.listeners(),
             children=self._children.names(), last_report=self._reports.last, pid=os.getpid(),
             host=socket.gethostname(), steps=self._active.steps)

@@ -47,8 +47,10 @@ log = logging.getLogger("ad.server")
 class Lifecycle(Protocol):
     """What the protocol asks of the server once a request is accepted (lifecycle lock held)."""
 
-    def begin(self, requester: Requester, activation_id: str, params: Message, *, chain: list[str]) -> str | None:
-        """Start an activation; the refusal reason, or None."""
+    def begin(self, requester: Requester, activation_id: str, params: Message, *, chain: list[str],
+              detached: bool = False) -> str | None:
+        """Start an activation (``detached``: not bound to the requester's liveliness); the refusal
+        reason, or None."""
 
     def reparameterise(self, params: Message) -> str | None:
         """The holder activated the active skill again: on_activate with the new parameters."""
@@ -156,6 +158,13 @@ class ControlProtocol:
                 f"{level.value} skill {self._name!r}: skills are activated only by "
                 "skills of the same or a higher level, or by a user")
 
+    @staticmethod
+    def _detach_refusal(request: ActivationRequest) -> str | None:
+        if not request.detached or request.requester.is_user:
+            return None
+        return (f"skill {request.requester.name!r} may not detach an activation: what a skill activates ends "
+                "with it; only a user (a client without a level) may")
+
     def _answer(self, request: ActivationRequest, *, accepted: bool, reason: str = "") -> ActivationReply:
         return ActivationReply(skill=self._name, activation_id=request.activation_id,
                                accepted=accepted, reason=reason,
@@ -170,7 +179,7 @@ class ControlProtocol:
         key = self._caller_key(query, request.requester.name, "requester")
         if key is None:
             return
-        refusal = self._level_refusal(request.requester, "activate")
+        refusal = self._level_refusal(request.requester, "activate") or self._detach_refusal(request)
         if refusal:
             reply(query, key, self._answer(request, accepted=False, reason=refusal))
             return
@@ -186,6 +195,8 @@ class ControlProtocol:
                 holder = activation.holder
                 if request.requester.name != holder and not self._skill_cls.always_active:
                     reply(query, key, self._answer(request, accepted=False, reason=(
+                        f"already active, held detached by {holder!r}; `ad deactivate {self._name}` ends it"
+                        if activation.detached else
                         f"already active, activated by {holder!r}; it must deactivate "
                         f"{self._name} first (or re-activate from {holder!r} to re-parameterise)")))
                     return
@@ -197,7 +208,8 @@ class ControlProtocol:
                                                   accepted=True, reparameterised=True,
                                                   heartbeat_timeout=self._heartbeat_timeout))
                 return
-            error = self._lifecycle.begin(request.requester, request.activation_id, params, chain=request.chain)
+            error = self._lifecycle.begin(request.requester, request.activation_id, params, chain=request.chain,
+                                          detached=request.detached)
         reply(query, key, self._answer(request, accepted=error is None, reason=error or ""))
 
     def _on_deactivate(self, query: zenoh.Query) -> None:

@@ -146,7 +146,7 @@ class InProcessActivation(ActivationHandle):
             for call in self._on_final_calls:
                 call(report)
 
-    def next_report(self, timeout: float) -> SkillReport:
+    def next_report(self, timeout: float | None) -> SkillReport:
         if self._read >= len(self._received):
             raise RequestTimeout(f"no report from {self.skill!r}: in process nothing arrives while waiting; "
                                  "step the harness first")
