@@ -81,7 +81,7 @@ def test_a_detached_activation_outlives_the_command_until_ad_deactivate(idle_tic
 
 
 def test_a_skill_may_not_detach_what_it_activates(idle_ticker):
-    with Client(idle_ticker.client.session, idle_ticker.robot,
-                requester=Requester(name="tally", level=Level.DELIBERATIVE)) as as_skill:
-        with pytest.raises(ActivationRefused, match="may not detach"):
-            as_skill.activate("ticker", {}, detach=True)
+    as_skill = Client(idle_ticker.client.session, idle_ticker.robot,
+                      requester=Requester(name="tally", level=Level.DELIBERATIVE))
+    with as_skill, pytest.raises(ActivationRefused, match="may not detach"):
+        as_skill.activate("ticker", {}, detach=True)

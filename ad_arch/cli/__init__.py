@@ -3,7 +3,7 @@
     ad list                         live skills with level, kind, state and keys
     ad get SKILL/OBJECT | KEY       the latest value, decoded
     ad sub SKILL/OBJECT | KEY       follow a data object, sensor or any key
-    ad activate SKILL k=v ...       activate with parameters (or --params-json)
+    ad activate SKILL k=v ...       activate and follow to the final report (--detach: leave it running)
     ad deactivate SKILL             deactivate; prints the final report
     ad status SKILL                 the skill's full status
     ad events SKILL                 follow the skill's events (registers as a listener)
