@@ -57,6 +57,7 @@ from .errors import (
 )
 from .keys import KeyLayout
 from .registry import loaded_class
+from .skill import Skill
 from .security.diagnostics import ACCESS_DENIED_HINT
 from .wire import SampleRejections, decode_any, decode_sample_as, encoding_of, error_of, subscribe_typed
 from .zenoh_config import ZenohOptions, open_session
@@ -91,17 +92,20 @@ def detached_user_name() -> str:
     return f"user-{chunk(login)}-{chunk(socket.gethostname())}"
 
 
-def activation_values(skill: str, params: Message | Mapping[str, Any] | None) -> dict[str, Any]:
+def activation_values(skill: str, params: Message | Mapping[str, Any] | None,
+                      skill_cls: type[Skill] | None = None) -> dict[str, Any]:
     """The activation parameters for ``skill`` as sent: JSON values.
 
     If the class of ``skill`` is loaded in this process (:func:`ad_arch.registry.loaded_class`;
     nothing is loaded for it), ``params`` is validated against its parameter model here, and a
     refused one raises :class:`~ad_arch.errors.InvalidParameters` naming the skill and the fields,
     before anything is sent. Otherwise the skill validates them when it is activated, and refuses
-    them with the same reasons (:class:`~ad_arch.errors.ActivationRefused`).
+    them with the same reasons (:class:`~ad_arch.errors.ActivationRefused`). ``skill_cls`` is the
+    class that will run under that name when it is not the registered one (a harness running a
+    stand-in, such as the benchmark's proportional controllers).
     """
     values = params.model_dump(mode="json") if isinstance(params, Message) else dict(params or {})
-    skill_cls = loaded_class(skill)
+    skill_cls = skill_cls or loaded_class(skill)
     if skill_cls is not None and not isinstance(params, skill_cls.params):
         try:
             skill_cls.params.model_validate(values)

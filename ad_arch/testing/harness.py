@@ -257,7 +257,7 @@ class SkillHarness:
                  activation_id: str | None = None) -> ActivationReply:
         """Activate the skill (re-parameterise it when active), as a requester's activation does."""
         # As a requester's client: refused here with InvalidParameters if the class is registered.
-        values = activation_values(self.name, params)
+        values = activation_values(self.name, params, self.skill_cls)
         try:
             validated = self.skill_cls.params.model_validate(values)
         except ValidationError as exc:
