@@ -75,7 +75,24 @@ from skills.approach import ApproachParams, goal_distance
 HELD_OUT_SEED = 90_000
 APPROACH_SEED = 70_000
 APPROACH_TOLERANCE_M = 0.3
-TARGETS = {"watch_by": 6, "orientation_by": 4, "fraction": 0.9, "steps_ratio": 1.5, "approach": 0.95}
+
+@dataclass(frozen=True)
+class Targets:
+    """Issue 18's targets over a block of seeds."""
+
+    watch_by: int = 6  # learned by this cycle ...
+    watch_learned: float = 0.95  # ... in at least this fraction of seeds
+    steps_ratio: float = 1.5  # greedy steps at most this times the P controller's ...
+    steps_within: float = 0.8  # ... in at least this fraction of seeds ...
+    median_ratio: float = 1.3  # ... and the median ratio at most this
+    kept: float = 1.0  # paper start still centred after new-start training
+    new_starts: float = 0.95  # held-out new starts centred within the success budget (10 steps)
+    orientation_by: int = 4
+    orientation_learned: float = 0.95
+    approach: float = 0.95
+
+
+TARGETS = Targets()
 
 
 @dataclass
@@ -118,6 +135,7 @@ class ApproachRow:
 @dataclass
 class Report:
     mode: str
+    first_seed: int = 0
     seeds: list[SeedResult] = field(default_factory=list)
     baseline: Baseline | None = None
     approach: list[ApproachRow] = field(default_factory=list)
@@ -227,18 +245,18 @@ def _median(values: Sequence[float | int | None]) -> float:
 
 
 def print_table(report: Report) -> None:
-    seeds, base = report.seeds, report.baseline
+    seeds, base, t = report.seeds, report.baseline, TARGETS
     assert base is not None
     n = len(seeds)
-    watch_by = _fraction([s.watch_learned is not None and s.watch_learned <= TARGETS["watch_by"] for s in seeds])
-    orient_by = _fraction([s.orientation_learned is not None and s.orientation_learned <= TARGETS["orientation_by"]
+    watch_by = _fraction([s.watch_learned is not None and s.watch_learned <= t.watch_by for s in seeds])
+    orient_by = _fraction([s.orientation_learned is not None and s.orientation_learned <= t.orientation_by
                            for s in seeds])
     watch_ratio = _median([s.watch_steps for s in seeds]) / base.watch_steps
     orient_ratio = _median([s.orientation_steps for s in seeds]) / base.orientation_steps
-    watch_ok = _fraction([s.watch_steps is not None and s.watch_steps <= TARGETS["steps_ratio"] * base.watch_steps
+    watch_ok = _fraction([s.watch_steps is not None and s.watch_steps <= t.steps_ratio * base.watch_steps
                           for s in seeds])
     orient_ok = _fraction([s.orientation_steps is not None
-                           and s.orientation_steps <= TARGETS["steps_ratio"] * base.orientation_steps for s in seeds])
+                           and s.orientation_steps <= t.steps_ratio * base.orientation_steps for s in seeds])
     kept = _fraction([s.kept_original for s in seeds])
     new_total = sum(len(s.new_start_steps) for s in seeds)
     new = sum(s.new_starts_centred for s in seeds) / new_total if new_total else math.nan
@@ -251,39 +269,47 @@ def print_table(report: Report) -> None:
         text = f"median {statistics.median(learned):g}" if learned else "never"
         return f"{text}, {len(values) - len(learned)} of {len(values)} not learned"
 
-    rows = [
+    rows: list[tuple[str, str, str, str, bool | None]] = [
         ("watch: cycle learned (first of 3 successes)", cycles([s.watch_learned for s in seeds]),
-         f"by cycle {TARGETS['watch_by']} in {watch_by:.0%}", f">= {TARGETS['fraction']:.0%}",
-         watch_by >= TARGETS["fraction"]),
+         f"by cycle {t.watch_by} in {watch_by:.0%}", f">= {t.watch_learned:.0%} by cycle {t.watch_by}",
+         watch_by >= t.watch_learned),
         ("watch: greedy steps to centre, paper start",
          f"median {_median([s.watch_steps for s in seeds]):g} (P gain {base.watch_gain:g}: {base.watch_steps})",
-         f"ratio {watch_ratio:.2f}; <= 1.5x in {watch_ok:.0%}", "<= 1.5x", watch_ratio <= TARGETS["steps_ratio"]),
+         f"ratio {watch_ratio:.2f}; <= {t.steps_ratio:g}x in {watch_ok:.0%}",
+         f"ratio <= {t.median_ratio:g}; <= {t.steps_ratio:g}x in >= {t.steps_within:.0%}",
+         watch_ratio <= t.median_ratio and watch_ok >= t.steps_within),
         ("watch: network size (nodes)", f"median {_median([s.watch_nodes for s in seeds]):g}",
          f"range {min(s.watch_nodes for s in seeds)}-{max(s.watch_nodes for s in seeds)}", "", None),
-        ("watch: paper start after new-start training", f"centred in {kept:.0%} of seeds", "", "not forgotten",
-         kept >= TARGETS["fraction"]),
-        ("watch: held-out new starts centred", f"{new:.0%} of {new_total}",
-         f"steps median {_median([v for s in seeds for v in s.new_start_steps]):g} (P {p_new:g})", "", None),
+        ("watch: paper start after new-start training", f"centred in {kept:.0%} of seeds", "",
+         f">= {t.kept:.0%}", kept >= t.kept),
+        ("watch: held-out new starts centred within 10 steps", f"{new:.0%} of {new_total}",
+         f"steps median {_median([v for s in seeds for v in s.new_start_steps]):g} (P {p_new:g})",
+         f">= {t.new_starts:.0%}", new >= t.new_starts),
         ("orientation: cycle learned", cycles([s.orientation_learned for s in seeds]),
-         f"by cycle {TARGETS['orientation_by']} in {orient_by:.0%}", f">= {TARGETS['fraction']:.0%}",
-         orient_by >= TARGETS["fraction"]),
+         f"by cycle {t.orientation_by} in {orient_by:.0%}",
+         f">= {t.orientation_learned:.0%} by cycle {t.orientation_by}",
+         orient_by >= t.orientation_learned),
         ("orientation: greedy steps to align, -0.61 rad",
          (f"median {_median([s.orientation_steps for s in seeds]):g} "
           f"(P gain {base.orientation_gain:g}: {base.orientation_steps})"),
-         f"ratio {orient_ratio:.2f}; <= 1.5x in {orient_ok:.0%}", "<= 1.5x", orient_ratio <= TARGETS["steps_ratio"]),
+         f"ratio {orient_ratio:.2f}; <= {t.steps_ratio:g}x in {orient_ok:.0%}", "", None),
         ("orientation: network size (nodes)", f"median {_median([s.orientation_nodes for s in seeds]):g}",
          f"range {min(s.orientation_nodes for s in seeds)}-{max(s.orientation_nodes for s in seeds)}", "", None),
-        ("approach: ends within 0.3 m of its goal", f"{within:.0%} of {len(report.approach)} random starts",
-         f"|error| median {_median(errors):.2f} m, max {max(errors, default=math.nan):.2f} m", ">= 95%",
-         within >= TARGETS["approach"]),
     ]
-    print(f"\nbench_learning: {n} seeds, {report.mode}; P controllers in-process\n")
+    if report.approach:
+        rows.append(("approach: ends within 0.3 m of its goal", f"{within:.0%} of {len(report.approach)} random starts",
+                     f"|error| median {_median(errors):.2f} m, max {max(errors, default=math.nan):.2f} m",
+                     f">= {t.approach:.0%}", within >= t.approach))
+    last = seeds[-1].seed if seeds else report.first_seed
+    print(f"\nbench_learning: {n} seeds ({report.first_seed}-{last}), {report.mode}; P controllers in-process\n")
     widths = [max(len(str(r[i])) for r in rows) for i in range(4)]
     header = ("measure", "result", "detail", "target")
     print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)) + "  met")
     for row in rows:
         met = "" if row[4] is None else ("yes" if row[4] else "NO")
         print("  ".join(str(c).ljust(w) for c, w in zip(row[:4], widths, strict=True)) + f"  {met}")
+    judged = [row[4] for row in rows if row[4] is not None]
+    print(f"\ntargets met: {sum(judged)} of {len(judged)}")
     print("\nper seed (watch cycles as outcome:steps; done:reached/for good):")
     for s in seeds:
         print(f"  seed {s.seed:>2}: watch learned {s.watch_learned}, {' '.join(s.watch_cycles)}"
@@ -303,7 +329,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--in-process", action="store_true", help="run the skill classes in this process")
     parser.add_argument("--json", type=Path, default=None, help="also write every number here")
     args = parser.parse_args(argv)
-    report = Report(mode="in-process" if args.in_process else "processes, simulator in lockstep mode")
+    report = Report(mode="in-process" if args.in_process else "processes, simulator in lockstep mode",
+                    first_seed=args.first_seed)
     started = time.monotonic()
     report.baseline = bench_baseline(args)
     with open_pipeline(args.in_process) as (pipeline, memory):
