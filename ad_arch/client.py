@@ -57,8 +57,8 @@ from .errors import (
 )
 from .keys import KeyLayout
 from .registry import loaded_class
-from .skill import Skill
 from .security.diagnostics import ACCESS_DENIED_HINT
+from .skill import Skill
 from .wire import SampleRejections, decode_any, decode_sample_as, encoding_of, error_of, subscribe_typed
 from .zenoh_config import ZenohOptions, open_session
 
