@@ -37,9 +37,14 @@ services:
       timeout: 5s
       retries: 3
 
+  # Its records live in the named volume `memory`, which `docker compose down` keeps (so does
+  # `ad down`: the local launcher keeps the volume as the directory .ad/<project>/volumes/memory
+  # beside this file, or $AD_STATE_DIR/<project>/volumes/memory).
   memory:
     <<: *ad
-    command: ad memory --dir ${AD_MEMORY_DIR:-.ad/memory}
+    command: ad memory --dir /var/lib/ad_arch/memory
+    volumes:
+      - memory:/var/lib/ad_arch/memory
     environment: *zenoh-env
     depends_on: *needs-router
     healthcheck: &alive-check
@@ -143,3 +148,6 @@ services:
       <<: *alive-check
       test: ["CMD", "python", "-c",
              "import urllib.request; urllib.request.urlopen('http://${AD_WEB_LISTEN:-127.0.0.1:8080}/healthz', timeout=2)"]
+
+volumes:
+  memory:

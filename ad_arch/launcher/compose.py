@@ -45,6 +45,8 @@ from ad_arch.launcher.model import (
     ServiceConfig,
     describe_compose_files,
 )
+from ad_arch.launcher.state import ProjectStateDir
+from ad_arch.launcher.volumes import VolumeMount, named_volume_mount, translated, volume_directory
 from ad_arch.launcher.yaml_loading import read_compose_yaml
 
 COMPOSE_FILE_NAMES = ("compose.yaml", "compose.yml", "docker-compose.yaml", "docker-compose.yml")
@@ -82,7 +84,9 @@ _HONOURED_DEPLOY_KEYS = frozenset({"restart_policy"})
 _UNSUPPORTED_TOP_LEVEL = {
     "include": "merge the included files into this one",
 }
-_IGNORED_TOP_LEVEL = frozenset({"version", "name", "services"})
+_IGNORED_TOP_LEVEL = frozenset({"version", "name", "services", "volumes"})
+# Settings of a named volume that a directory of the project's honours (the rest are Docker's drivers).
+_HONOURED_VOLUME_KEYS = frozenset({"name", "labels"})
 
 _PROJECT_NAME = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
 _DURATION_PART = re.compile(r"(\d+(?:\.\d*)?|\.\d+)(ns|us|µs|ms|s|m|h)")
@@ -459,29 +463,43 @@ def _service(
     project_dir: Path,
     variables: Mapping[str, str],
     reporter: _Reporter,
+    volumes: Mapping[str, Path],
 ) -> ServiceConfig:
     if "extends" in raw:
         raise UnsupportedComposeFeature(
             f"services.{name}.extends is not supported by the local launcher; "
             "copy the extended service's settings into this one"
         )
+    mounts: list[VolumeMount | None] = [
+        named_volume_mount(entry, volumes, f"services.{name}.volumes[{index}]")
+        for index, entry in enumerate(raw.get("volumes") or [])
+    ]
     for key in raw:
         if key not in _HONOURED_SERVICE_KEYS and key not in _IGNORED_SERVICE_KEYS and not key.startswith("x-"):
             if key == "scale" and _as_int(raw[key], f"services.{name}.scale") == 1:
                 continue
             if key == "network_mode" and raw[key] == "host":
                 continue  # local processes are on the host network: exactly what was asked
-            if key == "volumes" and all(_same_path_bind(entry) for entry in raw[key] or []):
-                continue  # the host's files at their own paths: what a local process sees anyway
+            if key == "volumes" and all(_same_path_bind(entry) or mount is not None
+                                        for entry, mount in zip(raw[key] or [], mounts, strict=True)):
+                continue  # the host's files at their own paths, and named volumes as directories
             reporter.ignored(key, name)
-    argv = _argv(raw.get("entrypoint")) + _argv(raw.get("command"))
+    # A named volume's mount path, wherever the service names it, becomes the volume's directory.
+    paths = [(mount.target, volumes[mount.volume]) for mount in mounts if mount is not None]
+    argv = [translated(arg, paths) for arg in _argv(raw.get("entrypoint")) + _argv(raw.get("command"))]
+    environment = {key: translated(value, paths)
+                   for key, value in _environment(name, raw, project_dir, variables, reporter).items()}
+    healthcheck = _healthcheck(name, raw.get("healthcheck"), reporter)
+    if healthcheck is not None:
+        healthcheck = healthcheck.model_copy(update={"argv": [translated(arg, paths) for arg in healthcheck.argv]})
     options: dict[str, Any] = {
         "name": name,
         "argv": argv,
-        "environment": _environment(name, raw, project_dir, variables, reporter),
+        "environment": environment,
         "working_dir": project_dir,
+        "volume_dirs": sorted({directory for _, directory in paths}),
         "depends_on": _depends_on(name, raw.get("depends_on"), reporter),
-        "healthcheck": _healthcheck(name, raw.get("healthcheck"), reporter),
+        "healthcheck": healthcheck,
         "restart": _restart_policy(name, raw, reporter),
         "profiles": list(raw.get("profiles") or []),
         "stop_grace_period_s": DEFAULT_STOP_GRACE_PERIOD_S,
@@ -491,6 +509,16 @@ def _service(
     if "stop_grace_period" in raw:
         options["stop_grace_period_s"] = parse_duration(raw["stop_grace_period"], f"services.{name}.stop_grace_period")
     return ServiceConfig(**options)
+
+
+def _named_volumes(declared: Mapping[str, Any], state_root: Path, reporter: _Reporter) -> dict[str, Path]:
+    """The directory of each named volume (see ``volumes.py``); Docker's driver settings are reported."""
+    for volume, settings in declared.items():
+        for key in settings or {}:
+            if key not in _HONOURED_VOLUME_KEYS and not key.startswith("x-"):
+                reporter.note(f"volumes.{volume}.{key} is not honoured by the local launcher and is ignored: "
+                              f"the volume is the directory {volume_directory(state_root, volume)}")
+    return {volume: volume_directory(state_root, volume) for volume in declared}
 
 
 def _same_path_bind(entry: Any) -> bool:
@@ -594,9 +622,12 @@ def load_compose(
     raw_services = document.get("services") or {}
     if not raw_services:
         raise ComposeFileInvalid(f"{source} defines no services; add some under 'services:'")
-    services = {name: _service(name, raw or {}, project_dir, variables, reporter) for name, raw in raw_services.items()}
-    _check_dependencies(services, source)
     name = _project_name(compose_files[0], project_name, environ, document.get("name"), source)
+    state_root = ProjectStateDir.for_project(project_dir, name, environ).root
+    volumes = _named_volumes(document.get("volumes") or {}, state_root, reporter)
+    services = {service: _service(service, raw or {}, project_dir, variables, reporter, volumes)
+                for service, raw in raw_services.items()}
+    _check_dependencies(services, source)
     warnings = [
         f'the "{variable}" variable is not set; defaulting to a blank string'
         for variable in sorted(interpolator.unset_names)

@@ -91,6 +91,8 @@ class ServiceConfig(_Model):
     argv: list[str] = Field(default_factory=list)
     environment: dict[str, str] = Field(default_factory=dict)
     working_dir: Path
+    # The named volumes' directories it mounts, made before it starts (see ``volumes.py``).
+    volume_dirs: list[Path] = Field(default_factory=list)
     depends_on: list[DependencyConfig] = Field(default_factory=list)
     healthcheck: HealthcheckConfig | None = None
     restart: RestartPolicy = Field(default_factory=RestartPolicy)

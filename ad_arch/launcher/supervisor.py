@@ -199,6 +199,8 @@ class ServiceRunner:
     # Process lifecycle
 
     def spawn(self, now: float) -> None:
+        for directory in self.config.volume_dirs:
+            directory.mkdir(parents=True, exist_ok=True)
         self.process = ManagedProcess(
             self.name,
             self.config.argv,

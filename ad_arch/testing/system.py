@@ -219,7 +219,7 @@ class ComposeSystem:
         self.endpoint = f"{protocol}/127.0.0.1:{self.port}"
         self.up_timeout = up_timeout
         self.env = {**os.environ, "AD_ROUTER_PORT": str(self.port), "AD_ROBOT": self.robot,
-                    "AD_STATE_DIR": str(state_dir / "launcher"), "AD_MEMORY_DIR": str(state_dir / "memory"),
+                    "AD_STATE_DIR": str(state_dir / "launcher"),
                     "AD_ZENOH_CONNECT": self.endpoint, "AD_ZENOH_MODE": "client", **(env or {})}
         self.options = ZenohOptions(mode="client", connect=(self.endpoint,), robot=self.robot,
                                     config_file=str(client_config) if client_config else None)

@@ -5,11 +5,12 @@
     ad train orientation --cycles 8 --seed 0                 # watch from memory (else shipped weights)
 
 By default it starts its own router, simulator (lockstep), long-term memory (``--memory-dir``,
-default .ad/memory, so a later ``ad up`` with that memory finds the weights) and skills, each a
-process; ``--attach`` drives a running system instead (its simulator must run in lockstep mode
-with the sensors at the control rate), and ``--in-process`` runs the same skill classes in this
-process (experiments.training.harness). Each cycle ends with the network stored in long-term memory
-(``skills/<skill>/network``); ``--ship`` also writes it to skills/weights/<skill>.msgpack.
+default .ad/memory; ``.ad/<project>/volumes/memory`` is the memory volume that a later ``ad up``
+of that compose project uses) and skills, each a process; ``--attach`` drives a running system
+instead (its simulator must run in lockstep mode with the sensors at the control rate), and
+``--in-process`` runs the same skill classes in this process (experiments.training.harness).
+Each cycle ends with the network stored in long-term memory (``skills/<skill>/network``);
+``--ship`` also writes it to skills/weights/<skill>.msgpack.
 """
 
 from __future__ import annotations
