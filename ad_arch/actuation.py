@@ -46,10 +46,12 @@ def command_channels(schema: type[Message]) -> list[str]:
 
 class ActuatorLink:
     def __init__(self, session: zenoh.Session, keys: KeyLayout, owner: str, actuator: str,
-                 schema: type[Message]) -> None:
+                 schema: type[Message], *, liveliness_key: str | None = None) -> None:
         self.session = session
         self.keys = keys
         self.owner = owner
+        # The token the actuator server frees the claim with: the skill's, or a user's client's.
+        self.liveliness_key = liveliness_key or keys.alive_skill(owner)
         self.actuator = actuator
         self.schema = schema
         self.mode: ActuatorMode | None = None
@@ -84,8 +86,16 @@ class ActuatorLink:
             f"{self.owner!r}; deactivate {reply.holder!r} first, or have it activate {self.owner!r} "
             f"so it combines the commands ({reply.reason})")
 
+    def take(self, timeout: float = 2.0) -> ClaimReply:
+        """Claim the actuator for ``owner`` itself, whoever is above (a user's command): the reply
+        says whether it was granted, and who holds it if not."""
+        reply = self._claim(release=False, timeout=timeout)
+        if reply.granted:
+            self.mode, self.holder = ActuatorMode.DIRECT, self.owner
+        return reply
+
     def _claim(self, *, release: bool, timeout: float) -> ClaimReply:
-        claim = ActuatorClaim(owner=self.owner, liveliness_key=self.keys.alive_skill(self.owner), release=release)
+        claim = ActuatorClaim(owner=self.owner, liveliness_key=self.liveliness_key, release=release)
         return self._ask("claim", claim, ClaimReply, timeout)
 
     def _ask(self, part: str, request: Message | None, answer_type: type[M], timeout: float) -> M:

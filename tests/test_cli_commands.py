@@ -3,6 +3,7 @@
 import json
 import os
 import subprocess
+import sys
 import threading
 from typing import Any
 
@@ -66,7 +67,44 @@ def test_pub_validates_against_the_keys_schema_and_refuses_actuators(ticking):
     bad = ad(ticking, "pub", "ticker/count", "value=-3", "stamp=1.0")
     assert bad.returncode == 2 and "value" in bad.stderr
     actuator = ad(ticking, "pub", "actuators/base/cmd", "vx=1")
-    assert actuator.returncode == 2 and "ad activate" in actuator.stderr
+    assert actuator.returncode == 2 and "--claim" in actuator.stderr
+
+
+def test_pub_on_an_actuator_needs_its_claim_and_claim_takes_it(tmp_path):
+    from ad_arch.wire import subscribe_typed
+    from schemas.robot import ActuatorClaim, ActuatorState, ClaimReply
+
+    with System(log_dir=tmp_path) as system:
+        sim = system.start("sim", [sys.executable, "-m", "simulator", "--camera-hz", "0"])
+        system.wait_alive(system.keys.alive_sim(), sim)
+        owners: list[str | None] = []
+        changed = threading.Condition()
+
+        def on_state(_key: str, state: ActuatorState) -> None:
+            with changed:
+                owners.append(state.owner)
+                changed.notify_all()
+
+        sub = subscribe_typed(system.client.session, system.keys.actuator("base", "state"), ActuatorState, on_state)
+        command = ("pub", "actuators/base/cmd", "v=0.1", "omega=0", "--schema", "BaseVelocityCommand")
+        unclaimed = ad(system, *command)
+        assert unclaimed.returncode == 2 and "nobody holds it: `--claim` takes it" in unclaimed.stderr
+        driven = ad(system, *command, "--claim", "--rate", "20", "--count", "3", "--json")
+        assert driven.returncode == 0, driven.stderr
+        summary = json.loads(driven.stdout)
+        assert summary["sent"] == 3
+        with changed:  # the command held the claim, then gave it back
+            assert changed.wait_for(lambda: summary["claimed_as"] in owners and owners[-1] is None, timeout=10), owners
+        sub.undeclare()
+        me = system.client.requester.name
+        [reply] = system.client.query(system.keys.actuator("base", "claim"), ActuatorClaim(
+            owner=me, liveliness_key=system.keys.alive_client(me)), ClaimReply, timeout=5)
+        assert reply.granted
+        taken = ad(system, *command, "--claim", "--json")
+        assert taken.returncode == 1
+        assert f"held by {me!r}, so `--claim` cannot take it" in json.loads(taken.stderr.splitlines()[-1])["error"]
+        held = ad(system, *command)
+        assert held.returncode == 2 and f"it is held by {me!r}" in held.stderr
 
 
 def test_hz_keys_call_and_schemas_show(ticking):

@@ -18,6 +18,7 @@ import sys
 
 from ..errors import (
     ActivationRefused,
+    ActuatorUnavailable,
     ADError,
     ConfigError,
     DemoFailed,
@@ -57,8 +58,8 @@ def exit_status(exc: BaseException) -> int:
         return NO_ANSWER
     if isinstance(exc, InvalidParameters):
         return USAGE
-    if isinstance(exc, (ActivationRefused, RemoteError, ProcessStartError, ProjectStartFailed, ProjectStopFailed,
-                        SimRequestRefused, DemoFailed)):
+    if isinstance(exc, (ActivationRefused, ActuatorUnavailable, RemoteError, ProcessStartError, ProjectStartFailed,
+                        ProjectStopFailed, SimRequestRefused, DemoFailed)):
         return FAILED
     return USAGE
 

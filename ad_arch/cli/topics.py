@@ -14,13 +14,15 @@ import statistics
 import sys
 import threading
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
 
 from schemas import Message, encode, registered_schemas
+from schemas.robot import ActuatorState
 
-from ..errors import RequestTimeout
+from ..actuation import ActuatorLink
+from ..errors import ActuatorUnavailable, ADError, RequestTimeout
 from ..keys import KeyLayout, is_wildcard
 from ..zenoh_config import ZenohOptions
 from .command import Command, add_standard_arguments
@@ -28,12 +30,13 @@ from .failure import NO_ANSWER, UsageError
 from .output import show
 from .skills import connect, parse_params
 
+if TYPE_CHECKING:
+    from ..client import Client
+
 # The request of each simulator service (``ad/<robot>/sim/ctl/<service>``): what the simulator serves.
 SIM_SERVICES = {"pause": "ad.NoArguments", "resume": "ad.NoArguments", "step": "ad.SimStepRequest",
                 "reset": "ad.SimResetRequest", "move_object": "ad.MoveObjectRequest",
                 "place_robot": "ad.PlaceRobotRequest", "info": "ad.NoArguments"}
-_DRIVE_HINT = ("an actuator takes commands from the owner of its claim only: drive it through a skill "
-               "(`ad activate SKILL`, e.g. `ad activate approach`) or from Python with a claim")
 
 
 def schema_class(name: str) -> type[Message]:
@@ -79,39 +82,131 @@ def _schema_of_key(args: argparse.Namespace, key: str, keys: KeyLayout) -> str:
     raise UsageError(f"{key} carries no typed message; name its schema with --schema NAME")
 
 
+def _actuator_part(key: str, keys: KeyLayout) -> tuple[str, str] | None:
+    """(actuator, part) of a key under ``actuators/``, or None."""
+    marker = f"{keys.prefix}/actuators/"
+    if not key.startswith(marker):
+        return None
+    actuator, _, part = key[len(marker):].partition("/")
+    if part not in ("cmd", "claim", "state", "reflex"):
+        raise UsageError(f"{key} is no actuator key; an actuator's commands go on actuators/NAME/cmd")
+    return actuator, part
+
+
+def _command_schema(args: argparse.Namespace, client: Client, actuator: str) -> str:
+    """The command schema of ``actuator``: ``--schema``, else what the live skills that drive it declare."""
+    if args.schema:
+        return str(args.schema)
+    for status in client.list_skills(timeout=args.timeout):
+        for use in status.actuators:
+            if use.actuator == actuator:
+                return use.schema_ref
+    raise UsageError(f"no live skill declares the command schema of actuator {actuator!r}; name it with "
+                     "--schema NAME (`ad schemas list`, e.g. --schema BaseVelocityCommand)")
+
+
+def _refuse_unclaimed(client: Client, keys: KeyLayout, actuator: str, part: str, timeout: float) -> None:
+    """Refuse publishing on an actuator key without the claim, naming who holds it and how to get it."""
+    key = keys.actuator(actuator, part)
+    if part == "state":
+        raise UsageError(f"{key} is the actuator server's own publication; `ad get {key}` reads it")
+    if part == "reflex":
+        raise UsageError(f"{key} takes reflex overrides, which come from a reflex skill (ad_arch.reflex.Reflex); "
+                         f"`ad pub actuators/{actuator}/cmd ... --claim` drives the actuator by hand")
+    if part == "claim":
+        raise UsageError(f"{key} is a query, not a publication: `ad pub actuators/{actuator}/cmd ... --claim` "
+                         "claims the actuator for the command's lifetime")
+    try:
+        state = client.get(keys.actuator(actuator, "state"), timeout=timeout)
+        owner = state.owner if isinstance(state, ActuatorState) else None
+    except ADError:
+        owner = None
+    how = (f"it is held by {owner!r}, which must release it first ({_release_hint(owner)}); then `--claim` takes it"
+           if owner else "nobody holds it: `--claim` takes it")
+    raise UsageError(f"publishing on {key} needs the claim of actuator {actuator!r}; {how} for this command's "
+                     "lifetime (then stops the actuator and releases it)")
+
+
+def _release_hint(holder: str) -> str:
+    return f"`ad deactivate {holder}` if it is a skill, else stop that client"
+
+
 def cmd_pub(args: argparse.Namespace) -> int:
     options = ZenohOptions.from_args(args)
     keys = KeyLayout(options.robot)
     key = keys.resolve(args.ref)
     if is_wildcard(key):
         raise UsageError(f"cannot publish on {key}: a key expression with wildcards names no one key")
-    if key.startswith(f"{keys.prefix}/actuators/"):
-        raise UsageError(f"`ad pub` does not publish on actuator keys ({key}): {_DRIVE_HINT}")
     if args.rate is not None and args.rate <= 0:
         raise UsageError(f"--rate must be above 0 Hz, got {args.rate:g}")
     if args.count is not None and args.count < 1:
         raise UsageError(f"--count must be at least 1, got {args.count}")
-    cls = schema_class(_schema_of_key(args, key, keys))
-    message = build_message(cls, parse_params(args.params, args.params_json))
+    params = parse_params(args.params, args.params_json)
+    actuator = _actuator_part(key, keys)
+    if actuator is None and args.claim:
+        raise UsageError(f"--claim is for an actuator's command key (actuators/NAME/cmd), not {key}")
     from ..wire import encoding_of
 
-    count = args.count if args.count is not None else (1 if args.rate is None else None)
     with connect(args) as client:
+        link: ActuatorLink | None = None
+        if actuator is not None:
+            name, part = actuator
+            if not args.claim or part != "cmd":
+                _refuse_unclaimed(client, keys, name, part, args.timeout)
+            cls = schema_class(_command_schema(args, client, name))
+            owner = client.requester.name
+            if "sender" in cls.model_fields and params.setdefault("sender", owner) != owner:
+                raise UsageError(f"sender must be the claim's owner, {owner!r}: leave it out, "
+                                 f"not {params['sender']!r}")
+            message = build_message(cls, params)
+            link = _claim(client, keys, name, cls, args.timeout)
+        else:
+            cls = schema_class(_schema_of_key(args, key, keys))
+            message = build_message(cls, params)
+        count = args.count if args.count is not None else (1 if args.rate is None else None)
         publisher = client.session.declare_publisher(key, encoding=encoding_of(cls))
         sent = 0
-        period = 1.0 / args.rate if args.rate else 0.0
-        next_at = time.monotonic()
-        while count is None or sent < count:
-            publisher.put(encode(message))
-            sent += 1
-            if count is not None and sent >= count:
-                break
-            next_at += period
-            time.sleep(max(0.0, next_at - time.monotonic()))
-        publisher.undeclare()
-    print(json.dumps({"key": key, "schema": cls.schema_name, "sent": sent}) if args.json
-          else f"published {sent} {cls.schema_name} on {key}")
+        try:
+            period = 1.0 / args.rate if args.rate else 0.0
+            next_at = time.monotonic()
+            while count is None or sent < count:
+                (link.send if link is not None else publisher.put)(encode(message))
+                sent += 1
+                if count is not None and sent >= count:
+                    break
+                next_at += period
+                time.sleep(max(0.0, next_at - time.monotonic()))
+        except KeyboardInterrupt:  # how a --rate without --count is meant to end
+            pass
+        finally:
+            publisher.undeclare()
+            if link is not None:
+                link.release()  # stops the actuator, then gives the claim back
+                link.close()
+    summary: dict[str, Any] = {"key": key, "schema": cls.schema_name, "sent": sent}
+    if link is not None:
+        summary["claimed_as"] = link.owner
+    print(json.dumps(summary) if args.json else f"published {sent} {cls.schema_name} on {key}"
+          + (f" as {link.owner}, the claim's owner (released)" if link is not None else ""))
     return 0
+
+
+def _claim(client: Client, keys: KeyLayout, actuator: str, cls: type[Message], timeout: float) -> ActuatorLink:
+    """The actuator claimed for this command (its client's liveliness token frees it if we die)."""
+    owner = client.requester.name
+    link = ActuatorLink(client.session, keys, owner, actuator, cls, liveliness_key=keys.alive_client(owner))
+    try:
+        reply = link.take(timeout)
+    except ActuatorUnavailable as exc:  # nothing answered the claim
+        link.close()
+        raise RequestTimeout(str(exc)) from None
+    if not reply.granted:
+        link.close()
+        if reply.holder is None:
+            raise ActuatorUnavailable(f"the claim of actuator {actuator!r} was refused: {reply.reason}")
+        raise ActuatorUnavailable(f"actuator {actuator!r} is held by {reply.holder!r}, so `--claim` cannot take it; "
+                                  f"it must release it first ({_release_hint(reply.holder)}), then try again")
+    return link
 
 
 def _service_key(service: str, keys: KeyLayout) -> tuple[str, str | None]:
@@ -269,13 +364,16 @@ def cmd_config(args: argparse.Namespace) -> int:
 
 def _pub_arguments(parser: argparse.ArgumentParser) -> None:
     add_standard_arguments(parser)
-    parser.add_argument("ref", help="SKILL/OBJECT, sensors/NAME or a full key (not an actuator's)")
+    parser.add_argument("ref", help="SKILL/OBJECT, sensors/NAME, actuators/NAME/cmd (with --claim) or a full key")
     parser.add_argument("params", nargs="*", metavar="key=value", help="the message's fields (JSON values or text)")
     parser.add_argument("--params-json", default=None, help="the message's fields as one JSON object")
     parser.add_argument("--schema", default=None, help="the message's schema (default: the key's own)")
     parser.add_argument("--rate", type=float, default=None, metavar="HZ", help="publish repeatedly at this rate")
     parser.add_argument("--count", type=int, default=None,
                         help="publish N times (default 1; with --rate: until Ctrl-C)")
+    parser.add_argument("--claim", action="store_true",
+                        help="on actuators/NAME/cmd: claim the actuator for this command's lifetime (refused while "
+                             "someone else holds it); at the end the actuator is stopped and released")
     parser.set_defaults(handler=cmd_pub)
 
 
