@@ -23,7 +23,7 @@ _ENCODINGS: dict[str, zenoh.Encoding] = {}
 def encoding_of(cls: type[Message]) -> zenoh.Encoding:
     enc = _ENCODINGS.get(cls.schema_name)
     if enc is None:
-        enc = zenoh.Encoding(MSGPACK_MIME).with_schema(cls.schema_name)
+        enc = zenoh.Encoding(cls.wire_mime).with_schema(cls.schema_name)
         _ENCODINGS[cls.schema_name] = enc
     return enc
 

@@ -3,7 +3,7 @@
 Importing this package registers every built-in schema, so ``schema_class(name)`` finds it.
 """
 
-from . import composition, control, demo, memory, robot, sim, vision
+from . import composition, control, demo, frames, memory, robot, sim, vision
 from .base import Message, register_schema, registered_schemas, schema_class
 from .codec import DecodeError, decode_as, decode_map, decode_named, encode
 
@@ -17,6 +17,7 @@ __all__ = [
     "decode_named",
     "demo",
     "encode",
+    "frames",
     "memory",
     "register_schema",
     "registered_schemas",

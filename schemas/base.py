@@ -20,6 +20,8 @@ class Message(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     schema_name: ClassVar[str] = ""
+    # How the message travels: a msgpack map, unless the class has its own wire form (schemas.frames).
+    wire_mime: ClassVar[str] = "application/msgpack"
     # The fields that may hold bytes (bytes or Binary), which a terminal shows as their size.
     binary_fields: ClassVar[tuple[str, ...]] = ()
 

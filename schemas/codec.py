@@ -1,12 +1,10 @@
 """The one codec: msgpack maps on the wire, validated by the message's pydantic model.
 
-``bytes`` fields travel as msgpack ``bin`` (images are raw pixel buffers, never lists), enums
-as their values, nested messages as nested maps.
+``bytes`` fields travel as msgpack ``bin``, enums as their values, nested messages as nested
+maps. Both directions are msgpack's own C code on the whole map.
 
-Both directions are msgpack's own C code on the whole map. A zero-copy path for camera frames
-(the pixels left in the payload, decoded as a memoryview, packed last with one copy) was tried
-and measured slower in a real hop than the copy it saved: on a hop the Python that parses
-around the pixels costs more than copying 230 KB (see bench/bench_hop.py).
+Camera frames are the exception (``wire_mime`` of the class): a packed header and the pixels
+as they are (schemas.frames), so no msgpack or pydantic pass touches the pixels.
 """
 
 from __future__ import annotations
@@ -18,8 +16,9 @@ import msgpack
 from pydantic import ValidationError
 
 from .base import Message, schema_class
+from .frames import FRAME_MIME, decode_frame, encode_frame
 
-MSGPACK_MIME = "application/msgpack"
+MSGPACK_MIME = Message.wire_mime
 
 M = TypeVar("M", bound=Message)
 
@@ -49,6 +48,8 @@ def pack(value: object) -> bytes:
 
 
 def encode(message: Message) -> bytes:
+    if type(message).wire_mime == FRAME_MIME:
+        return encode_frame(message)  # type: ignore[arg-type]  # only frames have the frame wire form
     # The serializer directly: what model_dump(mode="python") calls, one frame less on every hop.
     return pack(type(message).__pydantic_serializer__.to_python(message))
 
@@ -65,6 +66,12 @@ def decode_map(payload: bytes) -> object:
 
 def decode_as(payload: bytes, cls: type[M]) -> M:
     """Decode and validate ``payload`` as ``cls``; raises DecodeError naming the bad fields."""
+    if cls.wire_mime == FRAME_MIME:
+        try:
+            frame: M = decode_frame(payload, cls)  # type: ignore[arg-type, assignment]  # a frame class
+        except ValueError as exc:
+            raise DecodeError(f"invalid {cls.schema_name}: {exc}") from exc
+        return frame
     data = decode_map(payload)
     if type(data) is not dict:
         raise DecodeError(
@@ -102,7 +109,7 @@ def describe_validation_error(exc: object) -> str:
 
 
 def mime_of(message_cls: type[Message]) -> str:
-    return f"{MSGPACK_MIME};{message_cls.schema_name}"
+    return f"{message_cls.wire_mime};{message_cls.schema_name}"
 
 
 def split_mime(encoding: str) -> tuple[str, str | None]:

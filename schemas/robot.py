@@ -6,58 +6,12 @@ has x forward, y left. Image pixel offsets have x to the right, y down, centre =
 
 from __future__ import annotations
 
-import enum
+from pydantic import Field
 
-import numpy as np
-from pydantic import Field, model_validator
+from .base import Message
+from .frames import CameraImage, PixelEncoding
 
-from .base import Binary, Message
-
-
-class PixelEncoding(str, enum.Enum):
-    RGB8 = "rgb8"
-    BGR8 = "bgr8"
-    MONO8 = "mono8"
-
-    @property
-    def channels(self) -> int:
-        return 1 if self is PixelEncoding.MONO8 else 3
-
-
-class CameraImage(Message):
-    """A frame: a small typed header and the raw row-major pixel bytes."""
-
-    stamp: float
-    frame: int = Field(ge=0)
-    width: int = Field(gt=0)
-    height: int = Field(gt=0)
-    encoding: PixelEncoding = PixelEncoding.RGB8
-    data: Binary
-
-    @model_validator(mode="after")
-    def _size_matches(self) -> CameraImage:
-        expected = self.width * self.height * self.encoding.channels
-        if len(self.data) != expected:
-            raise ValueError(
-                f"data has {len(self.data)} bytes but {self.width}x{self.height} "
-                f"{self.encoding.value} needs {expected}"
-            )
-        return self
-
-    @classmethod
-    def from_array(cls, pixels: np.ndarray, *, stamp: float, frame: int = 0) -> CameraImage:
-        if pixels.dtype != np.uint8 or pixels.ndim not in (2, 3):
-            raise ValueError(f"expected a uint8 HxW or HxWx3 array, got {pixels.dtype} {pixels.shape}")
-        encoding = PixelEncoding.MONO8 if pixels.ndim == 2 else PixelEncoding.RGB8
-        height, width = pixels.shape[:2]
-        return cls(stamp=stamp, frame=frame, width=width, height=height, encoding=encoding,
-                   data=np.ascontiguousarray(pixels).tobytes())
-
-    def to_array(self) -> np.ndarray:
-        shape: tuple[int, ...] = (self.height, self.width)
-        if self.encoding.channels == 3:
-            shape = (*shape, 3)
-        return np.frombuffer(self.data, dtype=np.uint8).reshape(shape)
+__all__ = ["CameraImage", "PixelEncoding"]  # frames live in schemas.frames; robot code finds them here too
 
 
 class TurretState(Message):

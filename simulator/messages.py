@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 from schemas.robot import (
     BumperState,
@@ -20,7 +21,8 @@ from simulator.world import SimWorld
 
 
 def camera_image(world: SimWorld, stamp: float, frame: int) -> CameraImage:
-    return CameraImage.from_array(world.render_camera(), stamp=stamp, frame=frame)
+    pixels = world.render_camera()
+    return CameraImage.from_array(pixels, stamp=stamp, frame=frame, render_stamp=time.time())
 
 
 def turret_state(world: SimWorld, stamp: float) -> TurretState:

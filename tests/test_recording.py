@@ -88,7 +88,7 @@ def test_each_key_is_a_lossless_channel_with_its_schema_and_foxglove_views(recor
         counts = summary.statistics.channel_message_counts
         camera_key = live.keys.sensor("camera")
         camera = channels[camera_key]
-        assert camera.message_encoding == "msgpack" and camera.metadata["zenoh_key"] == camera_key
+        assert camera.message_encoding == "application/ad-frame" and camera.metadata["zenoh_key"] == camera_key
         assert schemas[camera.schema_id].name == "ad.CameraImage"
         assert schemas[camera.schema_id].encoding == "jsonschema"
         for sensor in ("odometry", "ranges", "turret", "wheels", "bumper"):

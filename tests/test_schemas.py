@@ -58,37 +58,12 @@ def test_image_travels_as_raw_bytes_with_a_small_header():
     assert back.encoding is PixelEncoding.RGB8
 
 
-def test_a_large_image_is_a_standard_msgpack_map():
-    pixels = np.random.default_rng(1).integers(0, 255, (240, 320, 3), dtype=np.uint8)
-    image = CameraImage.from_array(pixels, stamp=2.0, frame=9)
-    wire = encode(image)
-    generic = msgpack.unpackb(wire, raw=False)  # what a client with only msgpack sees
-    assert generic == {**image.model_dump(mode="python"), "encoding": "rgb8"}
-    back = decode_as(wire, CameraImage)
-    assert back == image and encode(back) == wire
-
-
 def test_a_read_only_view_is_kept_and_encodes_like_bytes():
     pixels = bytes(range(256)) * 900
     view = memoryview(pixels)[: 320 * 240 * 3]
     image = CameraImage(stamp=0.0, frame=0, width=320, height=240, data=view)
     assert image.data is view
     assert encode(image) == encode(CameraImage(stamp=0.0, frame=0, width=320, height=240, data=bytes(view)))
-
-
-@pytest.mark.parametrize("damage", ["truncated", "trailing", "short_bin"])
-def test_a_damaged_large_payload_gets_the_generic_decoders_error(damage):
-    image = CameraImage.from_array(np.zeros((240, 320, 3), dtype=np.uint8), stamp=0.0)
-    wire = encode(image)
-    if damage == "truncated":
-        bad, match = wire[:-1], "not valid msgpack"
-    elif damage == "trailing":
-        bad, match = wire + b"\x00", "not valid msgpack"
-    else:
-        fields = image.model_dump(mode="python")
-        bad, match = msgpack.packb({**fields, "data": fields["data"][:20000]}, use_bin_type=True), "needs 230400"
-    with pytest.raises(DecodeError, match=match):
-        decode_as(bad, CameraImage)
 
 
 def test_an_image_in_json_carries_its_pixels_as_base64():

@@ -330,6 +330,12 @@ def cmd_keys(args: argparse.Namespace) -> int:
     if not found:
         print(f"no live key matches {pattern}", file=sys.stderr)
         return NO_ANSWER
+    from schemas import schema_class as registered_class
+    from schemas.frames import FRAME_MIME
+
+    # A frame is not a msgpack map (schemas.frames): say so where the schema is listed.
+    found = [(k, (f"{s} (frame)" if getattr(registered_class(s), "wire_mime", None) == FRAME_MIME else s, p))
+             for k, (s, p) in found]
     width = max(len(k) for k, _ in found)
     swidth = max(len(s) for _, (s, _p) in found)
     for k, (s, p) in found:
