@@ -128,3 +128,20 @@ def test_ad_get_shows_a_camera_frame_as_its_size_or_in_json_as_base64():
     frame = decode_as(encode(CameraImage.from_array(pixels, stamp=1.0)), CameraImage)
     assert json.loads(show(frame, as_json=False))["data"] == "<230400 bytes>"
     assert base64.b64decode(json.loads(show(frame, as_json=True))["data"]) == pixels.tobytes()
+
+
+def test_completion_scripts_complete_every_command_and_its_options(capsys):
+    from ad_arch.cli import main
+
+    bash = run_ad("completion", "bash")
+    assert bash.returncode == 0, bash.stderr
+    assert subprocess.run(["bash", "-n"], input=bash.stdout, text=True).returncode == 0  # the script parses
+    completed = subprocess.run(
+        ["bash", "-c", 'source /dev/stdin; for line in "ad acti" "ad activate --de" "ad si"; do '
+                       'read -ra COMP_WORDS <<< "$line"; COMP_CWORD=$((${#COMP_WORDS[@]} - 1)); COMP_LINE=$line; '
+                       'COMP_POINT=${#line}; _shtab_ad; echo "${COMPREPLY[*]}"; done'],
+        input=bash.stdout, capture_output=True, text=True)
+    assert completed.stdout.splitlines() == ["activate", "--detach", "sim sim-snapshot"], completed.stderr
+    assert main(["completion", "zsh"]) == 0
+    zsh = capsys.readouterr().out
+    assert zsh.startswith("#compdef ad") and all(f"\n    {name}:" in zsh for name in CORE_NAMES | PLUGIN_NAMES)

@@ -15,6 +15,7 @@
     ad schemas export DIR           one JSON Schema per message
     ad up / down / ps / logs        run a compose.yaml's services as local processes
     ad certs DIR                    development CA, certificates and configs of the secure profile
+    ad completion bash|zsh|tcsh     the shell's completion script
 
 Those are ad_arch's own; every other command comes from a plugin: an entry point of the
 ``ad_arch.commands`` group naming a :class:`Command` (see :mod:`ad_arch.cli.command`). This

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 
 from .command import Command, registering
+from .completion import COMPLETION
 from .services import SERVICE_COMMANDS
 from .skills import SKILL_COMMANDS
 from .topics import TOPIC_COMMANDS
@@ -47,5 +48,6 @@ CORE_COMMANDS: tuple[Command, ...] = (
     *SERVICE_COMMANDS,
     *(_launcher_arguments(name) for name in ("up", "down", "ps", "logs")),
     Command("certs", "make a development CA, per-service certificates and secure zenoh configs", _certs_arguments),
+    COMPLETION,
 )
 CORE_NAMES = frozenset(command.name for command in CORE_COMMANDS)

@@ -75,8 +75,10 @@ def all_commands(*, plugins: bool = True) -> tuple[Command, ...]:
     return (*CORE_COMMANDS, *found.commands)
 
 
-def build_parser(command: str | None = None, *, plugins: bool = True) -> argparse.ArgumentParser:
-    """The ``ad`` parser with a line for every command, and the arguments of ``command`` only.
+def build_parser(command: str | None = None, *, plugins: bool = True,
+                 every: bool = False) -> argparse.ArgumentParser:
+    """The ``ad`` parser with a line for every command, and the arguments of ``command`` only
+    (with ``every``, of every command: what shell completion is made from).
 
     Without ``plugins``, the core commands alone (no entry point is read)."""
     from .. import __version__
@@ -91,6 +93,11 @@ def build_parser(command: str | None = None, *, plugins: bool = True) -> argpars
         command_parser = sub.add_parser(each.name, help=each.help, description=each.help)
         if each.name == command:
             each.add_arguments(command_parser)
+        elif every:
+            try:
+                each.add_arguments(command_parser)
+            except (ADError, ModuleNotFoundError) as exc:  # its name completes, its options cannot
+                print(f"ad: the options of `ad {each.name}` are left out: {exc}", file=sys.stderr)
     return parser
 
 
