@@ -25,7 +25,8 @@ Each message says what was wrong and what to do about it.
     └── LauncherError          the local compose launcher (`ad up`, `ad down`, ...)
         ├── ComposeFileNotFound, ComposeFileInvalid, ComposeInterpolationError
         ├── UnsupportedComposeFeature, ServiceSelectionError
-        └── ProjectAlreadyRunning, ProjectNotRunning, ProjectStartFailed, ProjectStopFailed
+        ├── ProjectAlreadyRunning, ProjectNotRunning, ProjectStartFailed, ProjectStopFailed
+        └── ProjectFilesExist  `ad init` would overwrite compose files (--force)
 """
 
 from __future__ import annotations
@@ -131,6 +132,10 @@ class LauncherError(ADError):
 
 class ComposeFileNotFound(LauncherError):
     """No compose file at the given path, or none of the default names in the directory."""
+
+
+class ProjectFilesExist(LauncherError):
+    """``ad init`` was asked to write compose files over ones that exist."""
 
 
 class ComposeFileInvalid(LauncherError):

@@ -69,11 +69,12 @@ def cmd_demo_protocol(args: argparse.Namespace) -> int:
 
 
 def cmd_demo_approach(args: argparse.Namespace) -> int:
-    from experiments.demo import run_main_demo
+    from experiments.demo import demo_compose_file, run_main_demo
 
     if args.secure:
         require("cryptography", "`ad demo approach --secure`")
-    return run_main_demo(compose_file=args.file, out=args.out, timeout=args.timeout, secure=args.secure)
+    return run_main_demo(compose_file=demo_compose_file(args.file), out=args.out, timeout=args.timeout,
+                         secure=args.secure)
 
 
 def _demo_arguments(parser: argparse.ArgumentParser) -> None:
@@ -88,7 +89,9 @@ def _demo_arguments(parser: argparse.ArgumentParser) -> None:
         demo = demos.choices[name]
         demo.set_defaults(handler=_needing(("mujoco",), f"`ad demo {name}`", demo.get_default("handler")))
     p = demos.add_parser("approach", help="the main job: compose.yaml's system, then the learned visual approach")
-    p.add_argument("-f", "--file", type=Path, default=Path("compose.yaml"), help="compose file (default compose.yaml)")
+    p.add_argument("-f", "--file", type=Path, default=None,
+                   help="compose file (default: compose.yaml here, else the installed package's, "
+                        "written out to .ad/demo-approach/project/)")
     p.add_argument("--out", type=Path, default=Path("out/approach.png"), help="trajectory figure (Fig. 14)")
     p.add_argument("--timeout", type=float, default=120.0, help="seconds before the approach gives up")
     p.add_argument("--secure", action="store_true",

@@ -35,6 +35,23 @@ def run_protocol_demo(*, target: int = 10) -> int:
 
 
 APPROACH_SERVICES = ("router", "memory", "sim", "object_center", "watch", "orientation", "approach")
+DEMO_STATE = Path(".ad") / "demo-approach"
+
+
+def demo_compose_file(given: Path | None) -> Path:
+    """The compose file of the main job: the one given, else ``compose.yaml`` here (a checkout),
+    else the installed package's, written out (with its secure override) into the demo's state."""
+    from ad_arch.launcher.project_files import write_project_files
+
+    if given is not None:
+        return given
+    here = Path("compose.yaml")
+    if here.is_file():
+        return here
+    written = write_project_files(DEMO_STATE / "project", force=True)
+    print(f"no compose.yaml here: running the installed package's, written to {written[0]} "
+          "(`ad init DIR` writes them where you want them)")
+    return written[0]
 
 
 def run_main_demo(*, compose_file: Path, out: Path, timeout: float, secure: bool = False) -> int:
@@ -46,7 +63,7 @@ def run_main_demo(*, compose_file: Path, out: Path, timeout: float, secure: bool
     from ad_arch.testing import ComposeSystem
     from experiments.training.demo import run_approach_demo
 
-    state = Path(".ad") / "demo-approach"
+    state = DEMO_STATE
     if secure:
         from ad_arch.security.testing import secure_compose_system
 

@@ -1,15 +1,21 @@
-"""The package's files as the standard tools read them: the Dockerfile (hadolint), the compose files (the
-Compose specification's schema)."""
+"""The package's files: the Dockerfile as hadolint reads it, the compose files as the Compose specification's
+schema reads them, and the compose files from an installed package (`ad init`, the main job)."""
 
+import json
 import shutil
 import subprocess
 import sysconfig
+import tomllib
 from pathlib import Path
 
 import pytest
 import yaml
 
+from ad_arch.cli import main
+from ad_arch.launcher.compose import load_compose
+from ad_arch.launcher.project_files import PROJECT_FILES, packaged_file
 from ad_arch.launcher.validation import validate_compose_document
+from ad_arch.testing import ad_command
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE_FILES = sorted(ROOT.glob("compose*.yaml"))
@@ -61,3 +67,47 @@ def test_the_memory_directory_is_a_named_volume():
     (target,) = [m[1] for m in mounts if m[0] == "memory"]
     assert target in document["services"]["memory"]["command"]
     assert f"mkdir -p {target}" in (ROOT / "Dockerfile").read_text()  # made in the image, owned by its user
+
+
+# --- the compose files from an installed package -------------------------------------------------
+
+def test_ad_init_writes_the_system_outside_a_checkout_and_never_overwrites_unasked(tmp_path, monkeypatch, capsys):
+    result = subprocess.run(ad_command("init", "robot"), cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    for name in PROJECT_FILES:
+        assert (tmp_path / "robot" / name).read_text() == (ROOT / name).read_text()
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "robot" / "compose.yaml").write_text("# mine\n")
+    capsys.readouterr()
+    assert main(["init", "robot", "--json"]) == 2
+    assert "--force" in json.loads(capsys.readouterr().err)["error"]
+    assert (tmp_path / "robot" / "compose.yaml").read_text() == "# mine\n"
+    assert main(["init", "robot", "--force"]) == 0
+    assert (tmp_path / "robot" / "compose.yaml").read_text() == (ROOT / "compose.yaml").read_text()
+    # The written files are a whole project for the launcher; without them `ad up` says how to get them.
+    assert load_compose(tmp_path / "robot" / "compose.yaml", environ={}).warnings == []
+    capsys.readouterr()
+    assert main(["up"]) == 2 and "`ad init`" in capsys.readouterr().err
+
+
+def test_the_package_ships_the_checkouts_compose_files():
+    """Package data (so in the wheel) and links to the checkout's files, so the two cannot differ."""
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    package = ROOT / "ad_arch" / "launcher"
+    shipped = {path.relative_to(package) for pattern in data["ad_arch.launcher"] for path in package.glob(pattern)}
+    for name in PROJECT_FILES:
+        assert Path("project", name) in shipped
+        assert (package / "project" / name).resolve() == (ROOT / name).resolve()
+        assert packaged_file(name) == (ROOT / name).read_text()
+
+
+def test_the_main_job_outside_a_checkout_runs_the_packaged_files(tmp_path, monkeypatch):
+    from experiments.demo import demo_compose_file
+
+    monkeypatch.chdir(tmp_path)
+    chosen = demo_compose_file(None)
+    assert chosen == Path(".ad", "demo-approach", "project", "compose.yaml")
+    assert chosen.read_text() == (ROOT / "compose.yaml").read_text()
+    assert (chosen.parent / "compose.secure.yaml").exists()
+    (tmp_path / "compose.yaml").write_text("services: {}\n")
+    assert demo_compose_file(None) == Path("compose.yaml")

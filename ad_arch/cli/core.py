@@ -1,6 +1,6 @@
 """The commands of ``ad`` itself, in the order ``ad --help`` lists them (plugins come after).
 
-The launcher's (``up``, ``down``, ``ps``, ``logs``) and ``certs`` import their modules only when
+The launcher's (``up``, ``down``, ``ps``, ``logs``, ``init``) and ``certs`` import their modules only when
 they are the command run.
 """
 
@@ -36,6 +36,12 @@ def _launcher_arguments(name: str) -> Command:
     return Command(name, helps[name], add_arguments)
 
 
+def _init_arguments(parser: argparse.ArgumentParser) -> None:
+    from ..launcher.project_files import add_init_arguments
+
+    add_init_arguments(parser)
+
+
 def _certs_arguments(parser: argparse.ArgumentParser) -> None:
     from ..security.cli import add_certs_arguments
 
@@ -47,6 +53,7 @@ CORE_COMMANDS: tuple[Command, ...] = (
     *TOPIC_COMMANDS,
     *SERVICE_COMMANDS,
     *(_launcher_arguments(name) for name in ("up", "down", "ps", "logs")),
+    Command("init", "write compose.yaml and compose.secure.yaml into a directory, for `ad up`", _init_arguments),
     Command("certs", "make a development CA, per-service certificates and secure zenoh configs", _certs_arguments),
     COMPLETION,
 )

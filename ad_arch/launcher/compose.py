@@ -116,7 +116,7 @@ def find_compose_file(path: Path | None, directory: Path | None = None) -> Path:
             return candidate
     raise ComposeFileNotFound(
         f"no compose file ({', '.join(COMPOSE_FILE_NAMES)}) in {directory}; "
-        "run from the project directory or pass -f/--file PATH"
+        "run from the project directory, pass -f/--file PATH, or write the system's files here with `ad init`"
     )
 
 
