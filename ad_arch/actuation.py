@@ -114,10 +114,11 @@ class ActuatorLink:
             f"no actuator server answers for {self.actuator!r} on robot {self.keys.robot!r}; start the robot's "
             f"servers (`ad sim`) or check AD_ROBOT ({ACCESS_DENIED_HINT})")
 
-    def send(self, wire: bytes) -> None:
-        """Send an encoded command (the caller also publishes the same bytes as its data object)."""
+    def send(self, wire: bytes, attachment: bytes | None = None) -> None:
+        """Send an encoded command (the caller also publishes the same bytes as its data object),
+        with its provenance's attachment if it has one."""
         if self.mode is ActuatorMode.DIRECT:
-            self._cmd.put(wire)
+            self._cmd.put(wire, attachment=attachment)
 
     def release(self) -> None:
         """Stop the actuator and give the claim back (only if we hold it)."""

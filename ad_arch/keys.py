@@ -17,6 +17,7 @@
     ad/<robot>/actuators/<actuator>/state       owner, last command, saturation
     ad/<robot>/sim/clock                        simulation time
     ad/<robot>/sim/truth                        ground truth, for evaluation only
+    ad/<robot>/sim/latency                      camera-to-actuator latency per hop (docs/latency.md)
     ad/<robot>/sim/events/<event>               simulator and actuator events (watchdog, errors)
     ad/<robot>/sim/ctl/<service>                pause, step, reset, move_object, ...
     ad/<robot>/memory/<...>                     long-term memory
@@ -146,6 +147,9 @@ class KeyLayout:
 
     def sim_truth(self) -> str:
         return f"{self.prefix}/sim/truth"
+
+    def sim_latency(self) -> str:
+        return f"{self.prefix}/sim/latency"
 
     def sim_event(self, event: str) -> str:
         return f"{self.prefix}/sim/events/{check_name(event, 'event name')}"

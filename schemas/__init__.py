@@ -3,7 +3,7 @@
 Importing this package registers every built-in schema, so ``schema_class(name)`` finds it.
 """
 
-from . import composition, control, demo, frames, memory, robot, sim, vision
+from . import composition, control, demo, frames, memory, provenance, robot, sim, vision
 from .base import Message, register_schema, registered_schemas, schema_class
 from .codec import DecodeError, decode_as, decode_map, decode_named, encode
 
@@ -19,6 +19,7 @@ __all__ = [
     "encode",
     "frames",
     "memory",
+    "provenance",
     "register_schema",
     "registered_schemas",
     "robot",

@@ -228,6 +228,33 @@ class ClaimReleased(Message):
     detail: str
 
 
+class HopLatency(Message):
+    """One hop of a path (between two consecutive stamps of a provenance), over the window."""
+
+    hop: str = Field(description="'<node> <event> -> <node> <event>', e.g. 'sim sent -> object_center received'")
+    median: float = Field(ge=0.0, description="s")
+    p99: float = Field(ge=0.0, description="s")
+
+
+class PathLatency(Message):
+    """Commands on one actuator that came the same way from the camera, over the window."""
+
+    actuator: str
+    path: list[str] = Field(description="the nodes a frame passed, the camera first: ['sim', 'object_center', ...]")
+    count: int = Field(ge=0, description="commands in the window")
+    render: HopLatency = Field(description="the frame's render")
+    hops: list[HopLatency] = Field(description="from the render's end to the command taking effect, hop by hop")
+    total: HopLatency = Field(description="from the render's end to the command taking effect")
+
+
+class LatencyReport(Message):
+    """``sim/latency``: camera-to-actuator latency of the latest commands applied (wall time)."""
+
+    stamp: float = Field(description="wall time of the report, s")
+    window: int = Field(gt=0, description="the latest commands per path the figures cover")
+    paths: list[PathLatency] = Field(default_factory=list)
+
+
 SIM_EVENT_PAYLOADS: dict[str, type[Message]] = {
     "command_rejected": CommandRejected,
     "watchdog_stop": WatchdogStop,

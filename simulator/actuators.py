@@ -42,6 +42,7 @@ from ad_arch.errors import KeyLayoutError
 from ad_arch.keys import KeyLayout
 from schemas import Message
 from schemas.codec import DecodeError, decode_as, decode_map
+from schemas.provenance import Provenance
 from schemas.robot import ActuatorState, BaseVelocityCommand, TurretVelocityCommand
 from schemas.sim import ClaimReleased, CommandRejected, RejectionCause, Saturation, WatchdogStop
 from simulator.claims import ClaimBook, ClaimChanged
@@ -223,6 +224,8 @@ class OwnerCommand:
 
     actuator: str
     command: ActuatorCommand
+    # The camera frame the command descends from, stamped on its arrival (ad_arch.provenance).
+    provenance: Provenance | None = None
 
 
 @dataclass(frozen=True)
@@ -276,7 +279,8 @@ class ActuatorControl:
 
     # ------------------------------------------------------------------ arrival (zenoh's threads)
 
-    def receive_command(self, actuator: str, payload: bytes) -> OwnerCommand | Rejection:
+    def receive_command(self, actuator: str, payload: bytes,
+                        provenance: Provenance | None = None) -> OwnerCommand | Rejection:
         """A payload on ``actuators/<actuator>/cmd``, decided at arrival against the claim book."""
         decoded = ACTUATORS[actuator].decode(payload)
         if decoded.command is None:
@@ -288,7 +292,7 @@ class ActuatorControl:
         # The owner is checked now, in arrival order with claims and releases: an owner's last
         # command sent just before its release is still its own.
         refusal = self.owner_refusal(actuator, decoded.sender)
-        return OwnerCommand(actuator, decoded.command) if refusal is None else Rejection(refusal)
+        return OwnerCommand(actuator, decoded.command, provenance) if refusal is None else Rejection(refusal)
 
     def receive_reflex(self, actuator: str, payload: bytes) -> ReflexCommand | Rejection:
         """A payload on ``actuators/<actuator>/reflex``: taken from any sender with a live token."""
@@ -341,23 +345,24 @@ class ActuatorControl:
             holder=holder.owner if holder else None, cause=RejectionCause.OUT_OF_RANGE,
             reason=f"{problem}; {item.actuator} keeps its last valid command (see sim/ctl/info for the limits)")
 
-    def apply_command(self, world: SimWorld, item: OwnerCommand) -> None:
+    def apply_command(self, world: SimWorld, item: OwnerCommand) -> bool:
         """Put a command from the owner in force (kept back while a reflex overrides it), or
-        publish why not (beyond the limits)."""
+        publish why not (beyond the limits); whether it took effect now."""
         rejection = self.range_refusal(world, item)
         if rejection is not None:
             self._emit("command_rejected", rejection)
-            return
+            return False
         channel = self.channels[item.actuator]
         channel.owner_command = item.command
         channel.last_valid_at = self.command_clock()
         if channel.reflex is not None:
-            return
+            return False
         channel.actuator.apply(world, item.command)
         if channel.stopped_by_watchdog:
             channel.stopped_by_watchdog = False
             self._state_changed(item.actuator)
         self.update_saturation(world, item.actuator)
+        return True
 
     def apply_together(self, world: SimWorld, commands: list[OwnerCommand]) -> CommandRejected | None:
         """All of ``commands``, or (publishing and returning the first refusal) none of them."""

@@ -8,6 +8,7 @@ Every output is put on its key and kept as the latest value, which its queryable
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -15,14 +16,16 @@ from typing import Any
 import zenoh
 
 from ad_arch.keys import KeyLayout
+from ad_arch.provenance import sent
 from ad_arch.wire import encoding_of, payload_bytes, reply, reply_error
 from schemas import Message, encode
 from schemas.control import Event
+from schemas.provenance import Provenance
 from schemas.robot import ActuatorState, GroundTruth, SimClock
-from schemas.sim import SIM_EVENT_PAYLOADS
+from schemas.sim import SIM_EVENT_PAYLOADS, LatencyReport
 from simulator import messages
 from simulator.actuators import ACTUATORS
-from simulator.sensors import SENSORS, SensorSampler
+from simulator.sensors import SENSORS, SensorSampler, sensor
 from simulator.timeline import Timeline
 from simulator.world import SimWorld
 
@@ -56,12 +59,23 @@ class SimPublishing:
         self.outputs["clock"] = Output(keys.sim_clock(), SimClock, lambda _, stamp: clock(stamp))
         self.outputs["truth"] = Output(keys.sim_truth(), GroundTruth, messages.ground_truth)
         self._latest: dict[str, bytes] = {}
+        # A rendered sensor's latest sample: the frame it is, when its render began and ended.
+        self._provenance: dict[str, Provenance] = {}
         self._event_seq = 0
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._declared: list[Any] = []
 
     def _sensor_sample(self, name: str) -> Callable[[SimWorld, float], Message]:
-        return lambda world, stamp: self._sensors.sample(world, name, stamp)
+        if not sensor(name).rendered:
+            return lambda world, stamp: self._sensors.sample(world, name, stamp)
+
+        def rendered(world: SimWorld, stamp: float) -> Message:
+            started = time.time()
+            message = self._sensors.sample(world, name, stamp)
+            self._provenance[name] = Provenance(frame=self._sensors.count(name), render_started=started,
+                                                rendered=time.time())
+            return message
+        return rendered
 
     # ------------------------------------------------------------------ declaring
 
@@ -70,6 +84,9 @@ class SimPublishing:
         for name, output in self.outputs.items():
             self._publishers[name] = session.declare_publisher(output.key, encoding=encoding_of(output.schema))
             self._declared.append(session.declare_queryable(output.key, self._latest_replier(name), complete=True))
+        self._publishers["latency"] = session.declare_publisher(keys.sim_latency(),
+                                                                encoding=encoding_of(LatencyReport))
+        self._declared.append(session.declare_queryable(keys.sim_latency(), self._latency_replier(), complete=True))
         for event in SIM_EVENT_PAYLOADS:
             self._publishers[f"event:{event}"] = session.declare_publisher(
                 keys.sim_event(event), encoding=encoding_of(Event),
@@ -104,8 +121,14 @@ class SimPublishing:
     def publish(self, samples: list[tuple[str, Message]]) -> None:
         for name, message in samples:
             payload = encode(message)
-            self._publishers[name].put(payload)
+            # A frame carries its provenance; what descends from it carries it on (ad_arch.provenance).
+            self._publishers[name].put(payload, attachment=sent(self._provenance.pop(name, None), "sim"))
             self._latest[name] = payload
+
+    def publish_latency(self, report: LatencyReport) -> None:
+        payload = encode(report)
+        self._publishers["latency"].put(payload)
+        self._latest["latency"] = payload
 
     def publish_all(self, world: SimWorld) -> None:
         self.publish(self.sample(world, [*self.outputs, ACTUATOR_STATE]))
@@ -133,6 +156,21 @@ class SimPublishing:
                 reply_error(query, "no_value", f"{key} is off (its rate is 0) or has not been published yet")
                 return
             query.reply(key, latest, encoding=encoding_of(self.outputs[name].schema))
+        return on_query
+
+    def _latency_replier(self) -> Callable[[zenoh.Query], None]:
+        key = self._keys.sim_latency()
+
+        def on_query(query: zenoh.Query) -> None:
+            if payload_bytes(query.payload):
+                reply_error(query, "bad_request", f"{key} takes no payload; send an empty query (`ad get`)")
+                return
+            latest = self._latest.get("latency")
+            if latest is None:
+                reply_error(query, "no_value", f"{key} has no figures yet: no command descending from a camera "
+                            "frame has taken effect (activate a skill that reads the camera)")
+                return
+            query.reply(key, latest, encoding=encoding_of(LatencyReport))
         return on_query
 
     def _state_replier(self, actuator: str) -> Callable[[zenoh.Query], None]:

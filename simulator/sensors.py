@@ -91,6 +91,10 @@ class SensorSampler:
     def __init__(self) -> None:
         self._counts: dict[str, int] = {}
 
+    def count(self, name: str) -> int:
+        """How many samples of sensor ``name`` were taken (the number of the latest)."""
+        return self._counts.get(name, 0)
+
     def sample(self, world: SimWorld, name: str, stamp: float | None = None) -> Message:
         """Sensor ``name`` now, stamped ``stamp`` (default: the world's time)."""
         spec = sensor(name)

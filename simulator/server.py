@@ -47,13 +47,16 @@ import zenoh
 
 from ad_arch.errors import SimulatorAlreadyRunning
 from ad_arch.keys import KeyLayout
+from ad_arch.provenance import received
 from ad_arch.wire import payload_bytes
 from ad_arch.zenoh_config import ZenohOptions, open_session
+from schemas.provenance import HopEvent
 from schemas.robot import SimClock
 from schemas.sim import SimInfo, SimMode
 from simulator.actuators import ACTUATORS, ActuatorControl, OwnerCommand, ReflexCommand, Rejection
 from simulator.claims import ClaimBook, ClaimChanged, ClaimDesk
 from simulator.inbox import Inbox, InboxItem
+from simulator.latency import LatencyMeter
 from simulator.pacing import LoopMeter, WallPacer
 from simulator.publishing import SimPublishing
 from simulator.schedule import RateSchedule, steps_for
@@ -69,6 +72,7 @@ log = logging.getLogger("ad.sim")
 
 _IDLE_WAIT_S = 0.02  # paused or lockstep: how often to look at the wall-clock watchdog and stop flag
 _DUPLICATE_PROBE_TIMEOUT_S = 1.0
+_LATENCY_PERIOD_S = 1.0  # sim/latency, in wall time, while commands with a provenance take effect
 
 
 class SimServer:
@@ -93,6 +97,9 @@ class SimServer:
         self.actuators = ActuatorControl(settings, self.keys, claims, self.timeline,
                                          self.publishing.emit, self.publishing.publish_states)
         self._services = SimServices(self, self._inbox.put)
+        self.latency = LatencyMeter()
+        self._latency_due = 0.0
+        self._latency_new = False
         self._session: zenoh.Session | None = None
         self._declared: list[Any] = []
         self._token: zenoh.LivelinessToken | None = None
@@ -177,7 +184,7 @@ class SimServer:
         self.publishing.declare(session)
         for actuator in ACTUATORS:
             self._declared.append(session.declare_subscriber(
-                keys.actuator(actuator, "cmd"), self._receiver(actuator, self.actuators.receive_command)))
+                keys.actuator(actuator, "cmd"), self._command_receiver(actuator)))
             self._declared.append(session.declare_subscriber(
                 keys.actuator(actuator, "reflex"), self._receiver(actuator, self.actuators.receive_reflex)))
             self._declared.append(session.declare_queryable(
@@ -192,6 +199,16 @@ class SimServer:
         """A subscriber callback: the payload decided at arrival, into the inbox."""
         def on_sample(sample: zenoh.Sample) -> None:
             self._inbox.put(decide(actuator, payload_bytes(sample.payload)))
+        return on_sample
+
+    def _command_receiver(self, actuator: str) -> Callable[[zenoh.Sample], None]:
+        """The owner's commands: decided at arrival with their provenance, into the inbox."""
+        key = self.keys.actuator(actuator, "cmd")
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            payload = payload_bytes(sample.payload)
+            provenance = received(sample, key, "sim")
+            self._inbox.put(self.actuators.receive_command(actuator, payload, provenance))
         return on_sample
 
     def request_stop(self) -> None:
@@ -269,11 +286,21 @@ class SimServer:
         self.publishing.publish(samples)
         self.meter.sample(self.time)
 
+    def _publish_latency(self) -> None:
+        now = time.monotonic()
+        if self._latency_new and now >= self._latency_due:
+            self._latency_due, self._latency_new = now + _LATENCY_PERIOD_S, False
+            self.publishing.publish_latency(self.latency.report())
+
     def _handle_inbox(self) -> None:
+        self._publish_latency()
         for item in self._inbox.drain():
             try:
                 if isinstance(item, OwnerCommand):
-                    self.actuators.apply_command(self.world, item)
+                    if self.actuators.apply_command(self.world, item) and item.provenance is not None:
+                        self.latency.record(item.actuator,
+                                            item.provenance.with_hop("sim", HopEvent.APPLIED, time.time()))
+                        self._latency_new = True
                 elif isinstance(item, ReflexCommand):
                     self.actuators.apply_reflex(self.world, item)
                 elif isinstance(item, Rejection):

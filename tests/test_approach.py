@@ -26,6 +26,7 @@ from experiments.training import InProcessPipeline, LockstepPipeline, run_approa
 from experiments.training.launch import ALL_SKILLS, start_memory, start_simulator, start_skills, start_training_system
 from schemas.control import SkillState
 from schemas.robot import GroundTruth, TurretState
+from schemas.sim import LatencyReport
 from schemas.vision import ApproachPhase, ObjectCenter, TargetColour
 from skills.approach import ApproachParams, estimate_target, goal_distance
 
@@ -125,7 +126,7 @@ def test_a_restarted_watch_reloads_its_network_from_long_term_memory(lockstep: t
 
 
 def test_approach_reaches_the_target_with_the_shipped_weights(lockstep: tuple[System, LockstepPipeline]) -> None:
-    _, pipeline = lockstep
+    system, pipeline = lockstep
     result = run_approach(pipeline, SHIPPED, seed=0, start="approach")
     assert result.reached, result.report
     assert result.report.error is not None and abs(result.report.error) <= 0.1
@@ -135,6 +136,17 @@ def test_approach_reaches_the_target_with_the_shipped_weights(lockstep: tuple[Sy
     assert math.hypot(end[0] - start[0], end[1] - start[1]) > 1.5  # it drove, from 3.1 m to about 1 m
     drift = math.hypot(result.odometry[-1][0] - end[0], result.odometry[-1][1] - end[1])
     assert drift < 0.2  # odometry (start at the origin, heading 0) follows the truth
+    # Every turret command came from a frame: the simulator knows which, and how long each hop took.
+    latency = next(decode_sample_as(a.ok, LatencyReport) for a in system.client.session.get(
+        system.keys.sim_latency(), timeout=5.0) if a.ok is not None)
+    turret = next(p for p in latency.paths if p.actuator == "turret"
+                  and p.path == ["sim", "object_center", "watch", "approach", "sim"])
+    assert turret.count > 0
+    assert [h.hop for h in turret.hops] == [
+        "render end -> sim sent", "sim sent -> object_center received", "object_center received -> object_center sent",
+        "object_center sent -> watch received", "watch received -> watch sent", "watch sent -> approach received",
+        "approach received -> approach sent", "approach sent -> sim received", "sim received -> sim applied"]
+    assert turret.total.median >= max(h.median for h in turret.hops)
 
 
 def test_approach_fails_with_the_reason_when_the_target_is_lost(lockstep: tuple[System, LockstepPipeline]) -> None:

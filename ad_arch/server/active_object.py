@@ -176,9 +176,10 @@ class ActiveObject:
             beat.busy_since = None
         if beat.expired():  # the step itself outlasted the activator's patience
             return
+        provenance = self._inputs.taken_provenance
         if self._combining is None:
-            self._outputs.send(outputs)
+            self._outputs.send(outputs, provenance)
             return
-        failure = self._combining.send_step(outputs)
+        failure = self._combining.send_step(outputs, provenance)
         if failure is not None:
             activation.pending_finish = failure

@@ -28,6 +28,7 @@ from schemas import Message
 from schemas.codec import DecodeError
 from schemas.composition import ChannelValue, ChildLossCause, FusionDecision, RequiredChildLost
 from schemas.control import InputRejected, SkillReport, SkillState
+from schemas.provenance import Provenance
 
 from ..actuation import zero_command
 from ..client import ActivationHandle, Client
@@ -35,8 +36,8 @@ from ..clock import Clock
 from ..composition import ChildLoss, Combiner, ComplexSkill, Selection
 from ..contract import combine_own_commands
 from ..errors import ADError, CompositionError, SkillContractError
+from ..provenance import subscribe_traced
 from ..skill import Outcome, Params
-from ..wire import subscribe_typed
 from .activation import Activation
 from .events import EventManager
 from .heartbeat import HeartbeatSender
@@ -221,23 +222,25 @@ class Children:
                     f"{self._skill} activated {child!r}, which commands {use.actuator!r}, but the combination "
                     f"rule for {use.actuator!r} has no weight or priority for {child!r}; add one")
 
-            def on_command(sample_key: str, command: Message, combiner: Combiner = combiner) -> None:
+            def on_command(sample_key: str, command: Message, provenance: Provenance | None,
+                           combiner: Combiner = combiner) -> None:
                 # A command still in flight when the child stopped is not its contribution any more.
                 if self._handles.get(child) is not handle:
                     return
                 combiner.offer(child, command, self._clock.now())
                 if combiner.on_child_command:
-                    self.send_combined(combiner)
+                    self.send_combined(combiner, provenance)
 
             def on_bad_command(sample_key: str, exc: DecodeError) -> None:
                 if self._handles.get(child) is handle:
                     self._events.emit("input_rejected", InputRejected(input=child, key=sample_key, reason=str(exc)))
-            subs.append(subscribe_typed(self._session, use.data_key, combiner.schema, on_command,
-                                        on_error=on_bad_command))
+            subs.append(subscribe_traced(self._session, use.data_key, combiner.schema, on_command,
+                                         node=self._skill, on_error=on_bad_command))
         self._command_subs[child] = subs
 
-    def send_combined(self, combiner: Combiner) -> None:
-        """A child's command goes out at once, combined with the latest of the others (a zenoh callback)."""
+    def send_combined(self, combiner: Combiner, provenance: Provenance | None = None) -> None:
+        """A child's command goes out at once, combined with the latest of the others (a zenoh
+        callback), carrying that command's provenance."""
         with self._send_lock:
             if not self._activation.ready or self._combiners.get(combiner.actuator) is not combiner:
                 return
@@ -255,11 +258,12 @@ class Children:
                     return
             late = self._late(selection.stamp)
             command = selection.command if late is None else zero_command(combiner.schema, self._skill)
-            self._outputs.send({combiner.actuator: command})
+            self._outputs.send({combiner.actuator: command}, provenance)
             self._outputs.send({f"fusion_{combiner.actuator}": self._described(combiner, selection, late)})
 
-    def send_step(self, outputs: Mapping[str, Message]) -> Outcome | None:
-        """A step's outputs, its actuator commands combined with the children's; the failure, if combining failed."""
+    def send_step(self, outputs: Mapping[str, Message], provenance: Provenance | None = None) -> Outcome | None:
+        """A step's outputs (descending from ``provenance``), its actuator commands combined with
+        the children's; the failure, if combining failed."""
         with self._send_lock:
             try:
                 combined, selections = self._combine(outputs)
@@ -272,7 +276,7 @@ class Children:
             if self._halted is not None or (late := self._late(self._clock.now())) is not None:
                 # Only the stop leaves on the actuators: until the activation ends, or the late child catches up.
                 combined.update({c.actuator: zero_command(c.schema, self._skill) for c, _ in selections})
-            self._outputs.send(combined)
+            self._outputs.send(combined, provenance)
             self._outputs.send({f"fusion_{combiner.actuator}": self._described(combiner, selection, late)
                                 for combiner, selection in selections})
         return None

@@ -10,10 +10,12 @@ import zenoh
 from schemas import Message
 from schemas.codec import DecodeError
 from schemas.control import InputRejected
+from schemas.provenance import Provenance
 
 from ..keys import KeyLayout
+from ..provenance import newest, subscribe_traced
 from ..skill import Input, Skill
-from ..wire import decode_sample_as, subscribe_typed
+from ..wire import decode_sample_as
 from .activation import WakeUp
 from .events import EventManager
 
@@ -26,12 +28,14 @@ def input_key(keys: KeyLayout, spec: Input) -> str:
 
 
 class Latest:
-    """The latest value of an input and how many samples arrived (the active object waits on it)."""
+    """The latest value of an input, its provenance, and how many samples arrived (the active
+    object waits on it)."""
 
-    __slots__ = ("count", "value")
+    __slots__ = ("count", "provenance", "value")
 
     def __init__(self) -> None:
         self.value: Message | None = None
+        self.provenance: Provenance | None = None
         self.count = 0
 
 
@@ -43,6 +47,7 @@ class Inputs:
                  events: EventManager) -> None:
         self._session = session
         self._keys = keys
+        self._node = skill_cls.name
         self._specs = skill_cls.inputs
         self._trigger = skill_cls.trigger
         self._wake = wake
@@ -50,22 +55,24 @@ class Inputs:
         self.latest: dict[str, Latest] = {name: Latest() for name in skill_cls.inputs}
         # The trigger's sample count at the last step: a step is due when the count is past it.
         self.stepped_count = 0
+        # The newest provenance among the values the last take() returned: the step's outputs descend from it.
+        self.taken_provenance: Provenance | None = None
         self._subs: list[zenoh.Subscriber[None]] = []
 
     def reset(self) -> None:
         """A new activation starts with no value on any input."""
         with self._wake.condition:
             for latest in self.latest.values():
-                latest.value, latest.count = None, 0
+                latest.value, latest.provenance, latest.count = None, None, 0
             self.stepped_count = 0
 
     def connect(self, on_trigger: Callable[[], None]) -> None:
         """Subscribe to every input; ``on_trigger`` runs on the delivery thread after each trigger sample."""
         for name, spec in self._specs.items():
             key = input_key(self._keys, spec)
-            self._subs.append(subscribe_typed(
+            self._subs.append(subscribe_traced(
                 self._session, key, spec.schema, self._receiver(name, on_trigger if name == self._trigger else None),
-                on_error=self._rejecter(name, key)))
+                node=self._node, on_error=self._rejecter(name, key)))
             # A late joiner starts from the data object's latest value rather than waiting;
             # the first step sees it once on_activate has run.
             for answer in self._session.get(key, timeout=0.5):
@@ -78,18 +85,19 @@ class Inputs:
                         self._store(self.latest[name], value)
                     break
 
-    def _receiver(self, name: str, on_trigger: Callable[[], None] | None) -> Callable[[str, Message], None]:
+    def _receiver(self, name: str, on_trigger: Callable[[], None] | None
+                  ) -> Callable[[str, Message, Provenance | None], None]:
         latest = self.latest[name]
         lock = self._wake.lock
         if on_trigger is None:
-            def store(sample_key: str, value: Message) -> None:
+            def store(sample_key: str, value: Message, provenance: Provenance | None) -> None:
                 with lock:
-                    latest.value, latest.count = value, latest.count + 1
+                    latest.value, latest.provenance, latest.count = value, provenance, latest.count + 1
             return store
 
-        def store_and_trigger(sample_key: str, value: Message) -> None:
+        def store_and_trigger(sample_key: str, value: Message, provenance: Provenance | None) -> None:
             with lock:
-                latest.value, latest.count = value, latest.count + 1
+                latest.value, latest.provenance, latest.count = value, provenance, latest.count + 1
             on_trigger()
         return store_and_trigger
 
@@ -100,16 +108,18 @@ class Inputs:
 
     def _store(self, latest: Latest, value: Message) -> None:
         with self._wake.lock:
-            latest.value, latest.count = value, latest.count + 1
+            latest.value, latest.provenance, latest.count = value, None, latest.count + 1
 
     def _reject(self, name: str, key: str, sample_key: str, exc: DecodeError) -> None:
         log.warning("input %s on %s rejected: %s", name, key, exc)
         self._events.emit("input_rejected", InputRejected(input=name, key=sample_key, reason=str(exc)))
 
     def take(self) -> dict[str, Message | None]:
-        """The latest value of every input, for a step (which consumes the trigger's samples so far)."""
+        """The latest value of every input, for a step (which consumes the trigger's samples so far);
+        their newest provenance is left in ``taken_provenance``."""
         with self._wake.lock:
             values = {name: latest.value for name, latest in self.latest.items()}
+            self.taken_provenance = newest(latest.provenance for latest in self.latest.values())
             if self._trigger is not None:
                 self.stepped_count = self.latest[self._trigger].count
         return values
@@ -124,6 +134,7 @@ class Inputs:
             for name, spec in self._specs.items():
                 if spec.skill == skill:
                     self.latest[name].value = None
+                    self.latest[name].provenance = None
                     if name == self._trigger:
                         self.stepped_count = self.latest[name].count
 

@@ -9,10 +9,12 @@ import zenoh
 
 from schemas import Message, encode
 from schemas.composition import FusionDecision
+from schemas.provenance import Provenance
 
 from ..actuation import ActuatorLink
 from ..contract import validate_step_result
 from ..keys import KeyLayout
+from ..provenance import sent
 from ..skill import Skill
 from ..wire import encoding_of, refuse_payload, reply, reply_error
 from .activation import Undeclarable
@@ -73,8 +75,10 @@ class DataObjects:
             return {self._single_output: result}  # type: ignore[dict-item]  # its type is that Message schema
         return validate_step_result(self._skill, declared, result)
 
-    def send(self, outputs: Mapping[str, Message]) -> None:
-        """Publish the outputs; actuator commands also go to the actuator (or reflex) key."""
+    def send(self, outputs: Mapping[str, Message], provenance: Provenance | None = None) -> None:
+        """Publish the outputs; actuator commands also go to the actuator (or reflex) key. With a
+        ``provenance`` (what they descend from), each carries it, stamped as sent now."""
+        attachment = sent(provenance, self._skill)
         for out, message in outputs.items():
             link = self.links.get(out)
             reflex = self._reflex_pubs.get(out)
@@ -83,11 +87,11 @@ class DataObjects:
                 message = message.model_copy(update={"sender": self._skill})
             wire = encode(message)
             if link is not None:
-                link.send(wire)
+                link.send(wire, attachment)
             if reflex is not None:
-                reflex.put(wire)
+                reflex.put(wire, attachment=attachment)
             self._latest[out] = message
-            self._publishers[out].put(wire)
+            self._publishers[out].put(wire, attachment=attachment)
 
     def release_actuators(self) -> None:
         """Stop and give back every actuator this skill claimed."""

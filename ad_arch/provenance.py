@@ -1,0 +1,90 @@
+"""The provenance of a sample, carried in its zenoh attachment (:class:`schemas.provenance.Provenance`).
+
+The attachment leaves every message's schema as it is: a sample without one descends from no
+camera frame (or from a publisher that does not trace), and reads the same. The framework carries
+it, not the skills (see docs/latency.md):
+
+- a typed subscription of the server stamps ``<skill> received`` on a sample's provenance once the
+  sample is decoded, and keeps it with the input's latest value;
+- a step's outputs go out with the newest provenance among the inputs it consumed (the latest
+  render), stamped ``<skill> sent`` just before the put;
+- a complex skill's combination on a child command goes out with that command's provenance; one
+  at its step, with its step's.
+
+An attachment that does not decode as a provenance leaves the sample valid: it carries no
+provenance, and the first such attachment on each key is logged (the rest counted).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from typing import TypeVar
+
+import zenoh
+
+from schemas import Message, decode_as, encode
+from schemas.codec import DecodeError
+from schemas.provenance import HopEvent, Provenance
+
+from .wire import SampleRejections
+
+M = TypeVar("M", bound=Message)
+
+_rejected = SampleRejections("provenance attachment")
+
+
+def provenance_of(sample: zenoh.Sample, key: str) -> Provenance | None:
+    """The provenance a sample carries, or None (no attachment, or one that is not a provenance)."""
+    attachment = sample.attachment
+    if attachment is None:
+        return None
+    try:
+        return decode_as(attachment.to_bytes(), Provenance)
+    except DecodeError as exc:
+        _rejected.reject(key, exc)
+        return None
+
+
+def received(sample: zenoh.Sample, key: str, node: str) -> Provenance | None:
+    """The sample's provenance with the hop ``<node> received`` stamped now (call it once decoded)."""
+    provenance = provenance_of(sample, key)
+    return None if provenance is None else provenance.with_hop(node, HopEvent.RECEIVED, time.time())
+
+
+def sent(provenance: Provenance | None, node: str) -> bytes | None:
+    """The attachment for an output of ``node`` that descends from ``provenance``, stamped now."""
+    if provenance is None:
+        return None
+    return encode(provenance.with_hop(node, HopEvent.SENT, time.time()))
+
+
+def newest(provenances: Iterable[Provenance | None]) -> Provenance | None:
+    """The provenance of the latest render among ``provenances`` (None if none has one)."""
+    best: Provenance | None = None
+    for provenance in provenances:
+        if provenance is not None and (best is None or provenance.rendered > best.rendered):
+            best = provenance
+    return best
+
+
+def rejected_attachments() -> int:
+    """How many attachments this process could not read as a provenance."""
+    return _rejected.count()
+
+
+def subscribe_traced(session: zenoh.Session, key: str, schema: type[M],
+                     callback: Callable[[str, M, Provenance | None], None], *, node: str,
+                     on_error: Callable[[str, DecodeError], None]) -> zenoh.Subscriber[None]:
+    """:func:`ad_arch.wire.subscribe_typed` on a concrete ``key``, the callback also given each
+    sample's provenance with ``<node> received`` stamped once the sample is decoded."""
+    concrete = str(zenoh.KeyExpr(key))
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        try:
+            message = decode_as(sample.payload.to_bytes(), schema)
+        except DecodeError as exc:
+            on_error(concrete, exc)
+            return
+        callback(concrete, message, received(sample, concrete, node))
+    return session.declare_subscriber(key, on_sample)
