@@ -1,0 +1,173 @@
+"""Camera-to-actuator latency: from a frame's render completing to the command it causes taking effect.
+
+    python bench/bench_e2e.py [--seconds 12] [--frames 300]
+
+Processes: compose.yaml's approach system on the local launcher (``ad_arch.testing.ComposeSystem``:
+router, memory, the simulator in real time with the camera at 30 Hz, object_center, watch,
+orientation and approach, each its own process). approach runs on the shipped weights for
+``--seconds``; then the simulator's own figures, ``sim/latency`` (docs/latency.md), are read:
+for each path a command took, median and p99 per hop, from the stamps its frame's provenance
+collected on the way. The turret's path is the one the issue names: the camera frame ->
+object_center's ``center`` -> watch's command -> approach's combination -> the simulator.
+
+Baseline: the same skill classes in one process through the public in-process harness
+(``simulator.inprocess.WorldSkillRunner``, each skill in an ``ad_arch.testing.SkillHarness``), a
+frame rendered by the simulator's own sensor table, ``--frames`` frames: the same hops, timed in
+the harness's output sinks.
+
+Targets: median under 10 ms end to end excluding rendering, and at most 1.5x the in-process
+baseline. Wall time, so a loaded machine shows in both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from ad_arch.errors import RequestTimeout
+from ad_arch.learning.messages import NetworkSource
+from ad_arch.testing import ComposeSystem
+from ad_arch.wire import decode_sample_as
+from schemas import Message
+from schemas.sim import LatencyReport, PathLatency
+from simulator.inprocess import WorldSkillRunner
+from simulator.schedule import steps_for
+from simulator.sensors import SensorSampler
+from simulator.world import SimConfig, SimWorld
+from skills.approach import ApproachParams
+
+ROOT = Path(__file__).resolve().parent.parent
+SERVICES = ["router", "memory", "sim", "object_center", "watch", "orientation", "approach"]
+CAMERA_HZ = 30.0
+TARGET_MS = 10.0
+TARGET_RATIO = 1.5
+TURRET_PATH = ["sim", "object_center", "watch", "approach", "sim"]
+PARAMS = ApproachParams(network=NetworkSource.SHIPPED, timeout=600.0, lost_timeout=600.0)
+
+
+def ms(seconds: float) -> str:
+    return f"{seconds * 1e3:8.2f}"
+
+
+# ------------------------------------------------------------------ processes
+def processes(seconds: float) -> LatencyReport:
+    with tempfile.TemporaryDirectory(prefix="ad-bench-e2e-") as state, \
+            ComposeSystem(ROOT / "compose.yaml", SERVICES, state_dir=Path(state),
+                          env={"AD_SIM_MODE": "realtime"}) as system:
+        handle = system.client.activate("approach", PARAMS)
+        try:
+            final = handle.wait(timeout=seconds)  # it may reach the target first
+            print(f"note: approach ended {final.state.value} ({final.detail}) before {seconds:g} s", file=sys.stderr)
+        except RequestTimeout:
+            handle.deactivate()
+        handle.close()
+        # The latest report (one a second while commands come) covers the run's latest commands.
+        for answer in system.client.session.get(system.keys.sim_latency(), timeout=5.0):
+            if answer.ok is not None:
+                return decode_sample_as(answer.ok, LatencyReport)
+    raise SystemExit("the simulator published no sim/latency: no command descending from a frame took effect")
+
+
+# ------------------------------------------------------------------ in one process
+class InProcessTimes:
+    """Wall stamps of one frame's way through the harness: render, each skill's output, the command applied."""
+
+    def __init__(self) -> None:
+        self.rows: list[list[float]] = []
+        self._frame: dict[str, float] = {}
+
+    def stamp(self, what: str) -> None:
+        self._frame[what] = time.perf_counter()
+
+    def sink(self, what: str) -> Callable[[str, Message], None]:
+        def on_output(out: str, message: Message) -> None:
+            if out == "turret" or out == "center":
+                self.stamp(what)
+                if what == "approach" and {"render start", "render end", "object_center", "watch"} <= set(self._frame):
+                    f = self._frame
+                    self.rows.append([f["render end"] - f["render start"], f["object_center"] - f["render end"],
+                                      f["watch"] - f["object_center"], f["approach"] - f["watch"],
+                                      f["approach"] - f["render end"]])
+                    self._frame = {}
+        return on_output
+
+
+def in_process(frames: int) -> np.ndarray:
+    config = SimConfig(world="visual_target", start="approach")
+    world = SimWorld(config)
+    times = InProcessTimes()
+    sampler = SensorSampler()
+
+    def camera() -> Message:
+        times.stamp("render start")
+        frame = sampler.sample(world, "camera")
+        times.stamp("render end")
+        return frame
+
+    period = steps_for(1.0 / CAMERA_HZ, config.timestep) * config.timestep
+    runner = WorldSkillRunner(world, period, sources={"camera": camera})
+    try:
+        runner.activate("approach", PARAMS)
+        for name in ("object_center", "watch", "approach"):
+            runner.harness(name).on_output(times.sink(name))
+        for _ in range(frames):
+            runner.step()
+            if "approach" not in runner.active():
+                break
+    finally:
+        runner.close()
+        world.close()
+    return np.asarray(times.rows)
+
+
+# ------------------------------------------------------------------ report
+def show_path(path: PathLatency) -> None:
+    print(f"\n{path.actuator}: {' -> '.join(path.path)} ({path.count} commands)")
+    print(f"  {'hop':<48} {'median ms':>9} {'p99 ms':>8}")
+    for hop in [path.render, *path.hops, path.total]:
+        print(f"  {hop.hop:<48} {ms(hop.median):>9} {ms(hop.p99):>8}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=12.0, help="how long approach runs through processes")
+    parser.add_argument("--frames", type=int, default=300, help="frames through the in-process harness")
+    args = parser.parse_args()
+
+    baseline = in_process(args.frames)
+    report = processes(args.seconds)
+
+    print("processes (compose.yaml, realtime, camera 30 Hz), from sim/latency:")
+    for path in report.paths:
+        show_path(path)
+    turret = next((p for p in report.paths if p.actuator == "turret" and p.path == TURRET_PATH), None)
+    if turret is None or len(baseline) == 0:
+        print("\nno turret command descending from a frame took effect: no figures", file=sys.stderr)
+        return 1
+
+    names = ["render", "render end -> object_center output", "-> watch output", "-> approach output (applied)",
+             "render end -> applied"]
+    print(f"\nin one process (WorldSkillRunner, {len(baseline)} frames):")
+    print(f"  {'hop':<48} {'median ms':>9} {'p99 ms':>8}")
+    for i, name in enumerate(names):
+        column = baseline[:, i]
+        print(f"  {name:<48} {ms(float(np.median(column))):>9} {ms(float(np.percentile(column, 99))):>8}")
+
+    median = turret.total.median
+    base = float(np.median(baseline[:, -1]))
+    ratio = median / base if base > 0 else float("inf")
+    print(f"\nturret, render end -> applied: median {median * 1e3:.2f} ms, p99 {turret.total.p99 * 1e3:.2f} ms; "
+          f"in one process {base * 1e3:.2f} ms ({ratio:.2f}x)")
+    print(f"target median < {TARGET_MS:g} ms excluding rendering: {'met' if median * 1e3 < TARGET_MS else 'not met'}")
+    print(f"target <= {TARGET_RATIO}x the in-process baseline: {'met' if ratio <= TARGET_RATIO else 'not met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
