@@ -6,6 +6,7 @@ import pytest
 
 from ad_arch.errors import ComposeFileInvalid
 from ad_arch.launcher.compose import load_compose
+from ad_arch.launcher.volumes import volume_directory
 from ad_arch.memory import MemoryClient, MemoryStore
 from ad_arch.testing import ComposeSystem
 from schemas.demo import Count
@@ -62,3 +63,18 @@ def test_what_the_memory_learned_survives_ad_down(tmp_path):
     # After `ad down`: the project's volume directory still holds the record, for the next `ad up`.
     record = MemoryStore(tmp_path / "launcher" / f"ad-{robot}" / "volumes" / "memory").get("places/dock")
     assert record is not None and record.value == Count(value=7, stamp=1.0)
+
+
+def test_ad_down_volumes_forgets_them_and_plain_down_keeps_them(tmp_path, monkeypatch, capsys):
+    from ad_arch.cli import main
+
+    compose = write(tmp_path, "name: robot\nservices:\n  s:\n    command: x\n    volumes: ['data:/data']\n"
+                              "volumes:\n  data:\n")
+    monkeypatch.setenv("AD_STATE_DIR", str(tmp_path / "state"))
+    record = volume_directory(tmp_path / "state" / "robot", "data") / "record"
+    record.parent.mkdir(parents=True)
+    record.write_text("learned")
+    assert main(["down", "-f", str(compose)]) == 0
+    assert record.read_text() == "learned"
+    assert main(["down", "-f", str(compose), "--volumes"]) == 0
+    assert not record.parent.exists() and "removed volume 'data'" in capsys.readouterr().err

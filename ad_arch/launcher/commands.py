@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -57,6 +58,7 @@ from ad_arch.launcher.state import (
     state_as_json,
 )
 from ad_arch.launcher.supervisor import Supervisor, describe_exit
+from ad_arch.launcher.volumes import VOLUMES_DIR_NAME
 from ad_arch.processes import process_alive, process_group_alive
 
 POLL_S = 0.05
@@ -143,6 +145,12 @@ def add_down_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="SECONDS",
         help="time to wait for the project to stop before killing it (default: from stop_grace_period)",
+    )
+    parser.add_argument(
+        "-v",
+        "--volumes",
+        action="store_true",
+        help="also remove the project's named volumes (what the memory learned), as `docker compose down -v`",
     )
 
 
@@ -442,22 +450,38 @@ def _wait_for_lock(state_dir: ProjectStateDir, timeout: float) -> ProjectLock | 
 
 
 def down_command(args: argparse.Namespace) -> int:
-    """``ad down``: stop the supervisor and every service process group; leave nothing running."""
+    """``ad down``: stop the supervisor and every service process group; leave nothing running.
+
+    The named volumes stay unless ``--volumes`` (they are what a project keeps between runs)."""
     project, state_dir = _state_dir_for(args)
+    status = _stop_project(project, state_dir, args.timeout)
+    if args.volumes:
+        _remove_volumes(state_dir)
+    return status
+
+
+def _remove_volumes(state_dir: ProjectStateDir) -> None:
+    volumes = state_dir.root / VOLUMES_DIR_NAME
+    for volume in sorted(volumes.iterdir()) if volumes.is_dir() else []:
+        shutil.rmtree(volume)
+        _stderr(f"removed volume '{volume.name}' ({volume})")
+
+
+def _stop_project(project: str, state_dir: ProjectStateDir, timeout: float | None) -> int:
     if not state_dir.root.exists():
         _stderr(f"project '{project}' is not running (no state in {state_dir.root})")
         return 0
     lock = state_dir.try_lock()
     before = _read_state_quietly(state_dir)
     if lock is None:
-        lock = _stop_supervisor(project, state_dir, args.timeout)
+        lock = _stop_supervisor(project, state_dir, timeout)
     try:
         # An attached `ad up` removes its state file as it stops; `before` still names its services.
         state = _read_state_quietly(state_dir) or before
         if state is None:
             _stderr(f"project '{project}' is not running")
             return 0
-        grace = args.timeout if args.timeout is not None else _DOWN_MARGIN_S
+        grace = timeout if timeout is not None else _DOWN_MARGIN_S
         # Normally the supervisor stopped everything; this catches the processes of a
         # supervisor that was killed, and what services forked and left behind.
         leftovers = {s.name: s for s in [*_live_processes(state), *(_live_processes(before) if before else [])]}
