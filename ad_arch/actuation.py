@@ -25,6 +25,7 @@ from schemas import Message, encode
 from schemas.control import ActuatorMode, Requester
 from schemas.robot import ActuatorClaim, ActuatorState, ClaimReply
 
+from .delivery import Stream, declare_publisher
 from .errors import ActuatorUnavailable, RemoteError
 from .keys import KeyLayout
 from .security.diagnostics import ACCESS_DENIED_HINT
@@ -56,9 +57,7 @@ class ActuatorLink:
         self.schema = schema
         self.mode: ActuatorMode | None = None
         self.holder: str | None = None
-        # Commands are "latest wins": a late one is worth less than the next one.
-        self._cmd = session.declare_publisher(keys.actuator(actuator, "cmd"), encoding=encoding_of(schema),
-                                              congestion_control=zenoh.CongestionControl.DROP, express=True)
+        self._cmd = declare_publisher(session, keys.actuator(actuator, "cmd"), schema, Stream.COMMAND)
 
     def acquire(self, requester: Requester, chain: list[str], timeout: float = 2.0) -> None:
         """Find the complex skill above us that holds the actuator, or claim it."""

@@ -15,6 +15,7 @@ from typing import Any
 
 import zenoh
 
+from ad_arch.delivery import Publishing, Stream, declare_publisher
 from ad_arch.keys import KeyLayout
 from ad_arch.provenance import sent
 from ad_arch.wire import encoding_of, payload_bytes, reply, reply_error
@@ -62,7 +63,7 @@ class SimPublishing:
         # A rendered sensor's latest sample: the frame it is, when its render began and ended.
         self._provenance: dict[str, Provenance] = {}
         self._event_seq = 0
-        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._publishers: dict[str, Publishing] = {}
         self._declared: list[Any] = []
 
     def _sensor_sample(self, name: str) -> Callable[[SimWorld, float], Message]:
@@ -82,20 +83,16 @@ class SimPublishing:
     def declare(self, session: zenoh.Session) -> None:
         keys = self._keys
         for name, output in self.outputs.items():
-            self._publishers[name] = session.declare_publisher(output.key, encoding=encoding_of(output.schema))
+            self._publishers[name] = declare_publisher(session, output.key, output.schema, Stream.SENSOR)
             self._declared.append(session.declare_queryable(output.key, self._latest_replier(name), complete=True))
         self._publishers["latency"] = session.declare_publisher(keys.sim_latency(),
                                                                 encoding=encoding_of(LatencyReport))
         self._declared.append(session.declare_queryable(keys.sim_latency(), self._latency_replier(), complete=True))
         for event in SIM_EVENT_PAYLOADS:
-            self._publishers[f"event:{event}"] = session.declare_publisher(
-                keys.sim_event(event), encoding=encoding_of(Event),
-                congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
+            self._publishers[f"event:{event}"] = declare_publisher(session, keys.sim_event(event), Event, Stream.EVENT)
         for actuator in ACTUATORS:
             state_key = keys.actuator(actuator, "state")
-            self._publishers[f"state:{actuator}"] = session.declare_publisher(
-                state_key, encoding=encoding_of(ActuatorState),
-                congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
+            self._publishers[f"state:{actuator}"] = declare_publisher(session, state_key, ActuatorState, Stream.SENSOR)
             self._declared.append(session.declare_queryable(state_key, self._state_replier(actuator), complete=True))
 
     def undeclare(self) -> None:

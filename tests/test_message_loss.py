@@ -1,10 +1,10 @@
-"""Events and reports are never lost silently, even to a slow subscriber; commands may be dropped.
+"""Events and reports are never lost silently, even to a slow subscriber; a dropped sample is counted.
 
 A skill server publishes events and reports reliable with ``CongestionControl.BLOCK``: when a
 subscriber cannot keep up, the router's queue towards it fills and back-pressure slows the
-publisher down instead of dropping anything. Actuator commands are "latest wins" (``DROP``);
-there, zenoh's advanced publisher and subscriber (``zenoh.ext``) can still tell a receiver
-how many samples it missed.
+publisher down instead of dropping anything. Where the delivery table (docs/delivery.md) lets
+zenoh drop (camera frames, heartbeats), zenoh's advanced publisher and subscriber
+(``zenoh.ext``) can still tell a receiver how many samples it missed.
 
 This file is also the flood skill's program: ``python -m tests.test_message_loss`` serves it.
 """

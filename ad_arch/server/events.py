@@ -14,8 +14,8 @@ from schemas.control import Event
 from ..client import Client, EventSubscription
 from ..clock import Clock
 from ..contract import BUILTIN_EVENTS, check_event
+from ..delivery import Stream, declare_publisher
 from ..keys import KeyLayout
-from ..wire import encoding_of
 
 
 class EventManager:
@@ -27,9 +27,7 @@ class EventManager:
         self._clock = clock
         self.declared: dict[str, type[Message] | None] = {**BUILTIN_EVENTS, **events}
         self._publishers = {
-            event: session.declare_publisher(keys.event(skill, event), encoding=encoding_of(Event),
-                                             congestion_control=zenoh.CongestionControl.BLOCK,
-                                             reliability=zenoh.Reliability.RELIABLE)
+            event: declare_publisher(session, keys.event(skill, event), Event, Stream.EVENT)
             for event in self.declared}
         self._lock = threading.Lock()
         self._seq = 0

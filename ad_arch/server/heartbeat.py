@@ -25,9 +25,9 @@ from schemas import encode
 from schemas.control import Heartbeat, SkillState
 
 from ..contract import HEARTBEAT_OBJECT
+from ..delivery import Stream, declare_publisher
 from ..keys import KeyLayout
 from ..skill import Outcome
-from ..wire import encoding_of
 from ..zenoh_config import HEARTBEAT_MISSES, HEARTBEAT_PERIOD_S
 from .activation import Activation, WakeUp
 
@@ -55,9 +55,7 @@ class HeartbeatSender:
         self._stop = stop
         self.period, self.timeout, self.stall = heartbeat_timing(rate_hz)
         self._expiry = self.timeout * EXPIRY_SHARE
-        self._pub = session.declare_publisher(
-            keys.data(skill, HEARTBEAT_OBJECT), encoding=encoding_of(Heartbeat),
-            congestion_control=zenoh.CongestionControl.DROP, express=True)
+        self._pub = declare_publisher(session, keys.data(skill, HEARTBEAT_OBJECT), Heartbeat, Stream.HEARTBEAT)
         self._seq = 0
         self._lock = threading.Lock()
         # monotonic time of the last heartbeat sent in this activation (or of its start)

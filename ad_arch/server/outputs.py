@@ -13,10 +13,11 @@ from schemas.provenance import Provenance
 
 from ..actuation import ActuatorLink
 from ..contract import validate_step_result
+from ..delivery import Publishing, Stream, declare_publisher
 from ..keys import KeyLayout
 from ..provenance import sent
 from ..skill import Skill
-from ..wire import encoding_of, refuse_payload, reply, reply_error
+from ..wire import refuse_payload, reply, reply_error
 from .activation import Undeclarable
 
 
@@ -27,8 +28,8 @@ class DataObjects:
                  declared: list[Undeclarable]) -> None:
         name = self._skill = skill_cls.name
         self.links: dict[str, ActuatorLink] = {}
-        self._reflex_pubs: dict[str, zenoh.Publisher] = {}
-        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._reflex_pubs: dict[str, Publishing] = {}
+        self._publishers: dict[str, Publishing] = {}
         self._latest: dict[str, Message] = {}
         self._step_outputs: dict[str, type[Message]] = {
             **skill_cls.outputs, **skill_cls.actuators, **skill_cls.overrides}
@@ -40,9 +41,8 @@ class DataObjects:
         data_objects = dict(skill_cls.outputs)
         for actuator, schema in skill_cls.overrides.items():
             data_objects[actuator] = schema
-            self._reflex_pubs[actuator] = session.declare_publisher(
-                keys.actuator(actuator, "reflex"), encoding=encoding_of(schema),
-                congestion_control=zenoh.CongestionControl.DROP, express=True)
+            self._reflex_pubs[actuator] = declare_publisher(
+                session, keys.actuator(actuator, "reflex"), schema, Stream.COMMAND)
         for actuator, schema in skill_cls.actuators.items():
             data_objects[actuator] = schema
             self.links[actuator] = ActuatorLink(session, keys, name, actuator, schema)
@@ -50,7 +50,7 @@ class DataObjects:
                 data_objects[f"fusion_{actuator}"] = FusionDecision
         for out, schema in data_objects.items():
             key = keys.data(name, out)
-            self._publishers[out] = session.declare_publisher(key, encoding=encoding_of(schema))
+            self._publishers[out] = declare_publisher(session, key, schema, Stream.DATA_OBJECT)
             declared.append(session.declare_queryable(key, self._latest_replier(out, key), complete=True))
 
     def _latest_replier(self, out: str, key: str) -> Callable[[zenoh.Query], None]:

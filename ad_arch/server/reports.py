@@ -10,8 +10,8 @@ from schemas import encode
 from schemas.control import SkillReport, SkillState
 
 from ..clock import Clock
+from ..delivery import Stream, declare_publisher
 from ..keys import KeyLayout
-from ..wire import encoding_of
 from .activation import Activation
 
 
@@ -26,9 +26,7 @@ class Reports:
         self._lock = threading.Lock()
         self._seq = 0
         self.last: SkillReport | None = None
-        self._pub = session.declare_publisher(
-            keys.report(skill), encoding=encoding_of(SkillReport),
-            congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
+        self._pub = declare_publisher(session, keys.report(skill), SkillReport, Stream.REPORT)
 
     def make(self, state: SkillState, *, final: bool = False, progress: float | None = None,
              error: float | None = None, detail: str = "") -> SkillReport:

@@ -45,8 +45,8 @@ from simulator.remote import SimRemote
 
 log = logging.getLogger("ad.training")
 STEP_WAIT_S = 10.0  # longest wait for the records of one step: far more than a step takes
-# Data objects are published with zenoh's default congestion control, which drops a sample when
-# a queue is full (a loaded router): after this long, ask for the latest value instead.
+# Data objects are never dropped (docs/delivery.md), but on a loaded machine one can be late:
+# after this long, ask for the latest value instead.
 RECOVER_AFTER_S = 0.5
 STAMP_TOLERANCE_S = 1e-6
 LOCKSTEP_RATES = ("camera", "turret", "odometry", "bumper", "truth")
@@ -129,7 +129,7 @@ class LockstepPipeline:
         self._handles: dict[str, ActivationHandle] = {}
         self._finished: dict[str, SkillReport] = {}
         self._now = info.time
-        self.recovered = 0  # samples lost on the way and taken from their data object
+        self.recovered = 0  # samples late (or lost) on the way and taken from their data object
         self._expect_rate_driven = True
         self._commands: dict[str, list[Message]] = {actuator: [] for actuator, _, _ in COMMANDS.values()}
         # A bad sample is logged and dropped here; its record is then missing and recovered by query.
@@ -256,15 +256,15 @@ class LockstepPipeline:
             return missing
 
     def _recover(self, missing: list[str], stamp: float) -> None:
-        """Ask for the latest value of each missing stream; a sample lost on the way is there."""
+        """Ask for the latest value of each missing stream; a sample late on the way is there."""
         for ref in missing:
             try:
                 value = self.client.get(ref, timeout=1.0)
             except ADError:
                 continue
             if isinstance(value, STREAMS[ref]) and _stamp(value) == stamp:
-                log.warning("the %s sample of t=%.3f s was lost on the way; took it from the data object", ref,
-                            self._now)
+                log.warning("the %s sample of t=%.3f s was not here within %g s; took it from the data object",
+                            ref, self._now, RECOVER_AFTER_S)
                 self.recovered += 1
                 with self._changed:
                     self._received[ref][stamp] = value
