@@ -19,7 +19,7 @@ from pydantic import ValidationError
 from schemas import Message
 from schemas.codec import describe_validation_error
 from schemas.composition import RequiredChildLost
-from schemas.control import ChildLost, InputRejected, SkillState
+from schemas.control import ChildLost, InputRejected, SamplesLost, SkillState
 
 from .errors import CompositionError, SkillContractError
 from .skill import Outcome
@@ -34,8 +34,8 @@ HEARTBEAT_OBJECT = "heartbeat"
 BUILTIN_OBJECTS: tuple[str, ...] = (HEARTBEAT_OBJECT,)
 
 # Every skill has these events besides its own (the checker keeps skills from declaring them).
-BUILTIN_EVENTS: Mapping[str, type[Message]] = {"input_rejected": InputRejected, "child_lost": ChildLost,
-                                                "required_child_lost": RequiredChildLost}
+BUILTIN_EVENTS: Mapping[str, type[Message]] = {"input_rejected": InputRejected, "samples_lost": SamplesLost,
+                                                "child_lost": ChildLost, "required_child_lost": RequiredChildLost}
 
 
 def step_outputs_of(skill_cls: type[Skill]) -> dict[str, type[Message]]:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
-from typing import TypeVar
+from typing import TypeVar, overload
 
 import zenoh
 
@@ -27,7 +27,7 @@ from schemas import Message, decode_as, encode
 from schemas.codec import DecodeError
 from schemas.provenance import HopEvent, Provenance
 
-from .wire import SampleRejections
+from .wire import SampleRejections, SequencedSubscriber
 
 M = TypeVar("M", bound=Message)
 
@@ -73,11 +73,26 @@ def rejected_attachments() -> int:
     return _rejected.count()
 
 
+@overload
 def subscribe_traced(session: zenoh.Session, key: str, schema: type[M],
                      callback: Callable[[str, M, Provenance | None], None], *, node: str,
-                     on_error: Callable[[str, DecodeError], None]) -> zenoh.Subscriber[None]:
+                     on_error: Callable[[str, DecodeError], None], on_miss: None = None) -> zenoh.Subscriber[None]: ...
+
+
+@overload
+def subscribe_traced(session: zenoh.Session, key: str, schema: type[M],
+                     callback: Callable[[str, M, Provenance | None], None], *, node: str,
+                     on_error: Callable[[str, DecodeError], None],
+                     on_miss: Callable[[int, str], None]) -> SequencedSubscriber: ...
+
+
+def subscribe_traced(session: zenoh.Session, key: str, schema: type[M],
+                     callback: Callable[[str, M, Provenance | None], None], *, node: str,
+                     on_error: Callable[[str, DecodeError], None],
+                     on_miss: Callable[[int, str], None] | None = None) -> zenoh.Subscriber[None] | SequencedSubscriber:
     """:func:`ad_arch.wire.subscribe_typed` on a concrete ``key``, the callback also given each
-    sample's provenance with ``<node> received`` stamped once the sample is decoded."""
+    sample's provenance with ``<node> received`` stamped once the sample is decoded; with
+    ``on_miss``, also ``on_miss(count, publisher)`` for each gap in a publisher's sequence numbers."""
     concrete = str(zenoh.KeyExpr(key))
 
     def on_sample(sample: zenoh.Sample) -> None:
@@ -87,4 +102,6 @@ def subscribe_traced(session: zenoh.Session, key: str, schema: type[M],
             on_error(concrete, exc)
             return
         callback(concrete, message, received(sample, concrete, node))
-    return session.declare_subscriber(key, on_sample)
+    if on_miss is None:
+        return session.declare_subscriber(key, on_sample)
+    return SequencedSubscriber(session, key, on_sample, on_miss=on_miss)

@@ -8,6 +8,7 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 import zenoh
+import zenoh.ext
 
 from schemas import Message, decode_as, decode_named, encode
 from schemas.codec import MSGPACK_MIME, DecodeError, split_mime
@@ -159,3 +160,17 @@ def subscribe_typed(session: zenoh.Session, key: str, schema: type[M], callback:
             return
         callback(sample_key, message)
     return session.declare_subscriber(key, on_sample, **kwargs)
+
+
+class SequencedSubscriber:
+    """A subscriber that also tells ``on_miss(count, publisher)`` of each gap in a publisher's
+    numbered sequence (:mod:`ad_arch.delivery`); undeclare it as a subscriber."""
+
+    def __init__(self, session: zenoh.Session, key: str, handler: Callable[[zenoh.Sample], None], *,
+                 on_miss: Callable[[int, str], None]) -> None:
+        self._subscriber = zenoh.ext.declare_advanced_subscriber(session, key, handler)
+        self._listener = self._subscriber.sample_miss_listener(lambda miss: on_miss(miss.nb, str(miss.source)))
+
+    def undeclare(self) -> None:
+        self._listener.undeclare()
+        self._subscriber.undeclare()

@@ -113,6 +113,11 @@ class IOInfo(Message):
     schema_ref: str
 
 
+class InputInfo(IOInfo):
+    # Samples missing from the numbered sequences of this input's publishers since the server started.
+    lost: int = Field(default=0, ge=0)
+
+
 class ActuatorMode(str, enum.Enum):
     """How an active sensorimotor skill's commands reach an actuator."""
 
@@ -141,7 +146,7 @@ class SkillStatus(Message):
     activation_id: str | None = None
     params_schema: str
     params: dict[str, Any] | None = None
-    inputs: list[IOInfo] = Field(default_factory=list)
+    inputs: list[InputInfo] = Field(default_factory=list)
     outputs: list[IOInfo] = Field(default_factory=list)
     actuators: list[ActuatorUse] = Field(default_factory=list)
     events: list[IOInfo] = Field(default_factory=list)
@@ -203,6 +208,18 @@ class InputRejected(Message):
     input: str
     key: str
     reason: str
+
+
+class SamplesLost(Message):
+    """Samples missing from the numbered sequence of one of a skill's inputs: the step used the
+    last value that arrived. Told at most once a second per input; ``count`` is what was lost
+    since the last such event, ``total`` since the skill's server started."""
+
+    input: str
+    key: str
+    count: int = Field(ge=1)
+    total: int = Field(ge=1)
+    sources: list[str] = Field(description="the publishers (zenoh entity ids) whose sequences had the gaps")
 
 
 class ChildLost(Message):

@@ -85,8 +85,7 @@ class SimPublishing:
         for name, output in self.outputs.items():
             self._publishers[name] = declare_publisher(session, output.key, output.schema, Stream.SENSOR)
             self._declared.append(session.declare_queryable(output.key, self._latest_replier(name), complete=True))
-        self._publishers["latency"] = session.declare_publisher(keys.sim_latency(),
-                                                                encoding=encoding_of(LatencyReport))
+        self._publishers["latency"] = declare_publisher(session, keys.sim_latency(), LatencyReport, Stream.SENSOR)
         self._declared.append(session.declare_queryable(keys.sim_latency(), self._latency_replier(), complete=True))
         for event in SIM_EVENT_PAYLOADS:
             self._publishers[f"event:{event}"] = declare_publisher(session, keys.sim_event(event), Event, Stream.EVENT)

@@ -42,6 +42,7 @@ from schemas.control import (
     ActuatorUse,
     ChildLost,
     Event,
+    InputInfo,
     IOInfo,
     Requester,
     SkillReport,
@@ -351,8 +352,8 @@ class SkillServer:
     # ------------------------------------------------------------------ status
     def status(self) -> SkillStatus:
         cls, keys, name, activation = self.skill_cls, self.keys, self.name, self.activation
-        inputs = [IOInfo(name=n, key=input_key(keys, i), schema_ref=i.schema.schema_name)
-                  for n, i in cls.inputs.items()]
+        inputs = [InputInfo(name=n, key=input_key(keys, i), schema_ref=i.schema.schema_name,
+                            lost=self._inputs.losses.total(n)) for n, i in cls.inputs.items()]
         outputs = [IOInfo(name=n, key=keys.data(name, n), schema_ref=s.schema_name) for n, s in cls.outputs.items()]
         if self.is_complex:
             outputs += [IOInfo(name=f"fusion_{a}", key=keys.data(name, f"fusion_{a}"),

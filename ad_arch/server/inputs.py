@@ -1,4 +1,8 @@
-"""A skill's inputs while it is active: a typed subscription per input, and each input's latest value."""
+"""A skill's inputs while it is active: a typed subscription per input, and each input's latest value.
+
+Each subscription counts the samples missing from its publishers' numbered sequences
+(:mod:`ad_arch.delivery`): the count per input is in the skill's status, and the
+``samples_lost`` event tells of them (:mod:`.losses`)."""
 
 from __future__ import annotations
 
@@ -15,9 +19,10 @@ from schemas.provenance import Provenance
 from ..keys import KeyLayout
 from ..provenance import newest, subscribe_traced
 from ..skill import Input, Skill
-from ..wire import decode_sample_as
+from ..wire import SequencedSubscriber, decode_sample_as
 from .activation import WakeUp
 from .events import EventManager
+from .losses import LostSamples
 
 log = logging.getLogger("ad.server")
 
@@ -57,7 +62,8 @@ class Inputs:
         self.stepped_count = 0
         # The newest provenance among the values the last take() returned: the step's outputs descend from it.
         self.taken_provenance: Provenance | None = None
-        self._subs: list[zenoh.Subscriber[None]] = []
+        self._subs: list[SequencedSubscriber] = []
+        self.losses = LostSamples(events, skill_cls.inputs)
 
     def reset(self) -> None:
         """A new activation starts with no value on any input."""
@@ -72,7 +78,7 @@ class Inputs:
             key = input_key(self._keys, spec)
             self._subs.append(subscribe_traced(
                 self._session, key, spec.schema, self._receiver(name, on_trigger if name == self._trigger else None),
-                node=self._node, on_error=self._rejecter(name, key)))
+                node=self._node, on_error=self._rejecter(name, key), on_miss=self.losses.counter(name, key)))
             # A late joiner starts from the data object's latest value rather than waiting;
             # the first step sees it once on_activate has run.
             for answer in self._session.get(key, timeout=0.5):
@@ -142,3 +148,4 @@ class Inputs:
         subs, self._subs = self._subs, []
         for sub in subs:
             sub.undeclare()
+        self.losses.flush()
