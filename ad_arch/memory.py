@@ -16,6 +16,7 @@ import os
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol, TypeVar
 
@@ -239,10 +240,14 @@ class MemoryClient:
         return record.value
 
 
-def run_memory(directory: Path, session: zenoh.Session, keys: KeyLayout, stop: threading.Event) -> None:
+def run_memory(directory: Path, session: zenoh.Session, keys: KeyLayout, stop: threading.Event, *,
+               serving: Callable[[int], None] | None = None) -> None:
+    """Serve the records of ``directory`` until ``stop``; ``serving(records)`` once it answers."""
     store = MemoryStore(directory)
     server = MemoryServer(session, keys, store)
     log.info("long-term memory serving %d records from %s", len(store.paths()), directory)
+    if serving is not None:
+        serving(len(store.paths()))
     try:
         stop.wait()
     finally:

@@ -2,6 +2,7 @@
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -166,7 +167,9 @@ def test_every_core_command_takes_bad_input_without_traceback(ticking):
     for args in (("activate", "ticker", "increment=0"), ("activate", "ticker", "--params-json", "[1]"),
                  ("get", "a b"), ("sub", "sensors/a*b"), ("run", "nosuchskill"), ("hz", "x/y", "--window", "1"),
                  ("call", "sim/nothing"), ("schemas", "show", "ad.Nothing"), ("config", "-f", "/nonexistent.yaml"),
-                 ("alive", "skills/a b")):
+                 ("alive", "skills/a b"), ("completion", "fish"), ("pub", "ticker/count", "value=1", "--claim"),
+                 ("pub", "actuators/base/reflex", "v=1"), ("activate", "ticker", "--detach", "--wait"),
+                 ("logs", "-p", "no-such-project", "--json"), ("certs", "/proc/nowhere", "--json")):
         result = ad(ticking, *args)
         assert result.returncode in (1, 2, 3), (args, result.stderr)
 
@@ -267,6 +270,46 @@ def test_the_healthchecks_and_listings_print_json_too(ticking, tmp_path):
         e for e in json.loads(listed.stdout) if e["name"] == "ticker").items()
     exported = ad(ticking, "schemas", "export", str(tmp_path), "--json")
     assert json.loads(exported.stdout)["schemas"] == len(list(tmp_path.glob("*.json")))
+
+
+def first_line_of(system: System, *args: str) -> dict[str, Any]:
+    """The first line a long-running command prints, as JSON; the command is stopped after it."""
+    with subprocess.Popen(ad_command(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                          env={**os.environ, **system.env}, start_new_session=True) as process:
+        assert process.stdout is not None and process.stderr is not None
+        try:
+            line = process.stdout.readline()
+        finally:
+            os.killpg(process.pid, signal.SIGTERM)
+            process.wait(timeout=20)
+        assert line, process.stderr.read()
+        return dict(json.loads(line))
+
+
+def test_the_servers_launcher_and_certs_print_json_too(ticking, tmp_path):
+    from ad_arch.testing import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    assert first_line_of(ticking, "router", "--listen", endpoint, "--json")["listen"] == [endpoint]
+    memory = first_line_of(ticking, "memory", "--dir", str(tmp_path / "memory"), "--json")
+    assert memory == {"memory": ticking.keys.memory(), "dir": str(tmp_path / "memory"), "records": 0}
+    (tmp_path / "compose.yaml").write_text("services:\n  hello:\n    command: python3 -c \"print('hi')\"\n")
+    env = {"AD_STATE_DIR": str(tmp_path / "state")}
+    project = ("--file", str(tmp_path / "compose.yaml"), "-p", "hello")
+
+    def launcher(*args: str) -> Any:
+        result = subprocess.run(ad_command(*args, *project, "--json"), capture_output=True, text=True, timeout=60,
+                                env={**os.environ, **env})
+        assert result.returncode == 0 and "Traceback" not in result.stderr, result.stderr
+        return [json.loads(line) for line in result.stdout.splitlines()]
+
+    assert launcher("up") == [{"service": "hello", "line": "hi"}]
+    assert launcher("logs") == [{"service": "hello", "line": "hi"}]
+    assert launcher("down") == [{"project": "hello", "down": True, "was_running": False, "volumes_removed": False}]
+    certs = ad(ticking, "certs", str(tmp_path / "certs"), "--json")
+    assert certs.returncode == 0, certs.stderr
+    written = json.loads(certs.stdout)
+    assert written["robot"] == ticking.robot and all(os.path.exists(path) for path in written["configs"].values())
 
 
 def test_every_commands_parser_builds_with_the_short_zenoh_options():

@@ -25,7 +25,9 @@ def cmd_router(args: argparse.Namespace) -> int:
     options = ZenohOptions.from_args(args, mode="router").with_overrides(
         mode="router", connect=tuple(args.connect or ()))
     session = open_session(options)
-    print(f"zenoh router listening on {', '.join(options.effective_listen())}", flush=True)
+    listen = list(options.effective_listen())
+    print(json.dumps({"router": str(session.info.zid()), "listen": listen}) if args.json
+          else f"zenoh router listening on {', '.join(listen)}", flush=True)
     try:
         wait_for_signal()
     finally:
@@ -73,8 +75,14 @@ def cmd_memory(args: argparse.Namespace) -> int:
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
+    keys = KeyLayout(options.robot)
+
+    def serving(records: int) -> None:
+        if args.json:
+            print(json.dumps({"memory": keys.memory(), "dir": args.dir, "records": records}), flush=True)
+
     try:
-        run_memory(Path(args.dir), session, KeyLayout(options.robot), done)
+        run_memory(Path(args.dir), session, keys, done, serving=serving)
     finally:
         session.close()
     return 0
@@ -146,7 +154,7 @@ def cmd_schemas_show(args: argparse.Namespace) -> int:
 
 
 def _router_arguments(parser: argparse.ArgumentParser) -> None:
-    add_standard_arguments(parser, timeout=None, json_flag=False)
+    add_standard_arguments(parser, timeout=None)
     parser.set_defaults(handler=cmd_router)
 
 
@@ -162,7 +170,7 @@ def _alive_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _memory_arguments(parser: argparse.ArgumentParser) -> None:
-    add_standard_arguments(parser, timeout=None, json_flag=False)
+    add_standard_arguments(parser, timeout=None)
     parser.add_argument("--dir", default=".ad/memory", help="where records persist (default .ad/memory)")
     parser.set_defaults(handler=cmd_memory)
 

@@ -134,6 +134,8 @@ def add_up_arguments(parser: argparse.ArgumentParser) -> None:
         help="fail if the services are not all up within this time (default: no limit)",
     )
     parser.add_argument("services", nargs="*", metavar="SERVICE", help="start only these (and their dependencies)")
+    parser.add_argument("--json", action="store_true",
+                        help="the services' output as JSON lines; with -d, the started project as one object")
 
 
 def add_down_arguments(parser: argparse.ArgumentParser) -> None:
@@ -152,6 +154,7 @@ def add_down_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="also remove the project's named volumes (what the memory learned), as `docker compose down -v`",
     )
+    parser.add_argument("--json", action="store_true", help="the outcome as one JSON object")
 
 
 def add_ps_arguments(parser: argparse.ArgumentParser) -> None:
@@ -165,6 +168,7 @@ def add_logs_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-f", "--follow", action="store_true", help="keep printing new output until Ctrl-C")
     parser.add_argument("-n", "--tail", type=int, default=None, metavar="LINES", help="start with the last LINES lines")
     parser.add_argument("--no-log-prefix", action="store_true", help="do not prefix lines with the service name")
+    parser.add_argument("--json", action="store_true", help='one JSON object per line: {"service", "line"}')
     parser.add_argument("services", nargs="*", metavar="SERVICE", help="services to show (default: all)")
 
 
@@ -342,6 +346,9 @@ def _up_detached(args: argparse.Namespace) -> int:
                     f"project '{plan.project.name}' is up: {', '.join(plan.services)}; "
                     f"`ad ps -p {plan.project.name}` shows them, `ad down -p {plan.project.name}` stops them"
                 )
+                if args.json:
+                    print(json.dumps({"project": plan.project.name, "status": state.status.value,
+                                      "supervisor_pid": daemon_pid, "services": list(plan.services)}), flush=True)
                 return 0
             if state is not None and state.status is ProjectStatus.FAILED:
                 _wait_for_exit(daemon_pid, _stop_grace_total(plan) + _DOWN_MARGIN_S)
@@ -373,7 +380,8 @@ def _up_detached(args: argparse.Namespace) -> int:
 def _up_attached(args: argparse.Namespace) -> int:
     _, plan, state_dir, lock = _prepare_up(args)
     supervisor = Supervisor(plan, state_dir, detached=False, report=lambda m: _stderr(f"[ad] {m}"))
-    follower = LogFollower({name: state_dir.service_log(name) for name in plan.services}, _stream_writer(sys.stdout))
+    follower = LogFollower({name: state_dir.service_log(name) for name in plan.services}, _stream_writer(sys.stdout),
+                           as_json=args.json)
     deadline = None if args.wait_timeout is None else time.monotonic() + args.wait_timeout
     timed_out = False
 
@@ -454,10 +462,13 @@ def down_command(args: argparse.Namespace) -> int:
 
     The named volumes stay unless ``--volumes`` (they are what a project keeps between runs)."""
     project, state_dir = _state_dir_for(args)
-    status = _stop_project(project, state_dir, args.timeout)
+    was_running = _stop_project(project, state_dir, args.timeout)
     if args.volumes:
         _remove_volumes(state_dir)
-    return status
+    if args.json:
+        print(json.dumps({"project": project, "down": True, "was_running": was_running,
+                          "volumes_removed": bool(args.volumes)}))
+    return 0
 
 
 def _remove_volumes(state_dir: ProjectStateDir) -> None:
@@ -467,10 +478,11 @@ def _remove_volumes(state_dir: ProjectStateDir) -> None:
         _stderr(f"removed volume '{volume.name}' ({volume})")
 
 
-def _stop_project(project: str, state_dir: ProjectStateDir, timeout: float | None) -> int:
+def _stop_project(project: str, state_dir: ProjectStateDir, timeout: float | None) -> bool:
+    """Stop the project; whether it was running."""
     if not state_dir.root.exists():
         _stderr(f"project '{project}' is not running (no state in {state_dir.root})")
-        return 0
+        return False
     lock = state_dir.try_lock()
     before = _read_state_quietly(state_dir)
     if lock is None:
@@ -480,7 +492,7 @@ def _stop_project(project: str, state_dir: ProjectStateDir, timeout: float | Non
         state = _read_state_quietly(state_dir) or before
         if state is None:
             _stderr(f"project '{project}' is not running")
-            return 0
+            return False
         grace = timeout if timeout is not None else _DOWN_MARGIN_S
         # Normally the supervisor stopped everything; this catches the processes of a
         # supervisor that was killed, and what services forked and left behind.
@@ -497,7 +509,7 @@ def _stop_project(project: str, state_dir: ProjectStateDir, timeout: float | Non
     finally:
         lock.close()
     _stderr(f"project '{project}' is down")
-    return 0
+    return True
 
 
 def _stop_supervisor(project: str, state_dir: ProjectStateDir, timeout: float | None) -> ProjectLock:
@@ -611,6 +623,7 @@ def logs_command(args: argparse.Namespace) -> int:
         _stream_writer(sys.stdout),
         prefix=not args.no_log_prefix,
         tail=args.tail,
+        as_json=args.json,
     )
     follower.pump()
     if not args.follow:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
@@ -28,10 +29,13 @@ class LogFollower:
         *,
         prefix: bool = True,
         tail: int | None = None,
+        as_json: bool = False,
     ) -> None:
         self.sources = dict(sources)
         self.write = write
         self.prefix = prefix
+        # One JSON object per line, {"service": NAME, "line": TEXT}, instead of ``name | line``.
+        self.as_json = as_json
         self.width = prefix_width(list(self.sources))
         self._offsets: dict[str, int] = {}
         self._partial: dict[str, bytes] = dict.fromkeys(self.sources, b"")
@@ -44,6 +48,9 @@ class LogFollower:
             self._offsets[name] = path.stat().st_size if path.exists() else 0
 
     def _emit(self, name: str, line: str) -> None:
+        if self.as_json:
+            self.write(json.dumps({"service": name, "line": line}) + "\n")
+            return
         self.write(f"{name:<{self.width}} | {line}\n" if self.prefix else f"{line}\n")
 
     def pump(self) -> bool:

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 from pathlib import Path
 
+from ..errors import ConfigError
 from ..zenoh_config import DEFAULT_ROBOT
 from .limits import CONTROL_PAYLOAD_LIMIT
 from .profile import (
@@ -52,6 +54,7 @@ def add_certs_arguments(subparsers: argparse._SubParsersAction[argparse.Argument
     parser.add_argument("--days", type=int, default=365, help="validity of the service certificates (default 365)")
     parser.add_argument("--new-ca", action="store_true",
                         help="replace the CA in DIR/ca (every process needs the new files)")
+    parser.add_argument("--json", action="store_true", help="machine-readable output")
     parser.set_defaults(handler=cmd_certs)
     return parser
 
@@ -68,7 +71,17 @@ def cmd_certs(args: argparse.Namespace) -> int:
         control_payload_limit=args.control_payload_limit,
         certificate_days=args.days,
     )
-    files = write_profile(args.dir, profile, path_prefix=args.path_prefix, new_ca=args.new_ca)
+    try:
+        files = write_profile(args.dir, profile, path_prefix=args.path_prefix, new_ca=args.new_ca)
+    except OSError as exc:
+        raise ConfigError(f"cannot write the secure profile into {args.dir}: {exc.strerror or exc} "
+                          f"({exc.filename or args.dir}); give a directory you may create and write") from None
+    if args.json:
+        print(json.dumps({"robot": profile.robot, "dir": str(files.directory), "ca": str(files.ca_certificate),
+                          "ca_key": str(files.ca_key),
+                          "configs": {role: str(files.config(role)) for role in profile.role_names()},
+                          "endpoints": [f"tls/{host}:7447" for host in profile.router_hosts]}))
+        return 0
     print(f"secure profile for robot {profile.robot!r} in {files.directory}:")
     print(f"  CA            {files.ca_certificate} "
           f"(its key {files.ca_key} signs new certificates; keep it off the robot)")
