@@ -30,8 +30,10 @@ class WallPacer:
         self._anchor_wall = time.monotonic()
         self._anchor_sim = sim_time
 
-    def wait_until(self, sim_time: float, stop_requested: Callable[[], bool]) -> float:
-        """Sleep until ``sim_time`` is due on the wall clock; returns the seconds slept."""
+    def wait_until(self, sim_time: float, stop_requested: Callable[[], bool],
+                   sleep: Callable[[float], None] = time.sleep) -> float:
+        """Sleep (``sleep(seconds)``, which may return early) until ``sim_time`` is due on the wall
+        clock; returns the seconds slept."""
         due = self._anchor_wall + (sim_time - self._anchor_sim)
         start = time.monotonic()
         if start - due > MAX_LAG_S:
@@ -39,7 +41,7 @@ class WallPacer:
             return 0.0
         now = start
         while now < due and not stop_requested():
-            time.sleep(min(due - now, _WAIT_SLICE_S))
+            sleep(min(due - now, _WAIT_SLICE_S))
             now = time.monotonic()
         return now - start
 

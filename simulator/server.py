@@ -282,9 +282,16 @@ class SimServer:
         actuators.update_saturation(world)
         samples = self.publishing.sample(world, self._schedule.pop_due(self.episode_step))
         if paced:
-            self.meter.waited(self.pacer.wait_until(self.time, lambda: self._stop_requested))
+            self.meter.waited(self.pacer.wait_until(self.time, lambda: self._stop_requested,
+                                                    self._wait_applying_commands))
         self.publishing.publish(samples)
         self.meter.sample(self.time)
+
+    def _wait_applying_commands(self, seconds: float) -> None:
+        """The pacer's sleep: a command that arrives meanwhile takes effect at once (the physics
+        stand at the time being published), not after the wait (docs/latency.md)."""
+        for item in self._inbox.wait_for_commands(seconds):
+            self._handle(item)
 
     def _publish_latency(self) -> None:
         now = time.monotonic()
@@ -295,19 +302,22 @@ class SimServer:
     def _handle_inbox(self) -> None:
         self._publish_latency()
         for item in self._inbox.drain():
-            try:
-                if isinstance(item, OwnerCommand):
-                    if self.actuators.apply_command(self.world, item) and item.provenance is not None:
-                        self.latency.record(item.actuator,
-                                            item.provenance.with_hop("sim", HopEvent.APPLIED, time.time()))
-                        self._latency_new = True
-                elif isinstance(item, ReflexCommand):
-                    self.actuators.apply_reflex(self.world, item)
-                elif isinstance(item, Rejection):
-                    self.publishing.emit("command_rejected", item.payload)
-                elif isinstance(item, ServiceCall):
-                    self._services.serve(item)
-                elif isinstance(item, ClaimChanged):
-                    self.actuators.claim_changed(self.world, item)
-            except Exception:  # a bug in one command must not stop the robot's servers
-                log.exception("handling %s failed", type(item).__name__)
+            self._handle(item)
+
+    def _handle(self, item: InboxItem) -> None:
+        try:
+            if isinstance(item, OwnerCommand):
+                if self.actuators.apply_command(self.world, item) and item.provenance is not None:
+                    self.latency.record(item.actuator,
+                                        item.provenance.with_hop("sim", HopEvent.APPLIED, time.time()))
+                    self._latency_new = True
+            elif isinstance(item, ReflexCommand):
+                self.actuators.apply_reflex(self.world, item)
+            elif isinstance(item, Rejection):
+                self.publishing.emit("command_rejected", item.payload)
+            elif isinstance(item, ServiceCall):
+                self._services.serve(item)
+            elif isinstance(item, ClaimChanged):
+                self.actuators.claim_changed(self.world, item)
+        except Exception:  # a bug in one command must not stop the robot's servers
+            log.exception("handling %s failed", type(item).__name__)

@@ -1,4 +1,5 @@
-"""sim/latency's figures from the provenance of the commands that took effect (pure logic)."""
+"""sim/latency's figures from the provenance of the commands that took effect, and the simulator's
+inbox handing commands over while its loop waits for the wall clock (pure logic)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,10 @@ import pytest
 
 from ad_arch.provenance import newest
 from schemas.provenance import HopEvent, Provenance
+from schemas.robot import BaseVelocityCommand
+from simulator.actuators import OwnerCommand
+from simulator.claims import ClaimChanged
+from simulator.inbox import Inbox
 from simulator.latency import LatencyMeter
 
 
@@ -37,3 +42,14 @@ def test_a_step_carries_the_provenance_of_its_latest_frame() -> None:
     older, later = travelled(1, 1.0), travelled(2, 2.0)
     assert newest([None, later, older]) is later
     assert newest([None]) is None
+
+
+def test_commands_at_the_head_of_the_inbox_are_taken_while_the_rest_keep_their_order() -> None:
+    inbox = Inbox()
+    first, second = (OwnerCommand("base", BaseVelocityCommand(v=v, omega=0.0, sender="approach")) for v in (0.1, 0.2))
+    claim = ClaimChanged("base")
+    for item in (first, second, claim, OwnerCommand("base", BaseVelocityCommand(v=0.3, omega=0.0))):
+        inbox.put(item)
+    assert inbox.wait_for_commands(0.0) == [first, second]
+    assert inbox.wait_for_commands(0.0) == []  # a claim change waits for the loop, and what follows it too
+    assert inbox.drain()[0] is claim
