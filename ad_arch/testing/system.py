@@ -211,6 +211,8 @@ class ComposeSystem:
         self.compose_files = tuple(Path(f).resolve() for f in files)
         self.compose_file = self.compose_files[0]
         self.services = list(services)
+        # Absolute: `ad up` runs in the project directory, which need not be this process's.
+        state_dir = state_dir.resolve()
         self.state_dir = state_dir
         self.port = free_port()
         self.robot = robot or f"test-{uuid.uuid4().hex[:8]}"
