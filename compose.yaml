@@ -1,6 +1,7 @@
 # The whole system: router, simulator (standing in for the robot's sensor and actuator servers),
 # long-term memory, and the skills of the visual approach. Run it with the local launcher
-# (`ad up`, no Docker needed) or with `docker compose up` where a Docker engine exists.
+# (`ad up`, no Docker needed) or with `docker compose up` where a Docker engine exists. An installed
+# package carries this file and compose.secure.yaml: `ad init DIR` writes them into DIR.
 #
 #   AD_ROUTER_PORT  the router's port on this host (default 7447)
 #   AD_ROBOT        the robot namespace, so several robots share one zenoh network (default b21)
