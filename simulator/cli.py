@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import signal
 import threading
@@ -105,6 +106,7 @@ def add_snapshot_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera-height", type=int, default=240)
     parser.add_argument("--topdown-size", type=int, default=480, help="side of the top-down views in px")
     parser.add_argument("--all-worlds", action="store_true", help="also a top-down view of every other world")
+    parser.add_argument("--json", action="store_true", help="the files written as one JSON object")
 
 
 def run_snapshot(args: argparse.Namespace) -> int:
@@ -116,6 +118,9 @@ def run_snapshot(args: argparse.Namespace) -> int:
     written = save_snapshots(args.world, start, args.seed, Path(args.out),
                              camera_size=(args.camera_width, args.camera_height),
                              topdown_size=args.topdown_size, all_worlds=args.all_worlds)
+    if args.json:
+        print(json.dumps({"written": [str(path) for path in written]}))
+        return 0
     for path in written:
         print(path)
     return 0

@@ -312,6 +312,19 @@ def test_the_servers_launcher_and_certs_print_json_too(ticking, tmp_path):
     assert written["robot"] == ticking.robot and all(os.path.exists(path) for path in written["configs"].values())
 
 
+def test_record_and_replay_print_json_too(ticking, tmp_path):
+    recording = tmp_path / "count.mcap"
+    recorded = ad(ticking, "record", "ticker/count", "-o", str(recording), "--duration", "1", "--json")
+    assert recorded.returncode == 0, recorded.stderr
+    summary = json.loads(recorded.stdout)
+    count = next(c for c in summary["channels"] if c["topic"] == ticking.keys.data("ticker", "count"))
+    assert count["count"] > 0 and summary["file"] == str(recording)
+    replayed = ad(ticking, "replay", str(recording), "--robot", "elsewhere", "--rate", "10", "--json")
+    assert replayed.returncode == 0, replayed.stderr
+    stats = json.loads(replayed.stdout)
+    assert stats["robot"] == "elsewhere" and stats["per_key"]["ad/elsewhere/skills/ticker/data/count"] == count["count"]
+
+
 def test_every_commands_parser_builds_with_the_short_zenoh_options():
     from ad_arch.cli import build_parser
     from ad_arch.cli.program import all_commands

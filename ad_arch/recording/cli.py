@@ -43,14 +43,14 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--foxglove", action=argparse.BooleanOptionalAction, default=True,
                         help="also write Foxglove-typed channels (images, poses, scans, logs)")
     parser.add_argument("--jpeg", action="store_true", help="camera views as foxglove.CompressedImage (JPEG)")
-    add_standard_arguments(parser, timeout=None, json_flag=False)
+    add_standard_arguments(parser, timeout=None)
 
 
 def run_record(args: argparse.Namespace) -> int:
     from .recorder import Recorder, format_channel_table
 
     if args.info is not None:
-        args.file, args.json = args.info, False
+        args.file = args.info
         return run_info(args)
     if args.output is None:
         raise RecordingError("give the file to record into with -o FILE.mcap (or --info FILE.mcap to show one)")
@@ -85,6 +85,13 @@ def run_record(args: argparse.Namespace) -> int:
         summary = recorder.stop()
     finally:
         session.close()
+    if args.json:
+        print(json.dumps({"file": str(summary.path), "samples": summary.samples, "elapsed": summary.elapsed,
+                          "selection": list(summary.selection), "silent": list(summary.silent),
+                          "channels": [{"topic": c.topic, "schema": c.schema, "encoding": c.message_encoding,
+                                        "count": c.count, "bytes": c.bytes, "rate": c.rate}
+                                       for c in summary.channels]}), flush=True)
+        return 0
     print(format_channel_table(summary), flush=True)
     return 0
 
@@ -102,7 +109,7 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--end", type=float, default=None, metavar="S", help="seconds into the recording to stop")
     parser.add_argument("--with-commands", action="store_true",
                         help="also publish the recorded actuator commands (they drive whatever robot listens)")
-    add_standard_arguments(parser, timeout=None, json_flag=False)
+    add_standard_arguments(parser, timeout=None)
 
 
 def run_replay(args: argparse.Namespace) -> int:
@@ -126,6 +133,10 @@ def run_replay(args: argparse.Namespace) -> int:
             stats = replayer.run()
     finally:
         session.close()
+    if args.json:
+        print(json.dumps({"file": str(args.file), "robot": replayer.robot, "published": stats.published,
+                          "per_key": stats.per_key, "commands_left_out": stats.commands_left_out}), flush=True)
+        return 0
     print(f"published {stats.published} messages on {len(stats.per_key)} keys", flush=True)
     if stats.commands_left_out:
         print(f"left out {stats.commands_left_out} actuator commands (replay them with --with-commands)", flush=True)
