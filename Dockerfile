@@ -12,7 +12,8 @@ RUN apt-get update \
     && chown -R ad:ad /var/lib/ad_arch
 ENV MUJOCO_GL=egl PYTHONUNBUFFERED=1
 WORKDIR /app
-COPY pyproject.toml README.md ./
+# The compose files too: the package's copies (ad_arch/launcher/project/) are links to them.
+COPY pyproject.toml README.md compose.yaml compose.secure.yaml ./
 COPY ad_arch ad_arch
 COPY schemas schemas
 COPY simulator simulator

@@ -111,3 +111,15 @@ def test_the_main_job_outside_a_checkout_runs_the_packaged_files(tmp_path, monke
     assert (chosen.parent / "compose.secure.yaml").exists()
     (tmp_path / "compose.yaml").write_text("services: {}\n")
     assert demo_compose_file(None) == Path("compose.yaml")
+
+
+def test_the_image_copies_what_the_packages_links_point_to():
+    """Docker copies a link as a link: the file it names must be in the image too, or `pip install .` fails."""
+    copied = {word for line in (ROOT / "Dockerfile").read_text().splitlines() if line.startswith("COPY ")
+              for word in line.split()[1:-1]}
+    links = [path for package in ("ad_arch", "schemas", "simulator", "skills", "experiments")
+             for path in (ROOT / package).rglob("*") if path.is_symlink()]
+    assert links
+    for link in links:
+        target = link.resolve().relative_to(ROOT)
+        assert target.parts[0] in copied, f"{link.relative_to(ROOT)} links to {target}, not copied by the Dockerfile"
