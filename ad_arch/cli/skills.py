@@ -14,6 +14,7 @@ from schemas.control import Requester
 
 from ..errors import RequestTimeout
 from ..keys import is_wildcard
+from ..stop_signal import wait_for_stop_signal
 from ..zenoh_config import ZenohOptions
 from .command import Command, add_standard_arguments
 from .failure import INTERRUPTED, NO_ANSWER, OK, TERMINATED, UsageError
@@ -35,11 +36,7 @@ def connect(args: argparse.Namespace) -> Client:
 
 def wait_for_signal() -> None:
     """Block until SIGINT or SIGTERM."""
-    done = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
-    while not done.wait(0.5):
-        pass
+    wait_for_stop_signal()
 
 
 def cmd_list(args: argparse.Namespace) -> int:

@@ -28,7 +28,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import signal
 import socket
 import threading
 from collections.abc import Callable, Mapping
@@ -61,6 +60,7 @@ from ..host import bind, release
 from ..keys import KeyLayout
 from ..memory import MemoryClient
 from ..skill import Outcome, Skill
+from ..stop_signal import wait_for_stop_signal
 from ..zenoh_config import ZenohOptions, open_session
 from .activation import Activation, Undeclarable, WakeUp, run_hook
 from .active_object import ActiveObject
@@ -176,6 +176,7 @@ class SkillServer:
         self._stop.set()
         if self.session is not None:
             self._protocol.stop()
+            self._heartbeat.wake()
         self._wake.notify()
         for thread in self._threads:
             if thread is not threading.current_thread():
@@ -380,11 +381,7 @@ def run_skill(skill_cls: type[Skill], options: ZenohOptions) -> None:
     """Serve ``skill_cls`` until SIGTERM or SIGINT; used by ``ad run``."""
     server = SkillServer(skill_cls, options)
     server.start()
-    done = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: done.set())
     try:
-        while not done.wait(0.5):
-            pass
+        wait_for_stop_signal()
     finally:
         server.stop()

@@ -12,6 +12,9 @@ The other side of it: when the process runs again after such a gap, its activati
 ended by its activator. The first of the heartbeat thread or a step to see the gap marks the
 activation expired, so nothing more is sent for it (no stale command), and the skill returns to
 idle with a final report saying why.
+
+An idle skill sends nothing and its heartbeat thread sleeps until the next activation is ready
+(no timer runs while idle: an idle skill costs no CPU).
 """
 
 from __future__ import annotations
@@ -63,13 +66,22 @@ class HeartbeatSender:
         # when the step now running began, or None (set by the active object, read here)
         self.busy_since: float | None = None
         self._generation = -1
+        # Set while an activation is ready (and to let the thread see a stop): the thread waits on it.
+        self._armed = threading.Event()
 
     def start(self) -> None:
         """The activation is ready: its first heartbeat goes out now (lifecycle lock held)."""
-        self._generation = self._activation.generation
+        with self._lock:
+            self._generation = self._activation.generation
+            self._armed.set()
         self.last = time.monotonic()
         self.busy_since = None
         self._beat()
+
+    def wake(self) -> None:
+        """Let the thread see that the server stops (after its stop event is set)."""
+        with self._lock:
+            self._armed.set()
 
     def expired(self) -> bool:
         """Whether the current activation went unheard for longer than its activator waits (the
@@ -94,8 +106,14 @@ class HeartbeatSender:
 
     def run(self) -> None:
         activation = self._activation
-        while not self._stop.wait(self.period):
-            if not activation.ready or activation.expired or activation.generation != self._generation:
+        while True:
+            self._armed.wait()
+            if self._stop.wait(self.period):
+                return
+            if not activation.ready or activation.generation != self._generation:
+                self._disarm()
+                continue
+            if activation.expired:
                 continue
             if self.expired():
                 continue
@@ -103,6 +121,13 @@ class HeartbeatSender:
             if busy is not None and time.monotonic() - busy > self.stall:
                 continue  # stuck in a step: the silence tells the activator
             self._beat()
+
+    def _disarm(self) -> None:
+        """The activation ended: sleep until the next one is ready (unless it already is)."""
+        activation = self._activation
+        with self._lock:
+            if not self._stop.is_set() and not (activation.ready and activation.generation == self._generation):
+                self._armed.clear()
 
     def _beat(self) -> None:
         with self._lock:
