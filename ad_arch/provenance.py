@@ -9,7 +9,9 @@ it, not the skills (see docs/latency.md):
 - a step's outputs go out with the newest provenance among the inputs it consumed (the latest
   render), stamped ``<skill> sent`` just before the put;
 - a complex skill's combination on a child command goes out with that command's provenance; one
-  at its step, with its step's.
+  at its step, with its step's;
+- in a skill host, a hand-over between siblings (:mod:`ad_arch.server.local_bus`) carries the
+  provenance object itself, stamped ``sent`` and ``received`` as a zenoh hop is.
 
 An attachment that does not decode as a provenance leaves the sample valid: it carries no
 provenance, and the first such attachment on each key is logged (the rest counted).
@@ -48,15 +50,23 @@ def provenance_of(sample: zenoh.Sample, key: str) -> Provenance | None:
 
 def received(sample: zenoh.Sample, key: str, node: str) -> Provenance | None:
     """The sample's provenance with the hop ``<node> received`` stamped now (call it once decoded)."""
-    provenance = provenance_of(sample, key)
-    return None if provenance is None else provenance.with_hop(node, HopEvent.RECEIVED, time.time())
+    return with_received(provenance_of(sample, key), node)
+
+
+def with_sent(provenance: Provenance | None, node: str) -> Provenance | None:
+    """``provenance`` with the hop ``<node> sent`` stamped now (None stays None)."""
+    return None if provenance is None else provenance.with_hop(node, HopEvent.SENT, time.time())
 
 
 def sent(provenance: Provenance | None, node: str) -> bytes | None:
     """The attachment for an output of ``node`` that descends from ``provenance``, stamped now."""
-    if provenance is None:
-        return None
-    return encode(provenance.with_hop(node, HopEvent.SENT, time.time()))
+    stamped = with_sent(provenance, node)
+    return None if stamped is None else encode(stamped)
+
+
+def with_received(provenance: Provenance | None, node: str) -> Provenance | None:
+    """``provenance`` with the hop ``<node> received`` stamped now: a hand-over in a skill host."""
+    return None if provenance is None else provenance.with_hop(node, HopEvent.RECEIVED, time.time())
 
 
 def newest(provenances: Iterable[Provenance | None]) -> Provenance | None:
@@ -76,23 +86,27 @@ def rejected_attachments() -> int:
 @overload
 def subscribe_traced(session: zenoh.Session, key: str, schema: type[M],
                      callback: Callable[[str, M, Provenance | None], None], *, node: str,
-                     on_error: Callable[[str, DecodeError], None], on_miss: None = None) -> zenoh.Subscriber[None]: ...
+                     on_error: Callable[[str, DecodeError], None], on_miss: None = None,
+                     allowed_origin: zenoh.Locality | None = None) -> zenoh.Subscriber[None]: ...
 
 
 @overload
 def subscribe_traced(session: zenoh.Session, key: str, schema: type[M],
                      callback: Callable[[str, M, Provenance | None], None], *, node: str,
                      on_error: Callable[[str, DecodeError], None],
-                     on_miss: Callable[[int, str], None]) -> SequencedSubscriber: ...
+                     on_miss: Callable[[int, str], None],
+                     allowed_origin: zenoh.Locality | None = None) -> SequencedSubscriber: ...
 
 
 def subscribe_traced(session: zenoh.Session, key: str, schema: type[M],
                      callback: Callable[[str, M, Provenance | None], None], *, node: str,
                      on_error: Callable[[str, DecodeError], None],
-                     on_miss: Callable[[int, str], None] | None = None) -> zenoh.Subscriber[None] | SequencedSubscriber:
+                     on_miss: Callable[[int, str], None] | None = None,
+                     allowed_origin: zenoh.Locality | None = None) -> zenoh.Subscriber[None] | SequencedSubscriber:
     """:func:`ad_arch.wire.subscribe_typed` on a concrete ``key``, the callback also given each
     sample's provenance with ``<node> received`` stamped once the sample is decoded; with
-    ``on_miss``, also ``on_miss(count, publisher)`` for each gap in a publisher's sequence numbers."""
+    ``on_miss``, also ``on_miss(count, publisher)`` for each gap in a publisher's sequence numbers.
+    ``allowed_origin``: zenoh's, e.g. REMOTE for a skill host's (whose siblings hand over in process)."""
     concrete = str(zenoh.KeyExpr(key))
 
     def on_sample(sample: zenoh.Sample) -> None:
@@ -103,5 +117,7 @@ def subscribe_traced(session: zenoh.Session, key: str, schema: type[M],
             return
         callback(concrete, message, received(sample, concrete, node))
     if on_miss is None:
-        return session.declare_subscriber(key, on_sample)
-    return SequencedSubscriber(session, key, on_sample, on_miss=on_miss)
+        if allowed_origin is None:
+            return session.declare_subscriber(key, on_sample)
+        return session.declare_subscriber(key, on_sample, allowed_origin=allowed_origin)
+    return SequencedSubscriber(session, key, on_sample, on_miss=on_miss, allowed_origin=allowed_origin)

@@ -167,8 +167,8 @@ class SequencedSubscriber:
     numbered sequence (:mod:`ad_arch.delivery`); undeclare it as a subscriber."""
 
     def __init__(self, session: zenoh.Session, key: str, handler: Callable[[zenoh.Sample], None], *,
-                 on_miss: Callable[[int, str], None]) -> None:
-        self._subscriber = zenoh.ext.declare_advanced_subscriber(session, key, handler)
+                 on_miss: Callable[[int, str], None], allowed_origin: zenoh.Locality | None = None) -> None:
+        self._subscriber = zenoh.ext.declare_advanced_subscriber(session, key, handler, allowed_origin=allowed_origin)
         self._listener = self._subscriber.sample_miss_listener(lambda miss: on_miss(miss.nb, str(miss.source)))
 
     def undeclare(self) -> None:

@@ -92,7 +92,7 @@ def test_a_command_gets_its_own_arguments_only():
     args = build_parser("sim").parse_args(["sim", "--world", "docking", "--camera-hz", "0"])
     assert (args.world, args.camera_hz) == ("docking", 0.0)
     parser = build_parser("alive", plugins=False)
-    assert parser.parse_args(["alive", "sim"]).what == "sim"
+    assert parser.parse_args(["alive", "sim"]).what == ["sim"]
     assert parser.parse_known_args(["up", "-f", "a.yaml"])[1] == ["-f", "a.yaml"]  # up's arguments not added
 
 

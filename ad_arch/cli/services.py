@@ -16,6 +16,7 @@ from pathlib import Path
 from ..errors import RequestTimeout
 from ..zenoh_config import ZenohOptions, open_session
 from .command import Command, add_standard_arguments
+from .failure import UsageError
 from .skills import wait_for_signal
 
 
@@ -47,23 +48,29 @@ def cmd_ping(args: argparse.Namespace) -> int:
 
 
 def cmd_alive(args: argparse.Namespace) -> int:
-    """Exit 0 if ``ad/<robot>/alive/<what>`` has a liveliness token: a compose healthcheck."""
+    """Exit 0 if ``ad/<robot>/alive/<what>`` has a liveliness token (each of them, given several):
+    a compose healthcheck (a skill host's checks all its skills at once)."""
     from ..keys import KeyLayout
 
     options = ZenohOptions.from_args(args)
-    key = f"{KeyLayout(options.robot).prefix}/alive/{args.what}"
+    prefix = KeyLayout(options.robot).prefix
+    keys = [f"{prefix}/alive/{what}" for what in args.what]
     session = open_session(options)
     try:
-        found = any(r.ok is not None for r in session.liveliness().get(key, timeout=args.timeout))
+        alive = {key: any(r.ok is not None for r in session.liveliness().get(key, timeout=args.timeout))
+                 for key in keys}
     finally:
         session.close()
     if args.json:
-        print(json.dumps({"key": key, "alive": found}))
-    elif found:
-        print(f"{key}: alive")
+        documents = [{"key": key, "alive": found} for key, found in alive.items()]
+        print(json.dumps(documents[0] if len(documents) == 1 else documents))
     else:
-        print(f"{key}: not alive", file=sys.stderr)
-    return 0 if found else 1
+        for key, found in alive.items():
+            if found:
+                print(f"{key}: alive")
+            else:
+                print(f"{key}: not alive", file=sys.stderr)
+    return 0 if all(alive.values()) else 1
 
 
 def cmd_memory(args: argparse.Namespace) -> int:
@@ -91,7 +98,7 @@ def cmd_memory(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from ..registry import skill_class, skill_entries
 
-    if args.list or not args.name:
+    if args.list or not args.names:
         if args.json:
             print(json.dumps([{"name": e.name, "installed": e.skill_cls is not None,
                                "level": e.skill_cls.level.value if e.skill_cls is not None else None,
@@ -108,10 +115,16 @@ def cmd_run(args: argparse.Namespace) -> int:
             cls = entry.skill_cls
             print(f"{entry.name:<22} {cls.level.value:<13} {cls.kind.value:<13} {entry.summary}")
         return 0
-    skill_cls = skill_class(args.name)
-    from ..server import run_skill
+    twice = sorted({name for name in args.names if args.names.count(name) > 1})
+    if twice:
+        raise UsageError(f"{', '.join(twice)} named more than once; a skill host serves each skill once")
+    classes = [skill_class(name) for name in args.names]
+    from ..server import run_skill, run_skills
 
-    run_skill(skill_cls, ZenohOptions.from_args(args))
+    if len(classes) == 1:
+        run_skill(classes[0], ZenohOptions.from_args(args))
+    else:
+        run_skills(classes, ZenohOptions.from_args(args))
     return 0
 
 
@@ -165,7 +178,7 @@ def _ping_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _alive_arguments(parser: argparse.ArgumentParser) -> None:
     add_standard_arguments(parser)
-    parser.add_argument("what", help="skills/NAME, sim, memory, clients/NAME")
+    parser.add_argument("what", nargs="+", help="skills/NAME, sim, memory, clients/NAME (several: all must be)")
     parser.set_defaults(handler=cmd_alive)
 
 
@@ -177,7 +190,8 @@ def _memory_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _run_arguments(parser: argparse.ArgumentParser) -> None:
     add_standard_arguments(parser, timeout=None)
-    parser.add_argument("name", nargs="?")
+    parser.add_argument("names", nargs="*", metavar="name",
+                        help="the skill to serve; several: served in one process (a skill host)")
     parser.add_argument("--list", action="store_true", help="list registered skills")
     parser.set_defaults(handler=cmd_run)
 
@@ -202,6 +216,6 @@ SERVICE_COMMANDS = (
     Command("ping", "check that a zenoh router is reachable", _ping_arguments),
     Command("alive", "exit 0 if a liveliness token is present (healthchecks)", _alive_arguments),
     Command("memory", "serve the long-term memory from a directory", _memory_arguments),
-    Command("run", "serve a registered skill (--list: every skill)", _run_arguments),
+    Command("run", "serve a registered skill, or several in one process (--list: every skill)", _run_arguments),
     Command("schemas", "message schemas (list; show NAME; export DIR)", _schemas_arguments),
 )

@@ -28,6 +28,7 @@ from .activation import Activation, WakeUp
 from .children import Children
 from .heartbeat import HeartbeatSender
 from .inputs import Inputs
+from .local_bus import LocalBus
 from .outputs import DataObjects
 
 log = logging.getLogger("ad.server")
@@ -39,7 +40,8 @@ class ActiveObject:
     def __init__(self, skill: Skill, activation: Activation, wake: WakeUp, clock: Clock, stop: threading.Event, *,
                  inputs: Inputs, outputs: DataObjects, combining: Children | None,
                  on_child_stopped: Callable[[str, SkillReport], None],
-                 finish: Callable[[Outcome], SkillReport], heartbeat: HeartbeatSender) -> None:
+                 finish: Callable[[Outcome], SkillReport], heartbeat: HeartbeatSender,
+                 bus: LocalBus | None = None) -> None:
         cls = type(skill)
         self._skill = skill
         self._name = cls.name
@@ -56,6 +58,7 @@ class ActiveObject:
         self._on_child_stopped = on_child_stopped
         self._finish = finish
         self._heartbeat = heartbeat
+        self._bus = bus
         self._notices: list[tuple[str, SkillReport]] = []
         self._delivery = threading.local()
         self.steps = 0
@@ -71,6 +74,9 @@ class ActiveObject:
         """A trigger sample was stored (on its delivery thread): step now if the skill is free."""
         activation = self._activation
         if not activation.ready:
+            return
+        if self._bus is not None and self._bus.publishing(self._name):
+            self._wake.notify()  # a data cycle in a skill host came back to this skill: step on its own thread
             return
         if self._step_on_delivery and activation.lock.acquire(blocking=False):
             try:

@@ -36,12 +36,12 @@ from ..clock import Clock
 from ..composition import ChildLoss, Combiner, ComplexSkill, Selection
 from ..contract import combine_own_commands
 from ..errors import ADError, CompositionError, SkillContractError
-from ..provenance import subscribe_traced
 from ..skill import Outcome, Params
-from .activation import Activation
+from .activation import Activation, Undeclarable
 from .events import EventManager
 from .heartbeat import HeartbeatSender
 from .inputs import Inputs
+from .local_bus import LocalBus, subscribe_data
 from .outputs import DataObjects
 
 log = logging.getLogger("ad.server")
@@ -58,8 +58,9 @@ class Children:
     def __init__(self, session: zenoh.Session, client: Client, skill: str, activation: Activation, clock: Clock, *,
                  inputs: Inputs, outputs: DataObjects, events: EventManager,
                  on_stopped: Callable[[str, SkillReport], None], request_finish: Callable[[Outcome], None],
-                 heartbeat: HeartbeatSender) -> None:
+                 heartbeat: HeartbeatSender, bus: LocalBus | None = None) -> None:
         self._session = session
+        self._bus = bus
         self._client = client
         self._skill = skill
         self._activation = activation
@@ -72,7 +73,7 @@ class Children:
         self._heartbeat = heartbeat
         self._handles: dict[str, ActivationHandle] = {}
         self._combiners: dict[str, Combiner] = {}
-        self._command_subs: dict[str, list[zenoh.Subscriber[None]]] = {}
+        self._command_subs: dict[str, list[Undeclarable]] = {}
         # Combining and sending the actuator commands (steps and child commands).
         self._send_lock = threading.Lock()
         # Why the complex skill only sends stop commands now (a required child is lost), or None.
@@ -212,7 +213,7 @@ class Children:
     def _route_commands(self, child: str, handle: ActivationHandle, timeout: float) -> None:
         """Feed the child's commands for our actuators into their combiners."""
         status = self._client.status(child, timeout=timeout)
-        subs = []
+        subs: list[Undeclarable] = []
         for use in status.actuators:
             combiner = self._combiners.get(use.actuator)
             if combiner is None:
@@ -228,14 +229,14 @@ class Children:
                 if self._handles.get(child) is not handle:
                     return
                 combiner.offer(child, command, self._clock.now())
-                if combiner.on_child_command:
+                if combiner.on_child_command and not (self._bus is not None and self._bus.publishing(self._skill)):
                     self.send_combined(combiner, provenance)
 
             def on_bad_command(sample_key: str, exc: DecodeError) -> None:
                 if self._handles.get(child) is handle:
                     self._events.emit("input_rejected", InputRejected(input=child, key=sample_key, reason=str(exc)))
-            subs.append(subscribe_traced(self._session, use.data_key, combiner.schema, on_command,
-                                         node=self._skill, on_error=on_bad_command))
+            subs.append(subscribe_data(self._session, self._bus, use.data_key, combiner.schema, on_command,
+                                       node=self._skill, on_error=on_bad_command))
         self._command_subs[child] = subs
 
     def send_combined(self, combiner: Combiner, provenance: Provenance | None = None) -> None:

@@ -68,6 +68,7 @@ from .children import Children
 from .events import EventManager, ListenedEvents
 from .heartbeat import HeartbeatSender
 from .inputs import Inputs, input_key
+from .local_bus import LocalBus
 from .outputs import DataObjects
 from .protocol import ControlProtocol
 from .reports import Reports
@@ -79,7 +80,10 @@ class SkillServer:
     """Serves one skill: ``start()``, then its protocol until ``stop()``."""
 
     def __init__(self, skill_cls: type[Skill], options: ZenohOptions, *,
-                 duplicate_probe_timeout: float = 1.0) -> None:
+                 duplicate_probe_timeout: float = 1.0, session: zenoh.Session | None = None,
+                 bus: LocalBus | None = None) -> None:
+        """``session`` and ``bus``: a skill host's, shared with the other skills it serves
+        (:mod:`.skill_host`); without them the server opens its own session and closes it on stop."""
         check_skill(skill_cls)
         self.skill_cls = skill_cls
         self.skill = skill_cls()
@@ -96,6 +100,8 @@ class SkillServer:
         self._threads: list[threading.Thread] = []
         self._declared: list[Undeclarable] = []
         self.session: zenoh.Session | None = None
+        self._shared_session = session
+        self._bus = bus
         # The parts, made by start() once the session and the clock exist.
         self.clock: Clock
         self._client: Client
@@ -111,14 +117,17 @@ class SkillServer:
 
     # ------------------------------------------------------------------ start / stop
     def start(self) -> None:
-        self.session = session = open_session(self.options)
+        self.session = session = self._shared_session or open_session(self.options)
         try:
             self._refuse_duplicate(session)
             self.clock = clock_from_env(session, self.keys)
             self._client = Client(session, self.options.robot, requester=self.requester)
             self._declare(session)
         except BaseException:
-            session.close()
+            if self._shared_session is None:
+                session.close()
+            else:
+                self._undeclare()
             raise
         bind(self.skill, self)
         for target, name in ((self._protocol.serve, "control"), (self._active.run, "active"),
@@ -144,22 +153,23 @@ class SkillServer:
 
     def _declare(self, session: zenoh.Session) -> None:
         keys, name, cls, clock = self.keys, self.name, self.skill_cls, self.clock
-        self._outputs = DataObjects(session, keys, cls, is_complex=self.is_complex, declared=self._declared)
+        self._outputs = DataObjects(session, keys, cls, is_complex=self.is_complex, declared=self._declared,
+                                    bus=self._bus)
         self._events = EventManager(session, keys, name, cls.events, clock)
         self._reports = Reports(session, keys, name, self.activation, clock)
-        self._inputs = Inputs(session, keys, cls, self._wake, self._events)
+        self._inputs = Inputs(session, keys, cls, self._wake, self._events, bus=self._bus)
         self._listened = ListenedEvents(self._client)
         self._heartbeat = HeartbeatSender(session, keys, name, cls.rate_hz, self.activation, self._wake, self._stop)
         self._declared.append(self._heartbeat)
         self._children = Children(session, self._client, name, self.activation, clock, inputs=self._inputs,
                                   outputs=self._outputs, events=self._events,
                                   on_stopped=self._child_stopped, request_finish=self.request_finish,
-                                  heartbeat=self._heartbeat)
+                                  heartbeat=self._heartbeat, bus=self._bus)
         self._active = ActiveObject(self.skill, self.activation, self._wake, clock, self._stop,
                                     inputs=self._inputs, outputs=self._outputs,
                                     combining=self._children if self.is_complex else None,
                                     on_child_stopped=self._on_child_stopped, finish=self.finish,
-                                    heartbeat=self._heartbeat)
+                                    heartbeat=self._heartbeat, bus=self._bus)
         self._protocol = ControlProtocol(session, keys, cls, self.activation, self, events=self._events,
                                          reports=self._reports, declared=self._declared,
                                          heartbeat_timeout=self._heartbeat.timeout)
@@ -183,11 +193,16 @@ class SkillServer:
                 thread.join(timeout=2.0)
         if self.session is not None:
             self.clock.close()
-            for entity in reversed(self._declared):
-                with contextlib.suppress(Exception):  # already gone with the session: nothing to release
-                    entity.undeclare()
-            self.session.close()
+            self._undeclare()
+            if self._shared_session is None:
+                self.session.close()
         release(self.skill)
+
+    def _undeclare(self) -> None:
+        declared, self._declared = self._declared, []
+        for entity in reversed(declared):
+            with contextlib.suppress(Exception):  # already gone with the session: nothing to release
+                entity.undeclare()
 
     def serve_forever(self) -> None:
         self._stop.wait()

@@ -17,11 +17,12 @@ from schemas.control import InputRejected
 from schemas.provenance import Provenance
 
 from ..keys import KeyLayout
-from ..provenance import newest, subscribe_traced
+from ..provenance import newest
 from ..skill import Input, Skill
-from ..wire import SequencedSubscriber, decode_sample_as
-from .activation import WakeUp
+from ..wire import decode_sample_as
+from .activation import Undeclarable, WakeUp
 from .events import EventManager
+from .local_bus import LocalBus, subscribe_data
 from .losses import LostSamples
 
 log = logging.getLogger("ad.server")
@@ -49,8 +50,9 @@ class Inputs:
     (logged, and the ``input_rejected`` event) and the input keeps its last good value."""
 
     def __init__(self, session: zenoh.Session, keys: KeyLayout, skill_cls: type[Skill], wake: WakeUp,
-                 events: EventManager) -> None:
+                 events: EventManager, *, bus: LocalBus | None = None) -> None:
         self._session = session
+        self._bus = bus
         self._keys = keys
         self._node = skill_cls.name
         self._specs = skill_cls.inputs
@@ -62,7 +64,7 @@ class Inputs:
         self.stepped_count = 0
         # The newest provenance among the values the last take() returned: the step's outputs descend from it.
         self.taken_provenance: Provenance | None = None
-        self._subs: list[SequencedSubscriber] = []
+        self._subs: list[Undeclarable] = []
         self.losses = LostSamples(events, skill_cls.inputs)
 
     def reset(self) -> None:
@@ -76,9 +78,10 @@ class Inputs:
         """Subscribe to every input; ``on_trigger`` runs on the delivery thread after each trigger sample."""
         for name, spec in self._specs.items():
             key = input_key(self._keys, spec)
-            self._subs.append(subscribe_traced(
-                self._session, key, spec.schema, self._receiver(name, on_trigger if name == self._trigger else None),
-                node=self._node, on_error=self._rejecter(name, key), on_miss=self.losses.counter(name, key)))
+            receiver = self._receiver(name, on_trigger if name == self._trigger else None)
+            self._subs.append(subscribe_data(self._session, self._bus, key, spec.schema, receiver, node=self._node,
+                                             on_error=self._rejecter(name, key),
+                                             on_miss=self.losses.counter(name, key)))
             # A late joiner starts from the data object's latest value rather than waiting;
             # the first step sees it once on_activate has run.
             for answer in self._session.get(key, timeout=0.5):

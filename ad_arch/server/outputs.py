@@ -15,18 +15,21 @@ from ..actuation import ActuatorLink
 from ..contract import validate_step_result
 from ..delivery import Publishing, Stream, declare_publisher
 from ..keys import KeyLayout
-from ..provenance import sent
+from ..provenance import with_sent
 from ..skill import Skill
 from ..wire import refuse_payload, reply, reply_error
 from .activation import Undeclarable
+from .local_bus import LocalBus
 
 
 class DataObjects:
     """The outputs, actuator commands (and a complex skill's ``fusion_<actuator>``) as data objects."""
 
     def __init__(self, session: zenoh.Session, keys: KeyLayout, skill_cls: type[Skill], *, is_complex: bool,
-                 declared: list[Undeclarable]) -> None:
+                 declared: list[Undeclarable], bus: LocalBus | None = None) -> None:
         name = self._skill = skill_cls.name
+        self._bus = bus
+        self._keys: dict[str, str] = {}
         self.links: dict[str, ActuatorLink] = {}
         self._reflex_pubs: dict[str, Publishing] = {}
         self._publishers: dict[str, Publishing] = {}
@@ -49,7 +52,7 @@ class DataObjects:
             if is_complex:
                 data_objects[f"fusion_{actuator}"] = FusionDecision
         for out, schema in data_objects.items():
-            key = keys.data(name, out)
+            key = self._keys[out] = keys.data(name, out)
             self._publishers[out] = declare_publisher(session, key, schema, Stream.DATA_OBJECT)
             declared.append(session.declare_queryable(key, self._latest_replier(out, key), complete=True))
 
@@ -76,22 +79,29 @@ class DataObjects:
         return validate_step_result(self._skill, declared, result)
 
     def send(self, outputs: Mapping[str, Message], provenance: Provenance | None = None) -> None:
-        """Publish the outputs; actuator commands also go to the actuator (or reflex) key. With a
-        ``provenance`` (what they descend from), each carries it, stamped as sent now."""
-        attachment = sent(provenance, self._skill)
+        """Publish the outputs; actuator commands also go to the actuator (or reflex) key first. With
+        a ``provenance`` (what they descend from), each carries it, stamped as sent now. In a skill
+        host, the siblings subscribed to an output get it next, in process (.local_bus)."""
+        bus = self._bus
+        stamped = with_sent(provenance, self._skill)
+        attachment = None if stamped is None else encode(stamped)
         for out, message in outputs.items():
             link = self.links.get(out)
             reflex = self._reflex_pubs.get(out)
-            if (link is not None or reflex is not None) and getattr(message, "sender", None) != self._skill:
-                # A combination is already the skill's own: no copy on the proxy's hot path.
-                message = message.model_copy(update={"sender": self._skill})
-            wire = encode(message)
-            if link is not None:
-                link.send(wire, attachment)
-            if reflex is not None:
-                reflex.put(wire, attachment=attachment)
+            wire: bytes | None = None
+            if link is not None or reflex is not None:
+                if getattr(message, "sender", None) != self._skill:
+                    # A combination is already the skill's own: no copy on the proxy's hot path.
+                    message = message.model_copy(update={"sender": self._skill})
+                wire = encode(message)
+                if link is not None:
+                    link.send(wire, attachment)
+                if reflex is not None:
+                    reflex.put(wire, attachment=attachment)
             self._latest[out] = message
-            self._publishers[out].put(wire, attachment=attachment)
+            if bus is not None:
+                bus.publish(self._skill, self._keys[out], message, stamped)
+            self._publishers[out].put(encode(message) if wire is None else wire, attachment=attachment)
 
     def release_actuators(self) -> None:
         """Stop and give back every actuator this skill claimed."""
