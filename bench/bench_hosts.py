@@ -10,12 +10,10 @@
    against two processes (zenoh, through the router). Target: in-host median under 20 us.
 3. Camera to actuator: the approach system of compose.yaml (router, memory, simulator in real
    time at 30 Hz, the skills) running the visual approach, its skills as four processes against
-   compose.hosted.yaml's one host. Each frame's latency is from its render completing (the
-   frame header's wall stamp) to the first turret command that reaches an outside subscriber
-   after the frame did: the command the frame caused (watch's answer, combined by approach on
-   the child's command), seen where the simulator would see it. A command of approach's own
-   20 Hz step that happens to come first is counted instead (a few percent of frames, in both
-   configurations alike). Target: hosted median under the separate-process median.
+   compose.hosted.yaml's one host: the turret path's latency from the frame's render completing
+   to its command taking effect in the simulator, per hop, from the frame's provenance
+   (``sim/latency``, as bench/bench_e2e.py reads it). Target: hosted median under the
+   separate-process median.
 
 Timing figures depend on the machine's load: compare each to its baseline in the same run.
 """
@@ -28,23 +26,23 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from pathlib import Path
 
 import psutil
 
-from ad_arch.learning.messages import NetworkSource
+from ad_arch.errors import RequestTimeout
 from ad_arch.testing import ComposeSystem, System, ad_command
 from ad_arch.wire import decode_sample_as, encoding_of
 from schemas import encode
-from schemas.frames import FRAME_HEADER
-from skills.approach import ApproachParams
+from schemas.sim import LatencyReport, PathLatency
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
-from host_skills import HopResult, Stimulus  # noqa: E402  # the bench's own skills, beside it
+from bench_e2e import PARAMS as E2E_PARAMS  # noqa: E402  # the bench's own, beside it
+from bench_e2e import TURRET_PATH  # noqa: E402
+from host_skills import HopResult, Stimulus  # noqa: E402
 
 APPROACH_SKILLS = ("object_center", "watch", "orientation", "approach")
 
@@ -144,51 +142,32 @@ def hop_pair(n: int, hosted: bool) -> list[float]:
 
 # ------------------------------------------------------------------ 3. camera to actuator
 
-@contextmanager
-def approach_system(hosted: bool, state_dir: Path) -> Iterator[ComposeSystem]:
+def camera_to_actuator(hosted: bool, seconds: float) -> PathLatency | None:
+    """The turret path's figures from the simulator's sim/latency (bench_e2e's measure) after
+    ``seconds`` of the approach, the skills as four processes or in compose.hosted.yaml's host."""
     files = [ROOT / "compose.yaml"] + ([ROOT / "compose.hosted.yaml"] if hosted else [])
     services = ["router", "memory", "sim", *(["skills"] if hosted else APPROACH_SKILLS)]
-    with ComposeSystem(files, services, state_dir=state_dir) as system:
-        yield system
-
-
-def camera_to_actuator(system: ComposeSystem) -> tuple[list[float], list[float], str]:
-    """(frame render -> caused turret command, frame render -> frame received) in ms, and the outcome."""
-    lock = threading.Lock()
-    pending: list[float] = []  # the latest frame's render stamp, not yet answered
-    to_command: list[float] = []
-    to_frame: list[float] = []
-
-    def on_frame(sample: object) -> None:
-        now = time.time()
-        render_stamp = FRAME_HEADER.unpack_from(sample.payload.to_bytes())[9]  # type: ignore[attr-defined]
-        if render_stamp > 0:
-            with lock:
-                pending[:] = [render_stamp]
-                to_frame.append((now - render_stamp) * 1e3)
-
-    def on_command(sample: object) -> None:
-        now = time.time()
-        with lock:
-            if pending:
-                to_command.append((now - pending.pop()) * 1e3)
-
-    session = system.client.session
-    subs = [session.declare_subscriber(system.keys.sensor("camera"), on_frame),
-            session.declare_subscriber(system.keys.actuator("turret", "cmd"), on_command)]
-    try:
-        handle = system.client.activate("approach", ApproachParams(network=NetworkSource.SHIPPED))
-        final = handle.wait(timeout=90)
-    finally:
-        for sub in subs:
-            sub.undeclare()
-    return to_command, to_frame, f"{final.state.value}: {final.detail}"
+    with tempfile.TemporaryDirectory() as state, \
+            ComposeSystem(files, services, state_dir=Path(state), env={"AD_SIM_MODE": "realtime"}) as system:
+        handle = system.client.activate("approach", E2E_PARAMS)
+        try:
+            final = handle.wait(timeout=seconds)
+            print(f"  note: approach ended {final.state.value} ({final.detail}) before {seconds:g} s")
+        except RequestTimeout:
+            handle.deactivate()
+        handle.close()
+        for answer in system.client.session.get(system.keys.sim_latency(), timeout=5.0):
+            if answer.ok is not None:
+                report = decode_sample_as(answer.ok, LatencyReport)
+                return next((p for p in report.paths if p.actuator == "turret" and p.path == TURRET_PATH), None)
+    return None
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--hops", type=int, default=400, help="hops timed per configuration")
     parser.add_argument("--no-approach", action="store_true", help="skip the camera-to-actuator runs")
+    parser.add_argument("--seconds", type=float, default=12.0, help="how long each approach runs (default 12)")
     args = parser.parse_args()
     print(f"machine: {psutil.cpu_count()} cores, load average {' '.join(f'{x:.1f}' for x in psutil.getloadavg())}")
     met: list[tuple[str, bool]] = []
@@ -211,17 +190,24 @@ def main() -> int:
     met.append((f"in-host hop median under 20 us ({statistics.median(hosted):.1f} us)", statistics.median(hosted) < 20))
 
     if not args.no_approach:
-        print("\n3. camera to actuator: the visual approach, realtime, camera 30 Hz")
-        figures: dict[str, list[float]] = {}
+        print(f"\n3. camera to actuator: the visual approach, realtime, camera 30 Hz, {args.seconds:g} s each "
+              "(sim/latency, as bench/bench_e2e.py)")
+        paths: dict[str, PathLatency | None] = {}
         for label, is_hosted in (("four processes", False), ("one host", True)):
-            with tempfile.TemporaryDirectory() as state, approach_system(is_hosted, Path(state)) as system:
-                to_command, to_frame, outcome = camera_to_actuator(system)
-            figures[label] = to_command
-            print(line(f"{label}: render->command", to_command, "ms"))
-            print(line(f"{label}: render->frame seen", to_frame, "ms") + f"   approach {outcome}")
-        sep, host = statistics.median(figures["four processes"]), statistics.median(figures["one host"])
-        print(f"  hosted median {host / sep:.2f}x the four processes'")
-        met.append((f"camera-to-actuator median hosted under separate ({host:.2f} ms vs {sep:.2f} ms)", host < sep))
+            path = paths[label] = camera_to_actuator(is_hosted, args.seconds)
+            if path is None:
+                print(f"  {label}: no turret command descending from a frame took effect")
+                continue
+            print(f"  {label}: {' -> '.join(path.path)} ({path.count} commands)")
+            for hop in [path.render, *path.hops, path.total]:
+                print(f"    {hop.hop:<46} median {hop.median * 1e3:7.2f} ms   p99 {hop.p99 * 1e3:7.2f} ms")
+        separate_path, hosted_path = paths["four processes"], paths["one host"]
+        if separate_path is not None and hosted_path is not None:
+            sep, host = separate_path.total.median * 1e3, hosted_path.total.median * 1e3
+            print(f"  render end -> applied: hosted median {host:.2f} ms, four processes {sep:.2f} ms "
+                  f"({host / sep:.2f}x)")
+            met.append((f"camera-to-actuator median hosted under separate ({host:.2f} ms vs {sep:.2f} ms)",
+                        host < sep))
 
     print("\ntargets:")
     for target, ok in met:

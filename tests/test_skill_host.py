@@ -29,6 +29,7 @@ from ad_arch.wire import encoding_of
 from schemas import encode
 from schemas.control import SkillState
 from schemas.demo import Count
+from schemas.sim import LatencyReport
 from skills.approach import ApproachParams
 from skills.object_center import ObjectCenterSkill
 from skills.tally import Tally
@@ -174,3 +175,8 @@ def test_the_approach_succeeds_with_its_skills_in_one_host(tmp_path: Path) -> No
         assert {s["pid"] for s in statuses.values()} == {system.pid("skills")}
         got = ad("get", "object_center/center")
         assert got.returncode == 0 and "frame" in json.loads(got.stdout), got.stderr
+        # The frames' provenance came through the in-host hand-overs to the turret's commands.
+        latency = system.client.get("sim/latency", timeout=5.0)
+        assert isinstance(latency, LatencyReport)
+        turret = [p.path for p in latency.paths if p.actuator == "turret"]
+        assert ["sim", "object_center", "watch", "approach", "sim"] in turret, turret
