@@ -100,6 +100,7 @@ def test_a_sibling_gets_each_publication_once_and_outside_subscribers_get_it_too
     while not outside.empty():
         seen.append(outside.get_nowait())
     assert seen and all(isinstance(v, Count) for v in seen)  # still published on zenoh
+    assert [i.lost for i in system.client.status("tally").inputs] == [0]  # a hand-over leaves no gap
     assert isinstance(system.client.get("tally/seen"), Count)  # each skill's own data object
     value = system.client.get("ticker/count")
     assert isinstance(value, Count) and value.value >= 8
