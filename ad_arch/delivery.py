@@ -3,7 +3,8 @@
 docs/delivery.md gives the table with its reasons. In short: every small stream on the control
 path is reliable and never dropped (``BLOCK``: a full queue slows the publisher down instead);
 camera frames are dropped when a queue is full (the next frame supersedes one, and a reader that
-hangs must not stall the simulator); commands, then heartbeats, go before everything else.
+hangs must not stall the simulator) and go below the control path; commands, then heartbeats,
+go before everything else.
 
 Data objects, commands and sensor streams carry no sequence number in their messages: they are
 published by a zenoh advanced publisher with sample miss detection, which numbers each sample in
@@ -56,7 +57,7 @@ DELIVERY = MappingProxyType({
     Stream.COMMAND: Delivery(_R, _BLOCK, zenoh.Priority.REAL_TIME, express=True, sequenced=True),
     Stream.DATA_OBJECT: Delivery(_R, _BLOCK, zenoh.Priority.DATA_HIGH, express=False, sequenced=True),
     Stream.SENSOR: Delivery(_R, _BLOCK, zenoh.Priority.DATA_HIGH, express=False, sequenced=True),
-    Stream.FRAME: Delivery(_R, _DROP, zenoh.Priority.DATA_LOW, express=False, sequenced=True),
+    Stream.FRAME: Delivery(_R, _DROP, zenoh.Priority.DATA, express=False, sequenced=True),
     Stream.EVENT: Delivery(_R, _BLOCK, zenoh.Priority.DATA, express=False, sequenced=False),
     Stream.REPORT: Delivery(_R, _BLOCK, zenoh.Priority.DATA, express=False, sequenced=False),
     Stream.HEARTBEAT: Delivery(_R, _DROP, zenoh.Priority.INTERACTIVE_HIGH, express=True, sequenced=False),
