@@ -117,12 +117,13 @@ class ActuatorLink:
         """Send an encoded command (the caller also publishes the same bytes as its data object),
         with its provenance's attachment if it has one."""
         if self.mode is ActuatorMode.DIRECT:
-            self._cmd.put(wire, attachment=attachment)
+            # Stamped when sent, so that the server can tell a command that waited on the way.
+            self._cmd.put(wire, attachment=attachment, timestamp=self.session.new_timestamp())
 
     def release(self) -> None:
         """Stop the actuator and give the claim back (only if we hold it)."""
         if self.mode is ActuatorMode.DIRECT:
-            self._cmd.put(encode(zero_command(self.schema, self.owner)))
+            self._cmd.put(encode(zero_command(self.schema, self.owner)), timestamp=self.session.new_timestamp())
             # The server gone or restarted holds no claim of ours any more.
             with contextlib.suppress(ActuatorUnavailable, RemoteError):
                 self._claim(release=True, timeout=1.0)

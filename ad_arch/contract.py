@@ -19,7 +19,7 @@ from pydantic import ValidationError
 from schemas import Message
 from schemas.codec import describe_validation_error
 from schemas.composition import RequiredChildLost
-from schemas.control import ChildLost, InputRejected, SamplesLost, SkillState
+from schemas.control import ChildLost, InputRejected, InputStale, SamplesLost, SkillState
 
 from .errors import CompositionError, SkillContractError
 from .skill import Outcome
@@ -35,6 +35,7 @@ BUILTIN_OBJECTS: tuple[str, ...] = (HEARTBEAT_OBJECT,)
 
 # Every skill has these events besides its own (the checker keeps skills from declaring them).
 BUILTIN_EVENTS: Mapping[str, type[Message]] = {"input_rejected": InputRejected, "samples_lost": SamplesLost,
+                                                "input_stale": InputStale,
                                                 "child_lost": ChildLost, "required_child_lost": RequiredChildLost}
 
 

@@ -70,20 +70,30 @@ class Input:
     obj: str | None = None
     sensor: str | None = None
     trigger: bool = False
+    # s without a sample, while active, after which the input is stale: the activation then ends
+    # failed (event ``input_stale``) instead of stepping on an old value. None: never stale.
+    stale_after: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.stale_after is not None and not (isinstance(self.stale_after, (int, float)) and self.stale_after > 0):
+            raise SkillContractError(f"input from {self.source}: stale_after={self.stale_after!r}; give a number "
+                                     "of seconds > 0, or None to never take it as stale")
 
     @property
     def source(self) -> str:
         return f"sensors/{self.sensor}" if self.sensor else f"{self.skill}/{self.obj}"
 
 
-def from_skill(skill: str, obj: str, schema: type[Message], *, trigger: bool = False) -> Input:
+def from_skill(skill: str, obj: str, schema: type[Message], *, trigger: bool = False,
+               stale_after: float | None = None) -> Input:
     """An input read from another skill's data object."""
-    return Input(schema=schema, skill=skill, obj=obj, trigger=trigger)
+    return Input(schema=schema, skill=skill, obj=obj, trigger=trigger, stale_after=stale_after)
 
 
-def from_sensor(sensor: str, schema: type[Message], *, trigger: bool = False) -> Input:
-    """An input read from a sensor server."""
-    return Input(schema=schema, sensor=sensor, trigger=trigger)
+def from_sensor(sensor: str, schema: type[Message], *, trigger: bool = False,
+                stale_after: float | None = None) -> Input:
+    """An input read from a sensor server; ``stale_after``: see :class:`Input`."""
+    return Input(schema=schema, sensor=sensor, trigger=trigger, stale_after=stale_after)
 
 
 @dataclass(frozen=True)

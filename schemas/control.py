@@ -222,6 +222,16 @@ class SamplesLost(Message):
     sources: list[str] = Field(description="the publishers (zenoh entity ids) whose sequences had the gaps")
 
 
+class InputStale(Message):
+    """An input that declares ``stale_after`` got no sample for longer than that while the skill was
+    active (its source stopped: a hung sensor server, a lost link); the activation ends failed."""
+
+    input: str
+    source: str  # sensors/<name> or <skill>/<object>
+    silent_for: float  # s on the skill's clock since its last sample (or since the activation began)
+    stale_after: float
+
+
 class ChildLost(Message):
     """A skill this skill activated has stopped (failed, crashed or finished)."""
 

@@ -178,6 +178,7 @@ class RejectionCause(str, enum.Enum):
     NOT_CLAIMED = "not_claimed"  # nobody holds the actuator
     NOT_OWNER = "not_owner"  # someone else holds it
     NOT_LIVE = "not_live"  # a reflex command whose sender has no live liveliness token
+    STALE = "stale"  # sent longer ago than the command timeout (realtime: it waited while the server was stopped)
 
 
 class CommandRejected(Message):

@@ -279,9 +279,10 @@ class ActuatorControl:
 
     # ------------------------------------------------------------------ arrival (zenoh's threads)
 
-    def receive_command(self, actuator: str, payload: bytes,
-                        provenance: Provenance | None = None) -> OwnerCommand | Rejection:
-        """A payload on ``actuators/<actuator>/cmd``, decided at arrival against the claim book."""
+    def receive_command(self, actuator: str, payload: bytes, provenance: Provenance | None = None,
+                        sent: float | None = None) -> OwnerCommand | Rejection:
+        """A payload on ``actuators/<actuator>/cmd``, decided at arrival against the claim book;
+        ``sent``: its zenoh timestamp (wall time, s), if it has one."""
         decoded = ACTUATORS[actuator].decode(payload)
         if decoded.command is None:
             holder = self._claims.holder(actuator)
@@ -289,12 +290,15 @@ class ActuatorControl:
                 actuator=actuator, sender=decoded.sender, holder=holder.owner if holder else None,
                 cause=RejectionCause.INVALID,
                 reason=f"{decoded.problem}; {actuator} keeps its last valid command"))
+        stale = self.stale_refusal(actuator, decoded.sender, sent)
+        if stale is not None:
+            return Rejection(stale)
         # The owner is checked now, in arrival order with claims and releases: an owner's last
         # command sent just before its release is still its own.
         refusal = self.owner_refusal(actuator, decoded.sender)
         return OwnerCommand(actuator, decoded.command, provenance) if refusal is None else Rejection(refusal)
 
-    def receive_reflex(self, actuator: str, payload: bytes) -> ReflexCommand | Rejection:
+    def receive_reflex(self, actuator: str, payload: bytes, sent: float | None = None) -> ReflexCommand | Rejection:
         """A payload on ``actuators/<actuator>/reflex``: taken from any sender with a live token."""
         decoded = ACTUATORS[actuator].decode(payload)
         holder = self._claims.holder(actuator)
@@ -303,6 +307,9 @@ class ActuatorControl:
                 actuator=actuator, sender=decoded.sender, holder=holder.owner if holder else None,
                 cause=RejectionCause.INVALID,
                 reason=f"reflex command: {decoded.problem}; {actuator} keeps the command in force"))
+        stale = self.stale_refusal(actuator, decoded.sender, sent)
+        if stale is not None:
+            return Rejection(stale.model_copy(update={"reason": f"reflex command: {stale.reason}"}))
         if not self._sender_is_live(decoded.sender):
             return Rejection(CommandRejected(
                 actuator=actuator, sender=decoded.sender, holder=holder.owner if holder else None,
@@ -311,6 +318,27 @@ class ActuatorControl:
                     f"{self._keys.prefix}/alive/skills/<sender> or alive/clients/<sender>; a reflex names "
                     "itself in `sender` and runs as a skill (ad_arch.reflex.Reflex does both)")))
         return ReflexCommand(actuator, decoded.command)
+
+    def stale_refusal(self, actuator: str, sender: str, sent: float | None) -> CommandRejected | None:
+        """Why a command sent at ``sent`` (wall time) is too old to apply now, or None.
+
+        In realtime mode a command older than the watchdog's timeout would be stopped by the
+        watchdog had it come in time; one that arrives that late waited somewhere (this process
+        was stopped, or a link was down) and would move the robot on a decision made on what its
+        sender saw then. The other modes run on sim time, which a wall-clock age says nothing about.
+        """
+        if sent is None or self._settings.watchdog_clock != "wall":
+            return None
+        age = time.time() - sent
+        timeout = self._settings.watchdog_timeout
+        if age <= timeout:
+            return None
+        holder = self._claims.holder(actuator)
+        return CommandRejected(actuator=actuator, sender=sender, holder=holder.owner if holder else None,
+                               cause=RejectionCause.STALE, reason=(
+            f"command sent {age:.2f} s ago, longer than the command timeout ({timeout:g} s): it waited while "
+            f"this server or the link was stopped, or the hosts' clocks differ by that much (synchronise "
+            f"them, e.g. with NTP); not applied, and the watchdog stops {actuator}"))
 
     def owner_refusal(self, actuator: str, sender: str) -> CommandRejected | None:
         """Why a decoded command from ``sender`` may not drive ``actuator`` now, or None."""

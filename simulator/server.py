@@ -75,6 +75,12 @@ _DUPLICATE_PROBE_TIMEOUT_S = 1.0
 _LATENCY_PERIOD_S = 1.0  # sim/latency, in wall time, while commands with a provenance take effect
 
 
+def sent_at(sample: zenoh.Sample) -> float | None:
+    """When a command was sent (wall time, s): its zenoh timestamp, the sender's or else the first router's."""
+    stamp = sample.timestamp
+    return stamp.get_time().timestamp() if stamp is not None else None
+
+
 class SimServer:
     """Serves one SimWorld over zenoh. ``start()`` connects, ``run()`` loops until ``request_stop()``."""
 
@@ -195,10 +201,11 @@ class SimServer:
         self._declared.append(session.liveliness().declare_subscriber(keys.alive_any(), self._claims.on_liveliness,
                                                                       history=True))
 
-    def _receiver(self, actuator: str, decide: Callable[[str, bytes], InboxItem]) -> Callable[[zenoh.Sample], None]:
-        """A subscriber callback: the payload decided at arrival, into the inbox."""
+    def _receiver(self, actuator: str,
+                  decide: Callable[[str, bytes, float | None], InboxItem]) -> Callable[[zenoh.Sample], None]:
+        """A subscriber callback: the payload decided at arrival (with its age), into the inbox."""
         def on_sample(sample: zenoh.Sample) -> None:
-            self._inbox.put(decide(actuator, payload_bytes(sample.payload)))
+            self._inbox.put(decide(actuator, payload_bytes(sample.payload), sent_at(sample)))
         return on_sample
 
     def _command_receiver(self, actuator: str) -> Callable[[zenoh.Sample], None]:
@@ -208,7 +215,7 @@ class SimServer:
         def on_sample(sample: zenoh.Sample) -> None:
             payload = payload_bytes(sample.payload)
             provenance = received(sample, key, "sim")
-            self._inbox.put(self.actuators.receive_command(actuator, payload, provenance))
+            self._inbox.put(self.actuators.receive_command(actuator, payload, provenance, sent_at(sample)))
         return on_sample
 
     def request_stop(self) -> None:

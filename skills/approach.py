@@ -34,7 +34,9 @@ responding or sends nothing for the rule's ``timeout``, the framework stops the 
 turret at once and approach fails naming it. object_center is no child of approach but its
 ``target`` feeds the forward speed: once a target has come, no new one for
 ``target_timeout`` s ends approach failed with ``object_center stopped responding``, rather than
-driving on a stale target (it stops driving after ``target_hold``, 0.15 s).
+driving on a stale target (it stops driving after ``target_hold``, 0.15 s). The turret and bumper
+streams declare ``stale_after`` (0.5 s): if the simulator (the robot's sensor server) stops, approach
+fails naming the stale stream, and its stop goes out on the base and the turret.
 """
 
 from __future__ import annotations
@@ -56,6 +58,10 @@ from skills.watch import WatchParams
 
 CAMERA_AHEAD_OF_AXIS_M = 0.05  # the B21-like robot's optical centre leads the turret axis by this much
 VIEW_MARGIN_M = 0.05
+# The turret (50 Hz) and bumper (20 Hz) streams silent this long: the robot's sensor server has
+# stopped, and approach fails rather than drive on where the turret and the bumper were. As long
+# as the heartbeat's timeout: a loaded machine's simulator was seen silent for 0.34 s.
+SENSOR_STALE_S = 0.5
 
 
 class ApproachParams(Params):
@@ -118,8 +124,8 @@ class Approach(ComplexSkill):
     kind = SkillKind.SENSORIMOTOR
     params = ApproachParams
     inputs = {"target": from_skill("object_center", "center", ObjectCenter),
-              "turret": from_sensor("turret", TurretState),
-              "bumper": from_sensor("bumper", BumperState)}
+              "turret": from_sensor("turret", TurretState, stale_after=SENSOR_STALE_S),
+              "bumper": from_sensor("bumper", BumperState, stale_after=SENSOR_STALE_S)}
     actuators = {"base": BaseVelocityCommand, "turret": TurretVelocityCommand}
     outputs = {"status": ApproachStatus}
     rate_hz = 20.0

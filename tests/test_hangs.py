@@ -20,7 +20,7 @@ from ad_arch.cli import main
 from ad_arch.contract import HEARTBEAT_OBJECT
 from ad_arch.errors import SkillNotResponding
 from ad_arch.keys import KeyLayout
-from ad_arch.testing import System
+from ad_arch.testing import System, wait_for
 from ad_arch.zenoh_config import HEARTBEAT_MISSES, HEARTBEAT_PERIOD_S, LEASE_MS
 from schemas.control import SkillState
 from schemas.demo import Count
@@ -124,3 +124,31 @@ def test_a_parent_ends_the_activation_of_a_child_it_takes_as_not_responding(tmp_
             assert status.last_report is not None and "not responding" in status.last_report.detail, status
         finally:
             handle.close()
+
+
+def threads_of(pid: int) -> int:
+    with open(f"/proc/{pid}/status") as status:
+        return next(int(line.split()[1]) for line in status if line.startswith("Threads:"))
+
+
+def test_a_parent_lets_go_of_a_child_that_ended_on_its_own(system: System) -> None:
+    """Every subscription of a handle holds a thread: the handle of a child whose activation ended
+    on its own (here: killed) is closed, so that the parent's threads do not grow per activation."""
+    tally = system.start_skill("tally")
+
+    def cycle(index: int) -> None:
+        ticker = system.start_skill("ticker", name=f"ticker-{index}")
+        handle = system.client.activate("tally", {"target": 1_000_000})
+        ticker.signal(signal.SIGKILL)
+        ticker.wait(timeout=10)
+        system.wait_gone(system.keys.alive_skill("ticker"))
+        handle.deactivate(reason="next cycle")
+        handle.close()
+
+    cycle(0)
+    baseline = threads_of(tally.pid)
+    for index in range(1, 3):
+        cycle(index)
+    # the closing runs on a thread of its own: wait for it to be done
+    wait_for(lambda: threads_of(tally.pid) <= baseline,  # readiness-ok: a thread count sends no signal
+             f"tally's threads back to {baseline}", timeout=5)

@@ -18,8 +18,10 @@ from pathlib import Path
 import pytest
 
 from ad_arch.testing import ComposeSystem
-from schemas.control import SkillState
+from ad_arch.wire import subscribe_typed
+from schemas.control import Event, InputStale, SkillState
 from schemas.robot import GroundTruth
+from schemas.sim import CommandRejected, RejectionCause
 from simulator.remote import SimRemote
 
 COMPOSE = Path(__file__).resolve().parent.parent / "compose.yaml"
@@ -78,6 +80,17 @@ def last_movement(samples: list[tuple[float, GroundTruth]], since: float) -> flo
     return last - since
 
 
+def last_movement_sim(samples: list[tuple[float, GroundTruth]], since: float) -> float:
+    """Sim time from the sample that arrived at ``since`` (monotonic) to the last that still moved."""
+    at = next(i for i, (t, _) in enumerate(samples) if t >= since)
+    start, last = samples[at][1].stamp, samples[at][1].stamp
+    for (_, a), (_, b) in itertools.pairwise(samples[at:]):
+        if (((b.robot.x - a.robot.x) ** 2 + (b.robot.y - a.robot.y) ** 2) ** 0.5 > MOVE_EPS_M
+                or abs(b.robot.theta - a.robot.theta) > TURN_EPS_RAD):
+            last = b.stamp
+    return last - start
+
+
 def wait_idle(system: ComposeSystem, timeout: float) -> None:
     deadline = time.monotonic() + timeout
     while True:
@@ -115,12 +128,16 @@ def test_a_hung_process_on_the_command_path_stops_the_robot_and_names_itself(sys
             truth.wait(lambda s: s[-1][0] - t_stop > 1.2, 10.0, "truth 1.2 s after the stop")
         finally:
             os.killpg(group, signal.SIGCONT)
-        still = last_movement(truth.samples, t_stop)
-        print(f"\n{hung}: SIGSTOP -> robot still {still * 1000:.0f} ms, -> approach's failed report "
+        still_wall = last_movement(truth.samples, t_stop)
+        # judged in sim time: on a loaded machine the simulator may run behind real time, and the
+        # robot brakes in sim time (the wall-clock figure is printed too)
+        still = last_movement_sim(truth.samples, t_stop)
+        print(f"\n{hung}: SIGSTOP -> robot still {still * 1000:.0f} ms (sim time; {still_wall * 1000:.0f} ms wall), "
+              f"-> approach's failed report "
               f"{t_report * 1000:.0f} ms: {final.detail}")
         assert final.state is SkillState.FAILED, final
         assert hung in final.detail, final.detail
-        assert still <= STILL_WITHIN_S, f"robot moved until {still:.3f} s after {hung} was stopped"
+        assert still <= STILL_WITHIN_S, f"robot moved until {still:.3f} s (sim time) after {hung} was stopped"
     finally:
         truth.close()
         handle.close()
@@ -129,3 +146,69 @@ def test_a_hung_process_on_the_command_path_stops_the_robot_and_names_itself(sys
     sim.reset(start="approach")
     again = system.client.activate("approach").wait(timeout=90)
     assert again.state is SkillState.SUCCEEDED, again.detail
+
+
+def test_a_hung_simulator_fails_the_approach_on_its_stale_sensors_and_applies_nothing_stale(
+        system: ComposeSystem) -> None:
+    """SIGSTOP of the simulator (the robot's sensor and actuator servers) mid-approach, for less than
+    zenoh's lease (its session survives): approach sees its turret and bumper streams stop and
+    fails naming the stale stream; once resumed, the simulator refuses the commands that waited
+    for it (older than its command timeout) and the robot comes to rest instead of lurching."""
+    sim = SimRemote.for_client(system.client)
+    wait_idle(system, 20.0)
+    group = os.getpgid(system.pid("sim"))
+    sim.reset(start="approach")
+    truth = Truth(system)
+    stale_events: list[Event] = []
+    rejected: list[CommandRejected] = []
+    rejections = subscribe_typed(system.client.session, system.keys.sim_event("command_rejected"), Event,
+                                 lambda key, event: rejected.append(event.payload)
+                                 if isinstance(event.payload, CommandRejected) else None)
+    stale = threading.Event()
+    events = system.client.events("approach", lambda event: (stale_events.append(event), stale.set()),
+                                  event="input_stale")
+    handle = system.client.activate("approach")
+    try:
+        handle.next_report(timeout=10)
+        start = len(truth.samples)
+        truth.wait(lambda s: moved(s, start, 0.15), 30.0, "movement of 0.15 m")
+        try:
+            os.killpg(group, signal.SIGSTOP)
+            t_stop = time.monotonic()
+            assert stale.wait(timeout=3.0), "approach did not take its sensor streams as stale"
+            t_stale = time.monotonic() - t_stop
+            # stopped a while longer, within the lease (the session survives): approach's last commands wait
+            time.sleep(max(0.0, 0.7 - t_stale))  # readiness-ok: the length of the drill's stop
+        finally:
+            os.killpg(group, signal.SIGCONT)
+        t_resume = time.monotonic()
+        final = handle.wait(timeout=5.0)
+        truth.wait(lambda s: s[-1][0] - t_resume > 1.0, 10.0, "truth 1 s after the resume")
+        print(f"\nsim: SIGSTOP -> input_stale {t_stale * 1000:.0f} ms: {final.detail}; "
+              f"{sum(r.cause is RejectionCause.STALE for r in rejected)} stale commands refused on resuming")
+        assert final.state is SkillState.FAILED, final
+        assert "stale" in final.detail and "sensors/" in final.detail, final.detail
+        assert [e.payload.source for e in stale_events if isinstance(e.payload, InputStale)], stale_events
+        assert any(r.cause is RejectionCause.STALE and r.sender == "approach" for r in rejected), rejected
+        # after the resume: what moves is the braking of the motion the stop froze, nothing more
+        resumed_at = next(i for i, (t, _) in enumerate(truth.samples) if t >= t_resume)
+        still = last_movement(truth.samples, t_resume)
+        a, b = truth.samples[resumed_at][1].robot, truth.samples[-1][1].robot
+        drift = ((b.x - a.x) ** 2 + (b.y - a.y) ** 2) ** 0.5
+        print(f"sim: after SIGCONT the robot moved {drift * 100:.1f} cm, still after {still * 1000:.0f} ms")
+        assert still <= STILL_WITHIN_S and drift < 0.05, (still, drift)
+    finally:
+        events.close()
+        rejections.undeclare()
+        truth.close()
+        handle.close()
+    # the resumed simulator serves a new approach: it drives again
+    wait_idle(system, 20.0)
+    sim.reset(start="approach")
+    truth = Truth(system)
+    try:
+        with system.client.activate("approach") as again:
+            again.next_report(timeout=10)
+            truth.wait(lambda s: moved(s, 0, 0.15), 30.0, "movement of 0.15 m after the resume")
+    finally:
+        truth.close()

@@ -19,13 +19,14 @@ import time
 import traceback
 from collections.abc import Callable
 
-from schemas.control import SkillReport, SkillState
+from schemas.control import InputStale, SkillReport, SkillState
 
 from ..clock import Clock
 from ..errors import SkillContractError
 from ..skill import Outcome, Skill
 from .activation import Activation, WakeUp
 from .children import Children
+from .events import EventManager
 from .heartbeat import HeartbeatSender
 from .inputs import Inputs
 from .local_bus import LocalBus
@@ -38,7 +39,7 @@ class ActiveObject:
     """Steps the skill at its rate or on its trigger, and drains what callbacks handed over."""
 
     def __init__(self, skill: Skill, activation: Activation, wake: WakeUp, clock: Clock, stop: threading.Event, *,
-                 inputs: Inputs, outputs: DataObjects, combining: Children | None,
+                 inputs: Inputs, outputs: DataObjects, events: EventManager, combining: Children | None,
                  on_child_stopped: Callable[[str, SkillReport], None],
                  finish: Callable[[Outcome], SkillReport], heartbeat: HeartbeatSender,
                  bus: LocalBus | None = None) -> None:
@@ -53,6 +54,7 @@ class ActiveObject:
         self._stop = stop
         self._inputs = inputs
         self._outputs = outputs
+        self._events = events
         # A complex skill's step goes out combined with its children's commands.
         self._combining = combining
         self._on_child_stopped = on_child_stopped
@@ -167,6 +169,14 @@ class ActiveObject:
             return
         beat = self._heartbeat
         if beat.expired():  # resumed after its activator gave up on it: nothing stale goes out
+            return
+        stale = self._inputs.stale(self._clock.now())
+        if stale is not None:  # no step on an input whose source went quiet: it would command on old data
+            self._events.emit("input_stale", InputStale(input=stale.input, source=stale.source,
+                                                         silent_for=stale.silent_for, stale_after=stale.stale_after))
+            activation.pending_finish = Outcome(SkillState.FAILED, detail=(
+                f"input {stale.input} from {stale.source} is stale: no sample for {stale.silent_for:.2f} s (more "
+                f"than its stale_after of {stale.stale_after:g} s); is its source running and reachable?"))
             return
         values = self._inputs.take()
         beat.busy_since = time.monotonic()

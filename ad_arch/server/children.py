@@ -94,11 +94,11 @@ class Children:
             if activation.generation != generation or self._handles.get(skill) is not handle:
                 return
             self._handles.pop(skill, None)
-            if handle.unresponsive:
-                # Taken as hung here; it may still be running its activation (its heartbeats lost on
-                # the way): it is told to end it, without waiting for its answer.
-                threading.Thread(target=self._end_unresponsive, args=(skill, handle),
-                                 name=f"{self._skill}-end-{skill}", daemon=True).start()
+            # Its handle is closed (each of its subscriptions holds a thread) off this callback's
+            # thread, which may be one of them; one taken as hung here may still be running its
+            # activation (its heartbeats lost on the way), and is told to end it first.
+            threading.Thread(target=self._settle, args=(skill, handle),
+                             name=f"{self._skill}-settle-{skill}", daemon=True).start()
             if report.state is SkillState.SUCCEEDED:
                 for combiner in list(self._combiners.values()):
                     combiner.forget(skill)
@@ -157,12 +157,14 @@ class Children:
             log.warning("could not deactivate lost child %s: %s", child, exc)
         handle.close()
 
-    def _end_unresponsive(self, child: str, handle: ActivationHandle) -> None:
-        try:
-            self._client.deactivate(child, timeout=DEACTIVATE_UNRESPONSIVE_S,
-                                    reason=f"{self._skill} took {child} as not responding")
-        except ADError as exc:
-            log.info("%s: the deactivation of %s, not responding, had no answer: %s", self._skill, child, exc)
+    def _settle(self, child: str, handle: ActivationHandle) -> None:
+        """A child's activation ended on its own: release what its handle holds."""
+        if handle.unresponsive:
+            try:
+                self._client.deactivate(child, timeout=DEACTIVATE_UNRESPONSIVE_S,
+                                        reason=f"{self._skill} took {child} as not responding")
+            except ADError as exc:
+                log.info("%s: the deactivation of %s, not responding, had no answer: %s", self._skill, child, exc)
         handle.close()
 
     # ------------------------------------------------------------------ required children
@@ -237,6 +239,8 @@ class Children:
                     self._events.emit("input_rejected", InputRejected(input=child, key=sample_key, reason=str(exc)))
             subs.append(subscribe_data(self._session, self._bus, use.data_key, combiner.schema, on_command,
                                        node=self._skill, on_error=on_bad_command))
+        for sub in self._command_subs.pop(child, []):  # from an earlier activation of this child
+            sub.undeclare()
         self._command_subs[child] = subs
 
     def send_combined(self, combiner: Combiner, provenance: Provenance | None = None) -> None:

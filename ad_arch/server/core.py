@@ -157,7 +157,7 @@ class SkillServer:
                                     bus=self._bus)
         self._events = EventManager(session, keys, name, cls.events, clock)
         self._reports = Reports(session, keys, name, self.activation, clock)
-        self._inputs = Inputs(session, keys, cls, self._wake, self._events, bus=self._bus)
+        self._inputs = Inputs(session, keys, cls, self._wake, self._events, clock, bus=self._bus)
         self._listened = ListenedEvents(self._client)
         self._heartbeat = HeartbeatSender(session, keys, name, cls.rate_hz, self.activation, self._wake, self._stop)
         self._declared.append(self._heartbeat)
@@ -166,7 +166,7 @@ class SkillServer:
                                   on_stopped=self._child_stopped, request_finish=self.request_finish,
                                   heartbeat=self._heartbeat, bus=self._bus)
         self._active = ActiveObject(self.skill, self.activation, self._wake, clock, self._stop,
-                                    inputs=self._inputs, outputs=self._outputs,
+                                    inputs=self._inputs, outputs=self._outputs, events=self._events,
                                     combining=self._children if self.is_complex else None,
                                     on_child_stopped=self._on_child_stopped, finish=self.finish,
                                     heartbeat=self._heartbeat, bus=self._bus)

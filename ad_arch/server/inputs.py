@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import zenoh
 
@@ -16,6 +17,7 @@ from schemas.codec import DecodeError
 from schemas.control import InputRejected
 from schemas.provenance import Provenance
 
+from ..clock import Clock
 from ..keys import KeyLayout
 from ..provenance import newest
 from ..skill import Input, Skill
@@ -34,15 +36,26 @@ def input_key(keys: KeyLayout, spec: Input) -> str:
 
 
 class Latest:
-    """The latest value of an input, its provenance, and how many samples arrived (the active
-    object waits on it)."""
+    """The latest value of an input, its provenance, how many samples arrived (the active object
+    waits on it) and when the last one did, on the skill's clock."""
 
-    __slots__ = ("count", "provenance", "value")
+    __slots__ = ("arrived", "count", "provenance", "value")
 
     def __init__(self) -> None:
         self.value: Message | None = None
         self.provenance: Provenance | None = None
         self.count = 0
+        self.arrived = 0.0
+
+
+@dataclass(frozen=True)
+class Stale:
+    """An input with ``stale_after`` that has had no sample for longer than that."""
+
+    input: str
+    source: str
+    silent_for: float
+    stale_after: float
 
 
 class Inputs:
@@ -50,9 +63,10 @@ class Inputs:
     (logged, and the ``input_rejected`` event) and the input keeps its last good value."""
 
     def __init__(self, session: zenoh.Session, keys: KeyLayout, skill_cls: type[Skill], wake: WakeUp,
-                 events: EventManager, *, bus: LocalBus | None = None) -> None:
+                 events: EventManager, clock: Clock, *, bus: LocalBus | None = None) -> None:
         self._session = session
         self._bus = bus
+        self._clock = clock
         self._keys = keys
         self._node = skill_cls.name
         self._specs = skill_cls.inputs
@@ -68,10 +82,11 @@ class Inputs:
         self.losses = LostSamples(events, skill_cls.inputs)
 
     def reset(self) -> None:
-        """A new activation starts with no value on any input."""
+        """A new activation starts with no value on any input (and their silence from now)."""
+        now = self._clock.now()
         with self._wake.condition:
             for latest in self.latest.values():
-                latest.value, latest.provenance, latest.count = None, None, 0
+                latest.value, latest.provenance, latest.count, latest.arrived = None, None, 0, now
             self.stepped_count = 0
 
     def connect(self, on_trigger: Callable[[], None]) -> None:
@@ -98,15 +113,18 @@ class Inputs:
                   ) -> Callable[[str, Message, Provenance | None], None]:
         latest = self.latest[name]
         lock = self._wake.lock
+        now = self._clock.now
         if on_trigger is None:
             def store(sample_key: str, value: Message, provenance: Provenance | None) -> None:
                 with lock:
-                    latest.value, latest.provenance, latest.count = value, provenance, latest.count + 1
+                    latest.value, latest.provenance = value, provenance
+                    latest.count, latest.arrived = latest.count + 1, now()
             return store
 
         def store_and_trigger(sample_key: str, value: Message, provenance: Provenance | None) -> None:
             with lock:
-                latest.value, latest.provenance, latest.count = value, provenance, latest.count + 1
+                latest.value, latest.provenance = value, provenance
+                latest.count, latest.arrived = latest.count + 1, now()
             on_trigger()
         return store_and_trigger
 
@@ -117,7 +135,8 @@ class Inputs:
 
     def _store(self, latest: Latest, value: Message) -> None:
         with self._wake.lock:
-            latest.value, latest.provenance, latest.count = value, None, latest.count + 1
+            latest.value, latest.provenance, latest.count, latest.arrived = (
+                value, None, latest.count + 1, self._clock.now())
 
     def _reject(self, name: str, key: str, sample_key: str, exc: DecodeError) -> None:
         log.warning("input %s on %s rejected: %s", name, key, exc)
@@ -132,6 +151,14 @@ class Inputs:
             if self._trigger is not None:
                 self.stepped_count = self.latest[self._trigger].count
         return values
+
+    def stale(self, now: float) -> Stale | None:
+        """The first input that declares ``stale_after`` and has been silent for longer, or None."""
+        for name, spec in self._specs.items():
+            limit = spec.stale_after
+            if limit is not None and (silent := now - self.latest[name].arrived) > limit:
+                return Stale(name, spec.source, silent, limit)
+        return None
 
     def trigger_due(self) -> bool:
         """Whether a trigger sample arrived since the last step (read under the wake-up lock)."""

@@ -30,6 +30,7 @@ class DataObjects:
         name = self._skill = skill_cls.name
         self._bus = bus
         self._keys: dict[str, str] = {}
+        self._session = session
         self.links: dict[str, ActuatorLink] = {}
         self._reflex_pubs: dict[str, Publishing] = {}
         self._publishers: dict[str, Publishing] = {}
@@ -97,7 +98,7 @@ class DataObjects:
                 if link is not None:
                     link.send(wire, attachment)
                 if reflex is not None:
-                    reflex.put(wire, attachment=attachment)
+                    reflex.put(wire, attachment=attachment, timestamp=self._session.new_timestamp())
             self._latest[out] = message
             if bus is not None:
                 bus.publish(self._skill, self._keys[out], message, stamped)

@@ -7,6 +7,9 @@
   skill processes on free ports, waited on by readiness, with fault injection;
   ``pytest_plugins = ["ad_arch.testing"]`` in a conftest gives the fixtures ``ad_system`` and
   ``compose_system``.
+- :class:`HostPair` (:mod:`ad_arch.testing.hosts`) makes two hosts of one machine (network
+  namespaces on a veth link) for multi-host drills; :mod:`ad_arch.testing.delay_proxy` slows the
+  link between two routers.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 import contextlib
 
 from .harness import ChildRunner, InProcessActivation, ManualClock, SkillHarness
+from .hosts import Host, HostPair, HostsUnavailable
 from .memory import InProcessMemory
 from .system import ComposeSystem, ComposeSystemError, NotReady, System, ad_command, free_port, wait_for
 
@@ -25,6 +29,9 @@ __all__ = [
     "ChildRunner",
     "ComposeSystem",
     "ComposeSystemError",
+    "Host",
+    "HostPair",
+    "HostsUnavailable",
     "InProcessActivation",
     "InProcessMemory",
     "ManualClock",
