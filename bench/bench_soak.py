@@ -26,10 +26,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ad_arch.errors import RequestTimeout
+from ad_arch.errors import ADError, RequestTimeout
 from ad_arch.testing import ComposeSystem
 from schemas.control import SkillState
 from schemas.robot import GroundTruth
+from schemas.vision import ApproachStatus, ObjectCenter
 from simulator.remote import SimRemote
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -48,6 +49,8 @@ class Run:
     seconds: float
     error: float | None
     ok: bool
+    # what a run that should have succeeded saw last (approach's status, object_center's centre)
+    seen: str = ""
 
 
 def proc_stats(pid: int) -> tuple[float, int]:
@@ -133,7 +136,21 @@ def one_run(system: ComposeSystem, sim: SimRemote, index: int, fault: tuple[str,
         if fault is not None and fault[0] == "hang" and group is not None:
             os.killpg(group, signal.SIGCONT)
         handle.close()
-    return Run(index, label, final.state, final.detail, time.monotonic() - started, final.error, ok)
+    seen = "" if ok or fault is not None else last_seen(system)
+    return Run(index, label, final.state, final.detail, time.monotonic() - started, final.error, ok, seen)
+
+
+def last_seen(system: ComposeSystem) -> str:
+    """approach's last status and object_center's last centre: why a run failed that should not have."""
+    parts = []
+    for ref, cls in (("approach/status", ApproachStatus), ("object_center/center", ObjectCenter)):
+        try:
+            value = system.client.get_as(ref, cls, timeout=1.0)
+        except ADError as exc:
+            parts.append(f"{ref}: {exc}")
+            continue
+        parts.append(f"{ref}: {value.model_dump_json(exclude_none=True)[:300]}")
+    return "; ".join(parts)
 
 
 def main() -> int:
@@ -170,6 +187,8 @@ def main() -> int:
     for r in runs:
         if not r.ok:
             print(f"  run {r.index}: {r.fault or 'no fault'}: {r.state.value}: {r.detail}")
+            if r.seen:
+                print(f"    last seen: {r.seen}")
     errors = [abs(r.error) for r in clean if r.ok and r.error is not None]
     if errors:
         print(f"final distance error (m): median {statistics.median(errors):.3f}, max {max(errors):.3f}, "
