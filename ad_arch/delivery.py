@@ -70,7 +70,8 @@ FRAME_SCHEMAS: tuple[type[Message], ...] = (CameraImage,)
 class Publishing(Protocol):
     """What ad_arch does with a publisher (a zenoh Publisher or AdvancedPublisher)."""
 
-    def put(self, payload: bytes, *, attachment: bytes | None = None) -> None: ...
+    def put(self, payload: bytes, *, attachment: bytes | None = None,
+            timestamp: zenoh.Timestamp | None = None) -> None: ...
 
     def undeclare(self) -> None: ...
 
