@@ -291,6 +291,9 @@ def test_the_servers_launcher_and_certs_print_json_too(ticking, tmp_path):
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     assert first_line_of(ticking, "router", "--listen", endpoint, "--json")["listen"] == [endpoint]
+    port = free_port()
+    assert first_line_of(ticking, "foxglove", "--listen", f"127.0.0.1:{port}", "--json") == {
+        "robot": ticking.robot, "foxglove": f"ws://127.0.0.1:{port}"}
     memory = first_line_of(ticking, "memory", "--dir", str(tmp_path / "memory"), "--json")
     assert memory == {"memory": ticking.keys.memory(), "dir": str(tmp_path / "memory"), "records": 0}
     (tmp_path / "compose.yaml").write_text("services:\n  hello:\n    command: python3 -c \"print('hi')\"\n")

@@ -175,6 +175,7 @@ def add_foxglove_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--robot", default=None, help="robot namespace (env AD_ROBOT)")
     group.add_argument("--zenoh-config", default=None, metavar="FILE",
                        help="zenoh JSON5 config (env AD_ZENOH_CONFIG; the user role's under the secure profile)")
+    parser.add_argument("--json", action="store_true", help="the bridge's address as one JSON object")
     parser.set_defaults(listen=None)
 
 
@@ -187,7 +188,9 @@ def run_foxglove(args: argparse.Namespace) -> int:
     session = open_session(options)
     try:
         bridge = FoxgloveBridge(session, KeyLayout(options.robot), host=host, port=port, jpeg=args.jpeg)
-        print(f"Foxglove bridge for robot {options.robot} on ws://{host}:{bridge.port} (Ctrl-C to stop)", flush=True)
+        url = f"ws://{host}:{bridge.port}"
+        print(json.dumps({"robot": options.robot, "foxglove": url}) if args.json
+              else f"Foxglove bridge for robot {options.robot} on {url} (Ctrl-C to stop)", flush=True)
         try:
             done.wait()
         finally:
