@@ -1,11 +1,14 @@
-"""Typed subscribers: a sample that does not decode never reaches the callback as a value."""
+"""Typed subscribers: a sample that does not decode never reaches the callback as a value; a
+sample's provenance rides in its attachment."""
 
 import logging
 import queue
 
+from ad_arch.provenance import rejected_attachments, sent, subscribe_traced
 from ad_arch.wire import SampleRejections, encode, encoding_of, subscribe_typed
 from schemas.codec import DecodeError
 from schemas.demo import Count
+from schemas.provenance import HopEvent, Provenance
 
 BAD = b"\xc1"  # never valid msgpack
 
@@ -82,5 +85,28 @@ def test_a_wildcard_subscription_names_each_sample_s_own_key(system):
         session.put(system.keys.data("wire", "good"), encode(Count(value=4, stamp=0.0)), encoding=encoding_of(Count))
         assert bad.get(timeout=5) == system.keys.data("wire", "bad")
         assert good.get(timeout=5) == (system.keys.data("wire", "good"), Count(value=4, stamp=0.0))
+    finally:
+        sub.undeclare()
+
+
+def test_a_sample_s_provenance_arrives_stamped_and_a_bad_attachment_leaves_the_sample_valid(system):
+    session = system.client.session
+    key = system.keys.data("wire", "traced")
+    got: queue.Queue = queue.Queue()
+    sub = subscribe_traced(session, key, Count, lambda k, m, p: got.put((m, p)), node="reader",
+                           on_error=lambda k, exc: got.put(exc))
+    frame = Provenance(frame=7, render_started=1.0, rendered=2.0)
+    before = rejected_attachments()
+    try:
+        payload = encode(Count(value=1, stamp=0.0))
+        session.put(key, payload, encoding=encoding_of(Count), attachment=sent(frame, "writer"))
+        session.put(key, payload, encoding=encoding_of(Count), attachment=BAD)
+        message, provenance = got.get(timeout=5)
+        assert message == Count(value=1, stamp=0.0) and provenance.frame == 7
+        assert [(h.node, h.event) for h in provenance.hops] == [("writer", HopEvent.SENT),
+                                                                ("reader", HopEvent.RECEIVED)]
+        message, provenance = got.get(timeout=5)
+        assert message == Count(value=1, stamp=0.0) and provenance is None
+        assert rejected_attachments() == before + 1
     finally:
         sub.undeclare()
