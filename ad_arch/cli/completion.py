@@ -20,9 +20,7 @@ SHELLS = ("bash", "zsh", "tcsh")
 def cmd_completion(args: argparse.Namespace) -> int:
     import shtab
 
-    from .program import build_parser
-
-    parser = build_parser(every=True)
+    parser = args.every_command_parser()
     sys.stdout.write(shtab.complete(parser, shell=args.shell))
     return 0
 

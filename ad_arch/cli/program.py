@@ -87,6 +87,9 @@ def build_parser(command: str | None = None, *, plugins: bool = True,
                      epilog=EXIT_CODES + "; with --json an error is one JSON object {error, hint, exit} on stderr")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     parser.add_argument("--version", action="version", version=f"ad {__version__}")
+    # What a command that describes the program itself (shell completion) builds on; passed down
+    # rather than imported, so that the commands never import the program.
+    parser.set_defaults(every_command_parser=lambda: build_parser(every=True))
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", title="commands")
     parser.commands = all_commands(plugins=plugins)
     for each in parser.commands:

@@ -60,7 +60,8 @@ class PointReachingTask:
 
     def start(self, angle_deg: float) -> FloatArray:
         angle = np.deg2rad(angle_deg)
-        return self.start_radius * np.array([np.cos(angle), np.sin(angle)])
+        start: FloatArray = self.start_radius * np.array([np.cos(angle), np.sin(angle)])
+        return start
 
     def demonstrate(self, angle_deg: float) -> tuple[FloatArray, FloatArray]:
         """The demonstrator's states x(0..T+1) and actions u(0..T) from one start."""
