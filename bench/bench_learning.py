@@ -3,13 +3,15 @@
     python bench/bench_learning.py                 # 20 seeds, the real processes in lockstep mode
     python bench/bench_learning.py --in-process    # the same skill classes in this process (faster)
     python bench/bench_learning.py --seeds 5 --json out/bench_learning.json
+    python bench/bench_learning.py --in-process --first-seed 8642   # another block of 20 seeds
 
 Per seed, from a new network (experiments.training.cycles defines cycles and success):
 
 - watch: ``--watch-cycles`` learning cycles from the paper's start; the cycle it is *learned* at
   is the first of 3 consecutive successes (centred within 10 px and held 5 steps, reached within
   15 actions); its final steps are those of a greedy cycle (no exploration) from the same start.
-  Then ``--new-start-cycles`` learning cycles from random starts, and greedy cycles from the
+  Then ``--new-start-cycles`` learning cycles from random starts (every ``--paper-every``-th from the
+  paper's start again: ``new_start_schedule``), and greedy cycles from the
   paper's start (not forgotten?) and from ``--new-starts`` held-out random starts (the same for
   every seed);
 - orientation: ``--orientation-cycles`` learning cycles from -0.61 rad (watch greedy beside it,
@@ -58,10 +60,13 @@ from experiments.training.baselines import (
     ProportionalWatch,
 )
 from experiments.training.cycles import (
+    NEW_START_CYCLES,
+    NEW_START_PAPER_EVERY,
     CycleResult,
     evaluate_orientation,
     evaluate_watch,
     first_learned_cycle,
+    new_start_schedule,
     train_orientation,
     train_watch,
 )
@@ -164,8 +169,8 @@ def bench_seed(pipeline: Pipeline, memory: MemoryClient, seed: int, args: argpar
     forget_networks(memory)
     watch = train_watch(pipeline, cycles=args.watch_cycles, seed=seed)
     greedy = evaluate_watch(pipeline, seed=seed)
-    train_watch(pipeline, cycles=args.new_start_cycles, seed=seed + 10_000, start="random",
-                network=NetworkSource.REMEMBERED)
+    train_watch(pipeline, cycles=args.new_start_cycles, seed=seed + 10_000,
+                start=new_start_schedule(args.new_start_cycles, args.paper_every), network=NetworkSource.REMEMBERED)
     kept = evaluate_watch(pipeline, seed=seed)
     new = [evaluate_watch(pipeline, seed=HELD_OUT_SEED + k, start="random") for k in range(args.new_starts)]
     turning = train_orientation(pipeline, cycles=args.orientation_cycles, seed=seed)
@@ -322,7 +327,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--watch-cycles", type=int, default=10)
-    parser.add_argument("--new-start-cycles", type=int, default=10)
+    parser.add_argument("--new-start-cycles", type=int, default=NEW_START_CYCLES)
+    parser.add_argument("--paper-every", type=int, default=NEW_START_PAPER_EVERY,
+                        help="every n-th new-start cycle from the paper's start (0: never)")
     parser.add_argument("--new-starts", type=int, default=5)
     parser.add_argument("--orientation-cycles", type=int, default=8)
     parser.add_argument("--approach-starts", type=int, default=20)

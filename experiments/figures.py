@@ -24,7 +24,15 @@ from typing import TYPE_CHECKING, Any
 from ad_arch.learning.messages import NetworkSource
 from ad_arch.testing import System
 from experiments.plots import GREY, new_figure, save
-from experiments.training.cycles import CycleOutcome, CycleResult, evaluate_watch, train_orientation, train_watch
+from experiments.training.cycles import (
+    NEW_START_CYCLES,
+    CycleOutcome,
+    CycleResult,
+    evaluate_watch,
+    new_start_schedule,
+    train_orientation,
+    train_watch,
+)
 from experiments.training.episodes import ApproachResult, run_approach
 from experiments.training.harness import InProcessPipeline
 from experiments.training.launch import ALL_SKILLS, start_training_system
@@ -160,14 +168,14 @@ def _pipeline(in_process: bool, memory_dir: Path) -> Iterator[Pipeline]:
 
 
 def make_figures(out: Path, *, seed: int = 0, watch_cycles: int = 7, orientation_cycles: int = 6,
-                 new_start_cycles: int = 6, in_process: bool = False, log: Any = print) -> list[Path]:
+                 new_start_cycles: int = NEW_START_CYCLES, in_process: bool = False, log: Any = print) -> list[Path]:
     """Train from scratch (watch, then orientation), run approach with the shipped weights, write the PNGs."""
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="ad-figures-memory-") as memory_dir, \
             _pipeline(in_process, Path(memory_dir)) as pipeline:
         log(f"watch: {watch_cycles} learning cycles from the paper's start")
         learning = train_watch(pipeline, cycles=watch_cycles, seed=seed)
-        train_watch(pipeline, cycles=new_start_cycles, seed=seed + 1, start="random",
+        train_watch(pipeline, cycles=new_start_cycles, seed=seed + 1, start=new_start_schedule(new_start_cycles),
                     network=NetworkSource.REMEMBERED)
         greedy = [evaluate_watch(pipeline, seed=seed, start="paper")]
         greedy += [evaluate_watch(pipeline, seed=new, start="random") for new in NEW_START_SEEDS]

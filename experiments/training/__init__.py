@@ -10,6 +10,8 @@
 
 from experiments.training.cli import add_train_arguments, run_train
 from experiments.training.cycles import (
+    NEW_START_CYCLES,
+    NEW_START_PAPER_EVERY,
     ORIENTATION_RULE,
     CycleOutcome,
     CycleResult,
@@ -17,6 +19,7 @@ from experiments.training.cycles import (
     evaluate_orientation,
     evaluate_watch,
     first_learned_cycle,
+    new_start_schedule,
     train_orientation,
     train_watch,
     watch_rule,
@@ -28,6 +31,8 @@ from experiments.training.lockstep import LockstepPipeline
 from experiments.training.pipeline import Pipeline, Tick
 
 __all__ = [
+    "NEW_START_CYCLES",
+    "NEW_START_PAPER_EVERY",
     "ORIENTATION_RULE",
     "ApproachResult",
     "CycleOutcome",
@@ -42,6 +47,7 @@ __all__ = [
     "evaluate_orientation",
     "evaluate_watch",
     "first_learned_cycle",
+    "new_start_schedule",
     "run_approach",
     "run_approach_demo",
     "run_train",

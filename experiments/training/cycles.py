@@ -232,14 +232,31 @@ def _orientation_params(source: NetworkSource, seed: int, learn: bool = True) ->
     return OrientationParams(learn=learn, network=source, seed=seed)
 
 
-def train_watch(pipeline: Pipeline, *, cycles: int, seed: int, start: str = "paper",
+NEW_START_CYCLES = 20
+NEW_START_PAPER_EVERY = 4
+
+
+def new_start_schedule(cycles: int = NEW_START_CYCLES, paper_every: int = NEW_START_PAPER_EVERY) -> list[str]:
+    """The starts of ``cycles`` cycles from random starts where every ``paper_every``-th (0: none)
+    is the paper's start again, so that learning new starts rehearses the first one (without it
+    the paper's start was no longer centred after the new starts in some seeds)."""
+    if paper_every < 0:
+        raise ValueError(f"paper_every must be 0 (never) or positive, got {paper_every}")
+    return ["paper" if paper_every and index % paper_every == 0 else "random" for index in range(1, cycles + 1)]
+
+
+def train_watch(pipeline: Pipeline, *, cycles: int, seed: int, start: str | Sequence[str] = "paper",
                 network: NetworkSource = NetworkSource.NEW, rule: CycleRule | None = None,
                 progress: Progress | None = None) -> list[CycleResult]:
-    """Watch learning cycles from ``start``; a new network is seeded with ``seed``."""
+    """Watch learning cycles from ``start`` (one start for every cycle, or one per cycle: e.g.
+    :func:`new_start_schedule`); a new network is seeded with ``seed``."""
     chosen = rule or watch_rule()
+    starts = [start] * cycles if isinstance(start, str) else list(start)
+    if len(starts) != cycles:
+        raise ValueError(f"{len(starts)} starts given for {cycles} cycles")
     return train_cycles(
-        lambda params, index, sim_seed: run_watch_cycle(pipeline, params, index=index, seed=sim_seed, start=start,
-                                                        rule=chosen),
+        lambda params, index, sim_seed: run_watch_cycle(pipeline, params, index=index, seed=sim_seed,
+                                                        start=starts[index - 1], rule=chosen),
         lambda source: _watch_params(source, seed), cycles=cycles, seed=seed, network=network, progress=progress)
 
 
