@@ -476,7 +476,11 @@ def orientation_network_params(seed: int) -> NetworkParams:
     - beta = 2.0 rad/s instead of the paper's 1.0: learned by cycle 3 (median) against 6, and
       3.0 let the weight of the start's node drift to the wrong sign in some seeds;
     - sigma_decay_experience = 40: the few nodes between the start and alignment otherwise
-      stop exploring before their weights reach the useful rates.
+      stop exploring before their weights reach the useful rates;
+    - sigma_action_initial = 0.8 rad/s (was 0.5): eq. 7 divides the exploration by sigma, so
+      the part of a weight change that is signal grows with sigma while the part that comes
+      from the reward changing with the situation does not; at 0.5 the nodes near the start
+      took more than 4 cycles to reach the saturated rate in 1 seed in 10.
     """
     return NetworkParams(
         n_inputs=1,
@@ -485,7 +489,7 @@ def orientation_network_params(seed: int) -> NetworkParams:
         nu=0.3,
         sigma_rbf=0.1,
         a_min=0.2,
-        sigma_action_initial=0.5,
+        sigma_action_initial=0.8,
         sigma_action_min=0.05,
         sigma_decay_experience=40.0,
         reward_k=4.0,
