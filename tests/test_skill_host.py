@@ -60,14 +60,32 @@ class Pong(Ping):
     inputs = {"count": from_skill("ping", "count", Count, trigger=True)}
 
 
+HANG = threading.Event()  # set: the hung step returns (at the end of the module)
+
+
+class Hang(Skill):
+    """A step that does not return until the test lets it: a hung active object."""
+
+    name = "hang"
+    level = Level.AUTOMATIC
+    kind = SkillKind.PERCEPTIVE
+    outputs = {"count": Count}
+    rate_hz = 20.0
+
+    def step(self) -> Count:
+        HANG.wait()
+        return Count(value=0, stamp=self.now())
+
+
 @pytest.fixture(scope="module")
 def hosted(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[System, SkillHostProcess]]:
     with System(log_dir=tmp_path_factory.mktemp("logs")) as system:
-        host = SkillHostProcess([Ticker, Tally, ObjectCenterSkill, Ping, Pong], system.options)
+        host = SkillHostProcess([Ticker, Tally, ObjectCenterSkill, Ping, Pong, Hang], system.options)
         host.start()
         try:
             yield system, host
         finally:
+            HANG.set()
             host.stop()
 
 
@@ -118,6 +136,17 @@ def test_an_exception_in_one_skills_step_fails_only_that_skills_activation(
     again = system.client.activate("ticker", {"limit": 2})  # the failed skill serves on
     assert again.wait(timeout=10).state is SkillState.SUCCEEDED
     assert watching.deactivate().state is SkillState.IDLE
+
+
+def test_a_hung_skill_is_not_responding_to_its_activator_and_its_sibling_goes_on(
+        hosted: tuple[System, SkillHostProcess]) -> None:
+    system, _ = hosted
+    sibling = system.client.activate("ticker", {})
+    hung = system.client.activate("hang", {})
+    final = hung.wait(timeout=10)  # its own heartbeat stopped: the activator gives up on it
+    assert final.state is SkillState.FAILED and "not responding" in final.detail, final
+    assert sibling.final is None and system.client.status("ticker").state is SkillState.ACTIVE
+    assert sibling.deactivate().state is SkillState.IDLE
 
 
 def test_a_data_cycle_in_a_host_does_not_reenter_a_skill(hosted: tuple[System, SkillHostProcess]) -> None:
