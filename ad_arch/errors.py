@@ -5,6 +5,7 @@ Each message says what was wrong and what to do about it.
     ADError
     ├── ConfigError            bad zenoh options or environment variables
     ├── SchemaError            a payload that does not decode or validate
+    ├── FrameOverrun           a frame whose shared-memory slot was reused before it was read
     ├── KeyLayoutError         a name that cannot be part of a key expression
     ├── SkillNotFound          no live skill with that name (with suggestions)
     ├── ActivationRefused      the skill answered no, with its reason
@@ -31,6 +32,8 @@ Each message says what was wrong and what to do about it.
 
 from __future__ import annotations
 
+from schemas.codec import DecodeError
+
 
 class ADError(Exception):
     """Base of every ad_arch error."""
@@ -42,6 +45,10 @@ class ConfigError(ADError):
 
 class SchemaError(ADError):
     """A payload that does not decode or does not validate against its schema."""
+
+
+class FrameOverrun(ADError, DecodeError):
+    """A frame read too late: its publisher had reused the shared-memory slot (the reader is slow)."""
 
 
 class KeyLayoutError(ADError, ValueError):

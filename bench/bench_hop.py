@@ -12,10 +12,12 @@ trip on each in turn, so that they share the machine's ups and downs:
 - raw typed: the same, but every end encodes and decodes (and validates) the typed message with
   ad_arch's codec, without the skill server: the cost of typed messages alone;
 - ad_arch: a typed message published as a data object; the echo is a real skill process whose
-  active object is triggered by the input, validates it, and returns it as its own data object;
+  active object is triggered by the input, validates it, and returns it as its own data object.
+  Frames go the way ad_arch sends them (ad_arch.frames): every end here is on one host, so the
+  pixels are in each publisher's shared-memory ring and zenoh carries the 68-byte header;
 - dora (optional, `pip install -e '.[bench]'`): two dora Python nodes doing the same.
 
-Sizes: a ~200 B message and a 320x240 RGB image. Then: activation round trip (activate, then
+Sizes: a ~200 B message, a 320x240 RGB image and a 1920x1080 RGB one (hd). Then: activation round trip (activate, then
 the first report), and the crash report: a skill killed with SIGKILL while active, until its
 activator holds the failed final report.
 """
@@ -34,11 +36,12 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from ad_arch.frames import FramePublisher, subscribe_frames
 from ad_arch.keys import KeyLayout
 from ad_arch.testing import System
 from ad_arch.wire import decode_sample_as, encode, encoding_of
 from ad_arch.zenoh_config import ZenohOptions, open_session
-from hop_messages import TYPED_KINDS, SmallSample
+from hop_messages import IMAGE_SHAPES, TYPED_KINDS, SmallSample
 from schemas.control import SkillState
 from schemas.robot import CameraImage
 
@@ -74,6 +77,15 @@ class PingPong:
     def close(self) -> None:
         self.sub.undeclare()
         self.pub.undeclare()
+
+
+class FramePingPong(PingPong):
+    """PingPong of frames as ad_arch sends them: a FramePublisher, and a frame subscriber."""
+
+    def __init__(self, session: zenoh.Session, ping_key: str, pong_key: str) -> None:
+        self.got = threading.Event()
+        self.pub = FramePublisher(session, ping_key, congestion_control=zenoh.CongestionControl.BLOCK)
+        self.sub = subscribe_frames(session, pong_key, CameraImage, lambda key, frame, provenance: self.got.set())
 
 
 @contextlib.contextmanager
@@ -123,11 +135,11 @@ def main() -> int:
                              "through the router)")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
-    image = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    images = {kind: rng.integers(0, 255, shape, dtype=np.uint8) for kind, shape in IMAGE_SHAPES.items()}
     small = SmallSample(seq=1, stamp=time.time(), values=[float(v) for v in rng.normal(size=20)])
     small_wire = encode(small)
-    frame_wire = encode(CameraImage.from_array(image, stamp=0.0))
-    print(f"payloads: small {len(small_wire)} B, image {len(frame_wire)} B")
+    print(f"payloads: small {len(small_wire)} B, " + ", ".join(
+        f"{kind} {len(encode(CameraImage.from_array(pixels, stamp=0.0)))} B" for kind, pixels in images.items()))
 
     results: dict[tuple[str, str], tuple[float, float]] = {}
     with System() as system, contextlib.ExitStack() as stack:
@@ -137,11 +149,12 @@ def main() -> int:
         for path in ("raw", "raw-bytes", "raw-typed"):
             proc = system.start(f"echo-{path}", [*echo, path, *common])
             system.wait_alive(f"bench/{system.robot}/alive/{path.replace('-', '_')}", proc)
-        for kind in ("small", "image"):
+        for kind, _ in TYPED_KINDS:
             proc = system.start(f"echo-{kind}", [*echo, kind, *common])
             system.wait_alive(keys.alive_skill(f"bench_echo_{kind}"), proc)
         session = system.client.session if args.mode == "client" else stack.enter_context(
-            peer_session(ZenohOptions(mode="peer", connect=(system.endpoint,), robot=system.robot), peers=5))
+            peer_session(ZenohOptions(mode="peer", connect=(system.endpoint,), robot=system.robot),
+                         peers=3 + len(TYPED_KINDS)))
 
         raw_pp = PingPong(session, f"bench/{system.robot}/raw/ping", f"bench/{system.robot}/raw/pong")
         bytes_pp = PingPong(session, f"bench/{system.robot}/raw_bytes/ping", f"bench/{system.robot}/raw_bytes/pong",
@@ -149,23 +162,35 @@ def main() -> int:
         typed_pp, codec_pp = {}, {}
         for kind, schema in TYPED_KINDS:
             decode = (schema, encoding_of(schema))
-            typed_pp[kind] = PingPong(session, keys.data("bench_ping", kind), keys.data(f"bench_echo_{kind}", "pong"),
-                                      decode=decode)
+            ping, pong = keys.data("bench_ping", kind), keys.data(f"bench_echo_{kind}", "pong")
+            typed_pp[kind] = (FramePingPong(session, ping, pong) if kind in IMAGE_SHAPES
+                              else PingPong(session, ping, pong, decode=decode))
             codec_pp[kind] = PingPong(session, f"bench/{system.robot}/raw_typed/{kind}/ping",
                                       f"bench/{system.robot}/raw_typed/{kind}/pong", decode=decode)
-        frame_bytes = image.tobytes()
-        def make_frame() -> bytes:
-            return encode(CameraImage.from_array(image, stamp=0.0))
         paths = {
             "small": {"raw": (raw_pp, lambda: small_wire), "raw bytes": (bytes_pp, lambda: small_wire),
                       "raw typed": (codec_pp["small"], lambda: encode(small)),
                       "ad_arch": (typed_pp["small"], lambda: encode(small))},
-            "image": {"raw": (raw_pp, lambda: frame_bytes), "raw bytes": (bytes_pp, lambda: image.tobytes()),
-                      "raw typed": (codec_pp["image"], make_frame), "ad_arch": (typed_pp["image"], make_frame)},
         }
+        for kind, pixels in images.items():
+            # Each end makes what it sends from the camera's array, as a camera driver does.
+            frame_bytes = pixels.tobytes()
+            paths[kind] = {
+                "raw": (raw_pp, lambda frame_bytes=frame_bytes: frame_bytes),
+                "raw bytes": (bytes_pp, pixels.tobytes),
+                "raw typed": (codec_pp[kind], lambda pixels=pixels: encode(CameraImage.from_array(pixels, stamp=0.0))),
+                # A camera hands over each new image (copy=False); the publisher copies it once, into its ring.
+                "ad_arch": (typed_pp[kind],
+                            lambda pixels=pixels: CameraImage.from_array(pixels, stamp=0.0, copy=False)),
+            }
+        for pp in typed_pp.values():
+            if isinstance(pp, FramePingPong) and not pp.pub.wait_for_readers(10):
+                raise TimeoutError("the frame echo did not subscribe within 10 s")
+        rounds = {"small": (args.n, 200), "image": (args.n // 4, 200), "hd": (max(20, args.n // 40), 10)}
         for size, by_path in paths.items():
-            n = args.n if size == "small" else args.n // 4
-            results.update({(path, size): value for path, value in measure_interleaved(by_path, n).items()})
+            n, warmup = rounds[size]
+            results.update({(path, size): value
+                            for path, value in measure_interleaved(by_path, n, warmup).items()})
         for pp in (raw_pp, bytes_pp, *codec_pp.values(), *typed_pp.values()):
             pp.close()
 
@@ -204,7 +229,9 @@ def main() -> int:
         base, base_bytes = results[("raw", size)][0], results[("raw bytes", size)][0]
         print(f"{path:<10} {size:<6} {median * 1e6:>10.1f} {p99 * 1e6:>9.1f} {median / base:>7.2f} "
               f"{median / base_bytes:>12.2f}")
-    print("\ntargets: ad_arch <= 1.3x raw (small), <= 1.1x raw (image), faster than dora at both")
+    print()
+    for line in target_lines(results):
+        print(line)
     print(f"activation round trip (activate -> first report): median {statistics.median(rtts) * 1e3:.2f} ms, "
           f"p99 {rtts[98] * 1e3:.2f} ms")
     print(f"crash report (SIGKILL of an active skill -> its activator's failed report, {len(crash_reports)} kills): "
@@ -213,6 +240,30 @@ def main() -> int:
     if not dora:
         print("dora: not installed (pip install -e '.[bench]') — skipped")
     return 0
+
+
+def target_lines(results: dict[tuple[str, str], tuple[float, float]]) -> list[str]:
+    """Each target of the hop, met or not, from this run's medians."""
+    def ratio(path: str, size: str, base: str) -> float | None:
+        if (path, size) not in results or (base, size) not in results:
+            return None
+        return results[(path, size)][0] / results[(base, size)][0]
+
+    lines = []
+    for size, base, limit in (("small", "raw", 1.3), ("image", "raw", 1.1), ("image", "raw bytes", 1.05)):
+        value = ratio("ad_arch", size, base)
+        if value is not None:
+            lines.append(f"target ad_arch {size} <= {limit}x {base}: {value:.2f}x "
+                         f"{'met' if value <= limit else 'MISSED'}")
+    for size in ("small", "image", "hd"):
+        value = ratio("ad_arch", size, "dora")
+        if value is not None:
+            lines.append(f"target ad_arch {size} no slower than dora: {value:.2f}x dora "
+                         f"{'met' if value <= 1.0 else 'MISSED'}")
+    value = ratio("ad_arch", "hd", "raw")
+    if value is not None:
+        lines.append(f"target ad_arch hd faster than raw zenoh: {value:.2f}x raw {'met' if value < 1.0 else 'MISSED'}")
+    return lines
 
 
 def dora_hop(n: int) -> dict[tuple[str, str], tuple[float, float]] | None:

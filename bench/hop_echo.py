@@ -34,7 +34,7 @@ def echo_skill(schema: type, name: str) -> type[Skill]:
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("kind", choices=["raw", "raw-bytes", "raw-typed", "small", "image"])
+    parser.add_argument("kind", choices=["raw", "raw-bytes", "raw-typed", *(kind for kind, _ in TYPED_KINDS)])
     parser.add_argument("--connect", required=True)
     parser.add_argument("--robot", required=True)
     parser.add_argument("--mode", choices=["client", "peer"], default="client")

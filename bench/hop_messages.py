@@ -1,4 +1,4 @@
-"""The messages of bench_hop.py: a ~200-byte sample, and the camera frame."""
+"""The messages of bench_hop.py: a ~200-byte sample, and camera frames (320x240 and 1920x1080 RGB)."""
 
 from schemas import Message
 from schemas.robot import CameraImage
@@ -11,4 +11,6 @@ class SmallSample(Message):
     values: list[float]
 
 
-TYPED_KINDS: tuple[tuple[str, type[Message]], ...] = (("small", SmallSample), ("image", CameraImage))
+TYPED_KINDS: tuple[tuple[str, type[Message]], ...] = (
+    ("small", SmallSample), ("image", CameraImage), ("hd", CameraImage))
+IMAGE_SHAPES = {"image": (240, 320, 3), "hd": (1080, 1920, 3)}  # hd: 1920x1080

@@ -212,9 +212,14 @@ class CameraImage(FrameHeader):
         return self
 
     @classmethod
-    def from_array(cls, pixels: np.ndarray, *, stamp: float, frame: int = 0,
-                   render_stamp: float = 0.0) -> CameraImage:
-        """A frame of a uint8 HxW (mono8) or HxWx3 (rgb8) array, its payload built with one copy."""
+    def from_array(cls, pixels: np.ndarray, *, stamp: float, frame: int = 0, render_stamp: float = 0.0,
+                   copy: bool = True) -> CameraImage:
+        """A frame of a uint8 HxW (mono8) or HxWx3 (rgb8) array, its payload built with one copy.
+
+        ``copy=False`` hands the array over instead (a renderer's fresh image): the frame keeps it,
+        made read-only so that nobody changes the pixels under its readers, and copies it only when
+        it is sent inline (a publisher on the readers' host copies it once, into its ring).
+        """
         if pixels.dtype != np.uint8 or pixels.ndim not in (2, 3) or (pixels.ndim == 3 and pixels.shape[2] != 3):
             raise ValueError(f"expected a uint8 HxW or HxWx3 array, got {pixels.dtype} {pixels.shape}")
         if frame < 0 or not (math.isfinite(stamp) and math.isfinite(render_stamp)):
@@ -227,6 +232,12 @@ class CameraImage(FrameHeader):
         header = _assemble(FrameHeader, {"frame": frame, "stamp": stamp, "render_stamp": render_stamp,
                                          "width": width, "height": height, "encoding": encoding,
                                          "step": width * encoding.channels})
+        if not copy:
+            owned = np.ascontiguousarray(pixels)
+            owned.flags.writeable = False
+            fields: dict[str, object] = dict(header.__dict__)
+            fields["data"] = owned.data.cast("B")
+            return _assemble(cls, fields, {"_wire": None, "_wire_pixels": None, "_backing": None})
         wire = b"".join((pack_header(header), np.ascontiguousarray(pixels).data))
         return cls.of_payload(dict(header.__dict__), wire, memoryview(wire)[HEADER_SIZE:])
 

@@ -22,7 +22,8 @@ from simulator.world import SimWorld
 
 def camera_image(world: SimWorld, stamp: float, frame: int) -> CameraImage:
     pixels = world.render_camera()
-    return CameraImage.from_array(pixels, stamp=stamp, frame=frame, render_stamp=time.time())
+    # The renderer makes a new array per frame: the frame takes it rather than a copy.
+    return CameraImage.from_array(pixels, stamp=stamp, frame=frame, render_stamp=time.time(), copy=False)
 
 
 def turret_state(world: SimWorld, stamp: float) -> TurretState:

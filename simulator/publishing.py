@@ -16,6 +16,7 @@ from typing import Any
 import zenoh
 
 from ad_arch.delivery import Publishing, Stream, declare_publisher
+from ad_arch.frames import FramePublisher, is_frame_schema
 from ad_arch.keys import KeyLayout
 from ad_arch.provenance import sent
 from ad_arch.wire import encoding_of, payload_bytes, reply, reply_error
@@ -59,11 +60,13 @@ class SimPublishing:
         }
         self.outputs["clock"] = Output(keys.sim_clock(), SimClock, lambda _, stamp: clock(stamp))
         self.outputs["truth"] = Output(keys.sim_truth(), GroundTruth, messages.ground_truth)
-        self._latest: dict[str, bytes] = {}
+        self._latest: dict[str, bytes | Message] = {}  # a frame is kept as it is, encoded when asked for
         # A rendered sensor's latest sample: the frame it is, when its render began and ended.
         self._provenance: dict[str, Provenance] = {}
         self._event_seq = 0
         self._publishers: dict[str, Publishing] = {}
+        # The camera: in a shared-memory ring for readers on this host, inline for the rest (ad_arch.frames).
+        self._frames: dict[str, FramePublisher] = {}
         self._declared: list[Any] = []
 
     def _sensor_sample(self, name: str) -> Callable[[SimWorld, float], Message]:
@@ -83,7 +86,11 @@ class SimPublishing:
     def declare(self, session: zenoh.Session) -> None:
         keys = self._keys
         for name, output in self.outputs.items():
-            self._publishers[name] = declare_publisher(session, output.key, output.schema, Stream.SENSOR)
+            schema = output.schema
+            if is_frame_schema(schema):
+                self._frames[name] = FramePublisher(session, output.key, schema)
+            else:
+                self._publishers[name] = declare_publisher(session, output.key, schema, Stream.SENSOR)
             self._declared.append(session.declare_queryable(output.key, self._latest_replier(name), complete=True))
         self._publishers["latency"] = declare_publisher(session, keys.sim_latency(), LatencyReport, Stream.SENSOR)
         self._declared.append(session.declare_queryable(keys.sim_latency(), self._latency_replier(), complete=True))
@@ -95,12 +102,13 @@ class SimPublishing:
             self._declared.append(session.declare_queryable(state_key, self._state_replier(actuator), complete=True))
 
     def undeclare(self) -> None:
-        for entity in [*reversed(self._declared), *self._publishers.values()]:
+        for entity in [*reversed(self._declared), *self._frames.values(), *self._publishers.values()]:
             try:
                 entity.undeclare()
             except Exception:  # zenoh raises its own error type when the entity is already gone
                 log.debug("undeclaring %s failed", entity, exc_info=True)
         self._declared.clear()
+        self._frames.clear()
         self._publishers.clear()
 
     # ------------------------------------------------------------------ sampling and publishing
@@ -116,9 +124,15 @@ class SimPublishing:
 
     def publish(self, samples: list[tuple[str, Message]]) -> None:
         for name, message in samples:
-            payload = encode(message)
             # A frame carries its provenance; what descends from it carries it on (ad_arch.provenance).
-            self._publishers[name].put(payload, attachment=sent(self._provenance.pop(name, None), "sim"))
+            attachment = sent(self._provenance.pop(name, None), "sim")
+            frames = self._frames.get(name)
+            if frames is not None:
+                frames.put(message, attachment=attachment)  # type: ignore[arg-type]  # a frame output samples frames
+                self._latest[name] = message  # encoded when asked for
+                continue
+            payload = encode(message)
+            self._publishers[name].put(payload, attachment=attachment)
             self._latest[name] = payload
 
     def publish_latency(self, report: LatencyReport) -> None:
@@ -151,7 +165,8 @@ class SimPublishing:
             if latest is None:
                 reply_error(query, "no_value", f"{key} is off (its rate is 0) or has not been published yet")
                 return
-            query.reply(key, latest, encoding=encoding_of(self.outputs[name].schema))
+            payload = latest if isinstance(latest, bytes) else encode(latest)
+            query.reply(key, payload, encoding=encoding_of(self.outputs[name].schema))
         return on_query
 
     def _latency_replier(self) -> Callable[[zenoh.Query], None]:
@@ -166,7 +181,8 @@ class SimPublishing:
                 reply_error(query, "no_value", f"{key} has no figures yet: no command descending from a camera "
                             "frame has taken effect (activate a skill that reads the camera)")
                 return
-            query.reply(key, latest, encoding=encoding_of(LatencyReport))
+            payload = latest if isinstance(latest, bytes) else encode(latest)
+            query.reply(key, payload, encoding=encoding_of(LatencyReport))
         return on_query
 
     def _state_replier(self, actuator: str) -> Callable[[zenoh.Query], None]:

@@ -40,6 +40,14 @@ def test_a_received_frame_is_a_read_only_view_of_the_payload():
         array[0, 0, 0] = 1
 
 
+def test_a_handed_over_array_is_kept_read_only_and_copied_only_to_be_sent():
+    pixels = frame(3, 4)
+    image = CameraImage.from_array(pixels, stamp=0.5, frame=4, copy=False)
+    assert np.shares_memory(image.to_array(), pixels) and not pixels.flags.writeable
+    assert image == CameraImage.from_array(frame(3, 4), stamp=0.5, frame=4)
+    assert decode_as(encode(image), CameraImage) == image
+
+
 def test_rows_with_padding_are_read_by_their_step():
     pixels = frame(4, 5)
     padded = np.zeros((4, 16), dtype=np.uint8)

@@ -92,14 +92,23 @@ def _both_ways(purpose: str, sends: tuple[AclMessage, ...], receives: tuple[AclM
 def role_grants(role: Role, robot: str) -> list[Grant]:
     """Every grant of ``role`` on robot ``robot``; see the module docstring for the design."""
     p = f"ad/{robot}"
-    reads_skills = [f"{p}/skills/*/data/*", f"{p}/skills/*/events/*", f"{p}/skills/*/report"]
-    reads_robot = [f"{p}/sensors/*", f"{p}/sim/clock", f"{p}/sim/events/*", f"{p}/actuators/*/state"]
+    # ``<key>/@shm``: frames' slot headers (ad_arch.frames); no wildcard matches a verbatim chunk.
+    reads_skills = [f"{p}/skills/*/data/*", f"{p}/skills/*/data/*/@shm", f"{p}/skills/*/events/*",
+                    f"{p}/skills/*/report"]
+    reads_robot = [f"{p}/sensors/*", f"{p}/sensors/*/@shm", f"{p}/sim/clock", f"{p}/sim/events/*",
+                   f"{p}/actuators/*/state"]
     grants: list[Grant] = [
         # Liveliness: discovery and crash detection for everyone; a token itself says only
         # that a process of that name is up.
         Grant("liveliness-in", "ingress", ("liveliness_query", "declare_liveliness_subscriber"), (f"{p}/alive/**",)),
         Grant("liveliness-out", "egress", ("liveliness_token", "liveliness_query", "declare_liveliness_subscriber"),
               (f"{p}/alive/**",)),
+        # A frame publisher's token on <key>/@shm tells readers to read the slot headers (ad_arch.frames).
+        Grant("frames-liveliness-in", "ingress", ("liveliness_query", "declare_liveliness_subscriber"),
+              (f"{p}/sensors/*/@shm", f"{p}/skills/*/data/*/@shm")),
+        Grant("frames-liveliness-out", "egress",
+              ("liveliness_token", "liveliness_query", "declare_liveliness_subscriber"),
+              (f"{p}/sensors/*/@shm", f"{p}/skills/*/data/*/@shm")),
     ]
     if role.kind == "skill":
         own = f"{p}/skills/{role.name}/**"
@@ -108,10 +117,11 @@ def role_grants(role: Role, robot: str) -> list[Grant]:
         calls = [f"{p}/skills/*/ctl/status", *as_itself, f"{p}/skills/*/data/*", f"{p}/sensors/*",
                  *(f"{p}/actuators/{a}/claim" for a in role.commands), f"{p}/actuators/*/state",
                  f"{p}/sim/clock", f"{p}/memory/**"]
-        outputs = [own, *(f"{p}/actuators/{a}/cmd" for a in role.commands),
+        outputs = [own, f"{p}/skills/{role.name}/data/*/@shm", *(f"{p}/actuators/{a}/cmd" for a in role.commands),
                    *(f"{p}/actuators/{a}/reflex" for a in role.reflexes)]
         grants += [
-            Grant("token", "ingress", ("liveliness_token",), (f"{p}/alive/skills/{role.name}",)),
+            Grant("token", "ingress", ("liveliness_token",),
+                  (f"{p}/alive/skills/{role.name}", f"{p}/skills/{role.name}/data/*/@shm")),
             *_both_ways("publish", ("put",), ("declare_subscriber",), outputs),
             *_both_ways("serve", ("declare_queryable", "reply"), ("query",), [own]),
             # `ad list` asks every skill's status with one wildcard query, `ad get` may read
@@ -125,9 +135,9 @@ def role_grants(role: Role, robot: str) -> list[Grant]:
     elif role.kind == "sim":
         served = [f"{p}/sensors/*", f"{p}/actuators/*/claim", f"{p}/actuators/*/state", f"{p}/sim/**"]
         grants += [
-            Grant("token", "ingress", ("liveliness_token",), (f"{p}/alive/sim",)),
+            Grant("token", "ingress", ("liveliness_token",), (f"{p}/alive/sim", f"{p}/sensors/*/@shm")),
             *_both_ways("publish", ("put",), ("declare_subscriber",),
-                        [f"{p}/sensors/*", f"{p}/actuators/*/state", f"{p}/sim/**"]),
+                        [f"{p}/sensors/*", f"{p}/sensors/*/@shm", f"{p}/actuators/*/state", f"{p}/sim/**"]),
             *_both_ways("serve", ("declare_queryable", "reply"), ("query",), served),
             *_both_ways("commands", ("declare_subscriber",), ("put",),
                         [f"{p}/actuators/*/cmd", f"{p}/actuators/*/reflex"]),

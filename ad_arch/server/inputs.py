@@ -18,6 +18,7 @@ from schemas.control import InputRejected
 from schemas.provenance import Provenance
 
 from ..clock import Clock
+from ..frames import is_frame_schema, subscribe_frames
 from ..keys import KeyLayout
 from ..provenance import newest
 from ..skill import Input, Skill
@@ -94,9 +95,15 @@ class Inputs:
         for name, spec in self._specs.items():
             key = input_key(self._keys, spec)
             receiver = self._receiver(name, on_trigger if name == self._trigger else None)
-            self._subs.append(subscribe_data(self._session, self._bus, key, spec.schema, receiver, node=self._node,
-                                             on_error=self._rejecter(name, key),
-                                             on_miss=self.losses.counter(name, key)))
+            schema = spec.schema
+            if is_frame_schema(schema) and self._bus is None:  # in place from a ring on the publisher's host
+                self._subs.append(subscribe_frames(self._session, key, schema, receiver, node=self._node,
+                                                   on_error=self._rejecter(name, key),
+                                                   on_miss=self.losses.counter(name, key)))
+            else:
+                self._subs.append(subscribe_data(self._session, self._bus, key, schema, receiver, node=self._node,
+                                                 on_error=self._rejecter(name, key),
+                                                 on_miss=self.losses.counter(name, key)))
             # A late joiner starts from the data object's latest value rather than waiting;
             # the first step sees it once on_activate has run.
             for answer in self._session.get(key, timeout=0.5):

@@ -14,6 +14,7 @@ from schemas.provenance import Provenance
 from ..actuation import ActuatorLink
 from ..contract import validate_step_result
 from ..delivery import Publishing, Stream, declare_publisher
+from ..frames import FramePublisher, is_frame_schema
 from ..keys import KeyLayout
 from ..provenance import with_sent
 from ..skill import Skill
@@ -34,6 +35,7 @@ class DataObjects:
         self.links: dict[str, ActuatorLink] = {}
         self._reflex_pubs: dict[str, Publishing] = {}
         self._publishers: dict[str, Publishing] = {}
+        self._frame_publishers: dict[str, FramePublisher] = {}  # frames: in shared memory on this host
         self._latest: dict[str, Message] = {}
         self._step_outputs: dict[str, type[Message]] = {
             **skill_cls.outputs, **skill_cls.actuators, **skill_cls.overrides}
@@ -54,7 +56,11 @@ class DataObjects:
                 data_objects[f"fusion_{actuator}"] = FusionDecision
         for out, schema in data_objects.items():
             key = self._keys[out] = keys.data(name, out)
-            self._publishers[out] = declare_publisher(session, key, schema, Stream.DATA_OBJECT)
+            if is_frame_schema(schema) and bus is None:
+                self._frame_publishers[out] = FramePublisher(session, key, schema)
+                declared.append(self._frame_publishers[out])
+            else:
+                self._publishers[out] = declare_publisher(session, key, schema, Stream.DATA_OBJECT)
             declared.append(session.declare_queryable(key, self._latest_replier(out, key), complete=True))
 
     def _latest_replier(self, out: str, key: str) -> Callable[[zenoh.Query], None]:
@@ -87,6 +93,11 @@ class DataObjects:
         stamped = with_sent(provenance, self._skill)
         attachment = None if stamped is None else encode(stamped)
         for out, message in outputs.items():
+            frames = self._frame_publishers.get(out)
+            if frames is not None:
+                self._latest[out] = message
+                frames.put(message, attachment=attachment)  # type: ignore[arg-type]  # a frame output's are frames
+                continue
             link = self.links.get(out)
             reflex = self._reflex_pubs.get(out)
             wire: bytes | None = None

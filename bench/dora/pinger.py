@@ -1,4 +1,5 @@
-"""dora ping node: round trips of a small payload then an image-sized one; writes the timings."""
+"""dora ping node: round trips of a small payload, then 320x240 and 1920x1080 RGB image-sized ones;
+writes the timings."""
 
 import json
 import os
@@ -9,10 +10,11 @@ import pyarrow as pa
 from dora import Node
 
 N = int(os.environ.get("BENCH_N", "1000"))
-WARMUP = 200
-SIZES = {"small": 211, "image": 320 * 240 * 3}
+SIZES = {"small": 211, "image": 320 * 240 * 3, "hd": 1920 * 1080 * 3}
+ROUNDS = {"small": N, "image": N // 4, "hd": max(20, N // 40)}  # as bench_hop.py
+WARMUPS = {"small": 200, "image": 200, "hd": 10}
 payloads = {k: pa.array(np.random.default_rng(0).integers(0, 255, n, dtype=np.uint8)) for k, n in SIZES.items()}
-plan = [(k, WARMUP + (N if k == "small" else N // 4)) for k in SIZES]
+plan = [(k, WARMUPS[k] + ROUNDS[k]) for k in SIZES]
 results: dict[str, list[float]] = {k: [] for k in SIZES}
 
 node = Node()
@@ -27,7 +29,7 @@ for event in node:
     elif event["id"] == "pong":
         kind, total = plan[stage]
         count += 1
-        if count > WARMUP:
+        if count > WARMUPS[kind]:
             results[kind].append(time.perf_counter() - sent_at)
         if count == total:
             stage, count = stage + 1, 0
