@@ -81,6 +81,18 @@ def stream_of(kind: Stream, schema: type[Message]) -> Stream:
     return Stream.FRAME if issubclass(schema, FRAME_SCHEMAS) else kind
 
 
+def declare_plain_publisher(session: zenoh.Session, key: str, schema: type[Message], kind: Stream,
+                            **overrides: object) -> zenoh.Publisher:
+    """A plain publisher with the table's delivery for ``kind`` (``overrides`` on top, e.g. BLOCK for a
+    test that must get every frame), unnumbered: for a publisher that must know whether anyone
+    subscribes (zenoh's matching status, which an advanced publisher lacks): a frame publisher's
+    two keys (ad_arch.frames), whose readers count lost frames by the header's frame number."""
+    delivery = DELIVERY[stream_of(kind, schema)]
+    options: dict[str, object] = {"congestion_control": delivery.congestion_control, "priority": delivery.priority,
+                                  "express": delivery.express, "reliability": delivery.reliability, **overrides}
+    return session.declare_publisher(key, encoding=encoding_of(schema), **options)  # type: ignore[arg-type]
+
+
 def declare_publisher(session: zenoh.Session, key: str, schema: type[Message], kind: Stream) -> Publishing:
     """A publisher on ``key`` for messages of ``schema``, delivered as the table says for ``kind``."""
     delivery = DELIVERY[stream_of(kind, schema)]

@@ -42,11 +42,11 @@ from schemas.codec import DecodeError, encode
 from schemas.frames import CameraImage, RingSlot, pack_header, unpack_frame
 from schemas.provenance import Provenance
 
-from .delivery import DELIVERY, Stream
+from .delivery import Stream, declare_plain_publisher
 from .errors import FrameOverrun
 from .frame_ring import DEFAULT_SLOTS, RING_DIR, FrameRing, RingReader, RingUnavailable, SlotView, rings_supported
 from .provenance import provenance_of, received, subscribe_traced
-from .wire import SampleRejections, encoding_of
+from .wire import SampleRejections
 
 log = logging.getLogger("ad.frames")
 
@@ -113,13 +113,9 @@ class FramePublisher:
         self.slots = slots
         self._ring_dir = ring_dir
         self._use_ring = shared_memory and rings_supported(ring_dir)
-        # The frame row of the delivery table; plain publishers, whose matching status says who listens
-        # (a reader counts lost frames by their numbers instead: the header's ``frame``).
-        qos = DELIVERY[Stream.FRAME]
-        options = {"reliability": qos.reliability, "congestion_control": qos.congestion_control,
-                   "priority": qos.priority, "express": qos.express, **publisher_options}
-        self._inline = session.declare_publisher(key, encoding=encoding_of(schema), **options)
-        self._slotted = session.declare_publisher(ring_key(key), encoding=encoding_of(schema), **options)
+        # Plain publishers, whose matching status says who listens (readers count lost frames by their numbers).
+        self._inline = declare_plain_publisher(session, key, schema, Stream.FRAME, **publisher_options)
+        self._slotted = declare_plain_publisher(session, ring_key(key), schema, Stream.FRAME, **publisher_options)
         self._inline_matching = _Matching(self._inline)
         self._slotted_matching = _Matching(self._slotted)
         # Tells readers a frame publisher serves the key: they read <key>/@shm, not <key>.

@@ -8,6 +8,7 @@ import threading
 
 import numpy as np
 import pytest
+import zenoh
 
 from ad_arch.errors import FrameOverrun
 from ad_arch.frame_ring import RING_DIR, RING_PREFIX, rings_supported
@@ -16,6 +17,9 @@ from ad_arch.testing import System
 from ad_arch.zenoh_config import open_session
 from schemas import encode
 from schemas.robot import CameraImage
+
+# Frames are dropped when a queue is full (ad_arch.delivery); these tests count every one.
+BLOCK = zenoh.CongestionControl.BLOCK
 
 pytestmark = pytest.mark.skipif(not rings_supported(), reason="frame rings need /dev/shm")
 
@@ -80,7 +84,7 @@ def test_a_reader_on_the_host_reads_in_place_and_another_host_gets_the_pixels_in
     key = system.keys.data("frames", "hosts")
     publisher_session, local_session, remote_session = (open_session(system.options) for _ in range(3))
     local, remote = Received(), Received()
-    publisher = FramePublisher(publisher_session, key)
+    publisher = FramePublisher(publisher_session, key, congestion_control=BLOCK)
     # Another host: its /dev/shm does not hold the publisher's ring (an empty directory stands in for it).
     subs = [subscribe_frames(local_session, key, CameraImage, local.frame, on_error=local.error),
             subscribe_frames(remote_session, key, CameraImage, remote.frame, on_error=remote.error,
@@ -116,7 +120,7 @@ def test_a_slow_reader_is_overrun_and_says_so_and_never_sees_torn_pixels(system)
     key = system.keys.data("frames", "overrun")
     publisher_session, reader_session = open_session(system.options), open_session(system.options)
     slow = Received()
-    publisher = FramePublisher(publisher_session, key, slots=2)
+    publisher = FramePublisher(publisher_session, key, slots=2, congestion_control=BLOCK)
     sub = subscribe_frames(reader_session, key, CameraImage, slow.frame, on_error=slow.error)
     try:
         assert publisher.wait_for_readers(10)
@@ -171,7 +175,7 @@ def test_a_crashed_publishers_ring_is_removed_and_a_restarted_one_is_a_new_gener
         crashed.send_signal(signal.SIGKILL)
         crashed.wait(10)
         assert old_ring.name.startswith(RING_PREFIX) and old_ring.exists()  # a crash leaves it behind
-        publisher = FramePublisher(publisher_session, key)
+        publisher = FramePublisher(publisher_session, key, congestion_control=BLOCK)
         assert publisher.wait_for_readers(10)
         prime(publisher, got, lambda: got.frames[-1].from_ring and got.frames[-1].frame > 1, first=2)
         assert not old_ring.exists()  # the new ring swept the dead one away
@@ -193,8 +197,8 @@ def test_a_crashed_publishers_ring_is_removed_and_a_restarted_one_is_a_new_gener
 def test_a_frame_passed_on_unchanged_is_passed_on_by_reference(system):
     source_key, relay_key = system.keys.data("frames", "source"), system.keys.data("frames", "relay")
     sessions = [open_session(system.options) for _ in range(3)]
-    source = FramePublisher(sessions[0], source_key)
-    relay = FramePublisher(sessions[1], relay_key)
+    source = FramePublisher(sessions[0], source_key, congestion_control=BLOCK)
+    relay = FramePublisher(sessions[1], relay_key, congestion_control=BLOCK)
     got = Received()
     subs = [subscribe_frames(sessions[1], source_key, CameraImage, lambda key, image, provenance: relay.put(image)),
             subscribe_frames(sessions[2], relay_key, CameraImage, got.frame, on_error=got.error)]
@@ -220,7 +224,7 @@ def test_a_frame_passed_on_unchanged_is_passed_on_by_reference(system):
 def test_frames_without_a_ring_and_from_a_plain_publisher_still_arrive(system):
     key, plain_key = system.keys.data("frames", "no_ring"), system.keys.data("frames", "plain")
     publisher_session, reader_session = open_session(system.options), open_session(system.options)
-    ringless = FramePublisher(publisher_session, key, shared_memory=False)
+    ringless = FramePublisher(publisher_session, key, shared_memory=False, congestion_control=BLOCK)
     plain = publisher_session.declare_publisher(plain_key)  # a replay, a driver that knows no rings
     got, got_plain = Received(), Received()
     subs = [subscribe_frames(reader_session, key, CameraImage, got.frame),
@@ -242,8 +246,6 @@ def test_frames_without_a_ring_and_from_a_plain_publisher_still_arrive(system):
 
 
 def test_access_control_grants_the_slot_headers_beside_the_frames():
-    import zenoh
-
     from ad_arch.security.acl import Role, role_grants
 
     def allows(role, flow, message, key):

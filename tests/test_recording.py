@@ -268,7 +268,8 @@ def test_bad_input_gets_a_clear_error(live: System, recording: Path, tmp_path: P
         assert replay.run().published > 0  # a file cut short replays up to its last complete chunk
     with open(cut, "rb") as stream:
         records = StreamReader(stream).records
-        with pytest.raises(McapError):
+        # Where the cut falls inside a record's length fields, the mcap reader fails in struct itself.
+        with pytest.raises((McapError, struct.error)):
             for _ in records:
                 pass
 
