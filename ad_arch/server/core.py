@@ -31,7 +31,7 @@ import os
 import socket
 import threading
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, Protocol
 
 import zenoh
 
@@ -392,11 +392,23 @@ class SkillServer:
             host=socket.gethostname(), steps=self._active.steps)
 
 
-def run_skill(skill_cls: type[Skill], options: ZenohOptions) -> None:
-    """Serve ``skill_cls`` until SIGTERM or SIGINT; used by ``ad run``."""
-    server = SkillServer(skill_cls, options)
+class Served(Protocol):
+    """A server or a skill host: started, then stopped."""
+
+    def start(self) -> None: ...
+
+    def stop(self) -> None: ...
+
+
+def serve_until_signal(server: Served) -> None:
+    """Start ``server``, serve until SIGTERM or SIGINT, then stop it."""
     server.start()
     try:
         wait_for_stop_signal()
     finally:
         server.stop()
+
+
+def run_skill(skill_cls: type[Skill], options: ZenohOptions) -> None:
+    """Serve ``skill_cls`` until SIGTERM or SIGINT; used by ``ad run``."""
+    serve_until_signal(SkillServer(skill_cls, options))

@@ -24,9 +24,8 @@ import zenoh
 
 from ..errors import SkillContractError
 from ..skill import Skill
-from ..stop_signal import wait_for_stop_signal
 from ..zenoh_config import ZenohOptions, open_session
-from .core import SkillServer
+from .core import SkillServer, serve_until_signal
 from .local_bus import LocalBus
 
 log = logging.getLogger("ad.server")
@@ -86,9 +85,4 @@ class SkillHostProcess:
 
 def run_skills(skills: Sequence[type[Skill]], options: ZenohOptions) -> None:
     """Serve ``skills`` in one process until SIGTERM or SIGINT; used by ``ad run A B ...``."""
-    host = SkillHostProcess(skills, options)
-    host.start()
-    try:
-        wait_for_stop_signal()
-    finally:
-        host.stop()
+    serve_until_signal(SkillHostProcess(skills, options))
