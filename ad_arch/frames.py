@@ -273,11 +273,12 @@ class FrameSubscriber(Generic[F]):
             threading.Thread(target=_undeclare, args=(sub,), name="frames-switch", daemon=True).start()
 
     def _deliver(self, key: str, frame: F, provenance: Provenance | None, *, counted: bool = False) -> None:
-        # While it switches, a frame may come both ways: the second is dropped.
+        # While it switches, a frame may come both ways: the second is dropped (a numbered one: frame 0
+        # is "not numbered", and every such frame is delivered).
         with self._delivered:
             last, _ = self._last
             seen = (frame.frame, frame.stamp)
-            if seen == self._last:
+            if frame.frame and seen == self._last:
                 return
             self._last = seen
         if counted and self._on_miss is not None and last and frame.frame > last + 1:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import signal
 import statistics
 import sys
@@ -119,7 +120,10 @@ def measure_interleaved(paths: dict[str, tuple[PingPong, object]], n: int,
         for k in range(len(names)):
             name = names[(i + k) % len(names)]
             pp, factory = paths[name]
-            rtt = pp.once(factory)
+            try:
+                rtt = pp.once(factory)
+            except TimeoutError:
+                raise TimeoutError(f"the echo of {name} did not answer within 5 s") from None
             if i >= warmup:
                 samples[name].append(rtt)
     return {name: stats(values) for name, values in samples.items()}
@@ -172,6 +176,7 @@ def main() -> int:
                       "raw typed": (codec_pp["small"], lambda: encode(small)),
                       "ad_arch": (typed_pp["small"], lambda: encode(small))},
         }
+        frame_numbers = itertools.count(1)  # a camera numbers its frames
         for kind, pixels in images.items():
             # Each end makes what it sends from the camera's array, as a camera driver does.
             frame_bytes = pixels.tobytes()
@@ -180,8 +185,8 @@ def main() -> int:
                 "raw bytes": (bytes_pp, pixels.tobytes),
                 "raw typed": (codec_pp[kind], lambda pixels=pixels: encode(CameraImage.from_array(pixels, stamp=0.0))),
                 # A camera hands over each new image (copy=False); the publisher copies it once, into its ring.
-                "ad_arch": (typed_pp[kind],
-                            lambda pixels=pixels: CameraImage.from_array(pixels, stamp=0.0, copy=False)),
+                "ad_arch": (typed_pp[kind], lambda pixels=pixels, numbers=frame_numbers: CameraImage.from_array(
+                    pixels, stamp=0.0, frame=next(numbers), copy=False)),
             }
         for pp in typed_pp.values():
             if isinstance(pp, FramePingPong) and not pp.pub.wait_for_readers(10):

@@ -225,7 +225,8 @@ def test_frames_without_a_ring_and_from_a_plain_publisher_still_arrive(system):
     key, plain_key = system.keys.data("frames", "no_ring"), system.keys.data("frames", "plain")
     publisher_session, reader_session = open_session(system.options), open_session(system.options)
     ringless = FramePublisher(publisher_session, key, shared_memory=False, congestion_control=BLOCK)
-    plain = publisher_session.declare_publisher(plain_key)  # a replay, a driver that knows no rings
+    # A replay, a driver that knows no rings: inline frames, no token.
+    plain = publisher_session.declare_publisher(plain_key, congestion_control=BLOCK)
     got, got_plain = Received(), Received()
     subs = [subscribe_frames(reader_session, key, CameraImage, got.frame),
             subscribe_frames(reader_session, plain_key, CameraImage, got_plain.frame)]
@@ -234,8 +235,11 @@ def test_frames_without_a_ring_and_from_a_plain_publisher_still_arrive(system):
         prime(ringless, got, lambda: not subs[0].inline)  # it reads the inline frames on <key>/@shm
         assert ringless.ring is None and not got.frames[-1].from_ring and got.frames[-1] == frame(got.frames[-1].frame)
         plain.put(encode(frame(5)))
-        got_plain.wait(1)
-        assert got_plain.frames == [frame(5)] and subs[1].inline
+        unnumbered = CameraImage.from_array(np.zeros((2, 2, 3), np.uint8), stamp=0.0)  # frame 0: "not numbered"
+        plain.put(encode(unnumbered))
+        plain.put(encode(unnumbered))
+        got_plain.wait(3)
+        assert got_plain.frames == [frame(5), unnumbered, unnumbered] and subs[1].inline
     finally:
         for sub in subs:
             sub.undeclare()
