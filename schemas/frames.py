@@ -37,7 +37,8 @@ from __future__ import annotations
 import enum
 import math
 import struct
-from typing import ClassVar, NamedTuple, Protocol, Self, TypeVar
+from collections.abc import Mapping
+from typing import Any, ClassVar, NamedTuple, Protocol, Self, TypeVar
 
 import numpy as np
 from pydantic import ConfigDict, Field, PrivateAttr, model_validator
@@ -229,17 +230,24 @@ class CameraImage(FrameHeader):
         height, width = pixels.shape[:2]
         if width == 0 or height == 0:
             raise ValueError(f"a frame needs at least one pixel, got shape {pixels.shape}")
-        header = _assemble(FrameHeader, {"frame": frame, "stamp": stamp, "render_stamp": render_stamp,
-                                         "width": width, "height": height, "encoding": encoding,
-                                         "step": width * encoding.channels})
+        step = width * encoding.channels
+        fields: dict[str, object] = {"frame": frame, "stamp": stamp, "render_stamp": render_stamp, "width": width,
+                                     "height": height, "encoding": encoding, "step": step}
         if not copy:
             owned = np.ascontiguousarray(pixels)
             owned.flags.writeable = False
-            fields: dict[str, object] = dict(header.__dict__)
             fields["data"] = owned.data.cast("B")
             return _assemble(cls, fields, {"_wire": None, "_wire_pixels": None, "_backing": None})
-        wire = b"".join((pack_header(header), np.ascontiguousarray(pixels).data))
-        return cls.of_payload(dict(header.__dict__), wire, memoryview(wire)[HEADER_SIZE:])
+        header = FRAME_HEADER.pack(MAGIC, 0, PIXEL_ENCODINGS.index(encoding), 0, width, height, step, frame, stamp,
+                                   render_stamp, 0, 0, 0, 0)
+        wire = b"".join((header, np.ascontiguousarray(pixels).data))
+        return cls.of_payload(fields, wire, memoryview(wire)[HEADER_SIZE:])
+
+    def model_copy(self, *, update: Mapping[str, Any] | None = None, deep: bool = False) -> Self:
+        copied = super().model_copy(update=update, deep=deep)
+        if update:  # another frame now: the payload it was built as is not its own
+            copied.__pydantic_private__ = {**(self.__pydantic_private__ or {}), "_wire": None, "_wire_pixels": None}
+        return copied
 
     @classmethod
     def of_payload(cls, fields: dict[str, object], wire: bytes, pixels: memoryview) -> Self:
@@ -282,12 +290,12 @@ class CameraImage(FrameHeader):
 
 def encode_frame(image: CameraImage) -> bytes:
     """The payload of ``image``: its header, then its pixels (one copy, none if it is unchanged)."""
-    header = pack_header(image)
     private = image.__pydantic_private__  # a dict lookup: a private attribute's is ~20x slower
     wire: bytes | None = private["_wire"]  # type: ignore[index]
-    if wire is not None and image.data is private["_wire_pixels"] and wire.startswith(header):  # type: ignore[index]
+    # A frame is frozen and model_copy(update=...) drops the payload: the same pixels are the same frame.
+    if wire is not None and image.data is private["_wire_pixels"]:  # type: ignore[index]
         return wire
-    return b"".join((header, image.data))
+    return b"".join((pack_header(image), image.data))
 
 
 def decode_frame(payload: bytes, cls: type[CameraImage]) -> CameraImage:
