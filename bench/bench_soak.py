@@ -180,6 +180,8 @@ def main() -> int:
                 first = snapshot(system)
         wait_idle(system, 60.0)
         last = snapshot(system)
+        lost = {s.skill: {i.name: i.lost for i in s.inputs} for s in system.client.list_skills(timeout=2.0)
+                if s.skill in SKILLS}
     clean = [r for r in runs if r.fault is None]
     faulted = [r for r in runs if r.fault is not None]
     print(f"\nruns {len(runs)}: not faulted {sum(r.ok for r in clean)}/{len(clean)} succeeded; "
@@ -204,7 +206,8 @@ def main() -> int:
             worst = max(worst, growth)
         note = "" if pid0 == pid1 else " (restarted)"
         print(f"{name:14s} {rss0:14.1f} {rss1:10.1f} {growth:7.1f} {th0:4d}->{th1:<4d}{note}")
-    print("samples lost: not counted (streams carry no sequence counters yet)")
+    counted = ", ".join(f"{skill}.{name} {n}" for skill in sorted(lost) for name, n in sorted(lost[skill].items()))
+    print(f"samples lost (per input, since each skill's server started; a killed one restarts at 0): {counted}")
     ok = all(r.ok for r in runs) and worst <= GROWTH_LIMIT_MB
     print(f"\nsoak: {'OK' if ok else 'FAILED'} (largest growth {worst:.1f} MB, limit {GROWTH_LIMIT_MB:g} MB)")
     return 0 if ok else 1

@@ -34,6 +34,10 @@ from .outputs import DataObjects
 
 log = logging.getLogger("ad.server")
 
+# A step this long (wall time) after the one before follows a gap of the process itself, not of
+# its inputs' sources (as the activation handle's watch judges nobody on its own stall).
+STARVED_S = 0.25
+
 
 class ActiveObject:
     """Steps the skill at its rate or on its trigger, and drains what callbacks handed over."""
@@ -62,6 +66,7 @@ class ActiveObject:
         self._heartbeat = heartbeat
         self._bus = bus
         self._notices: list[tuple[str, SkillReport]] = []
+        self._last_step = 0.0  # monotonic time of the last step's start
         self._delivery = threading.local()
         self.steps = 0
 
@@ -170,7 +175,11 @@ class ActiveObject:
         beat = self._heartbeat
         if beat.expired():  # resumed after its activator gave up on it: nothing stale goes out
             return
-        stale = self._inputs.stale(self._clock.now())
+        resumed = time.monotonic() - self._last_step > STARVED_S
+        self._last_step = time.monotonic()
+        # After a gap of its own (this process stopped or starved) the samples that waited for it
+        # may not be delivered yet: the inputs are judged at the next step, not on that gap.
+        stale = None if resumed else self._inputs.stale(self._clock.now())
         if stale is not None:  # no step on an input whose source went quiet: it would command on old data
             self._events.emit("input_stale", InputStale(input=stale.input, source=stale.source,
                                                          silent_for=stale.silent_for, stale_after=stale.stale_after))
