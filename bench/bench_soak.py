@@ -2,8 +2,8 @@
 
 Brings up compose.yaml's approach system on the local launcher (``ad_arch.testing.ComposeSystem``),
 then runs ``--runs`` approaches (default 50), each from a random start near the approach start
-(up to 0.3 m and 0.3 rad off). Every ``--fault-every``-th run (default 10) is faulted at a random
-moment 0.5-3 s into it, alternately: one skill of the command path hung (SIGSTOP, SIGCONT once the
+(up to 0.3 m off, heading up to 0.3 rad off the target's bearing, so that the target is in
+view). Every ``--fault-every``-th run (default 10) is faulted at a random moment 0.5-3 s into it, alternately: one skill of the command path hung (SIGSTOP, SIGCONT once the
 approach has ended) and one killed (SIGKILL; the launcher restarts it). A faulted run must end
 failed naming that skill, with the robot still afterwards; every other run must succeed.
 
@@ -88,10 +88,15 @@ def wait_idle(system: ComposeSystem, timeout: float) -> None:
 
 
 def random_start(sim: SimRemote, rng: random.Random) -> None:
+    """Up to 0.3 m off the approach start, heading up to 0.3 rad off the target's bearing: the
+    target stays in the camera's view (half its horizontal field is 0.50 rad). Drawing the heading
+    off the start's heading instead put the target out of view in some starts (bearing 0.29-0.42
+    rad from a start 0.3 m off, less up to -0.3 rad), and those runs failed `target lost`."""
     sim.reset(start="approach")
     truth = sim.latest("sim/truth", GroundTruth)
-    sim.place_robot(truth.robot.x + rng.uniform(-0.3, 0.3), truth.robot.y + rng.uniform(-0.3, 0.3),
-                    truth.robot.theta + rng.uniform(-0.3, 0.3))
+    target = next(o for o in truth.objects if o.name == "target")
+    x, y = truth.robot.x + rng.uniform(-0.3, 0.3), truth.robot.y + rng.uniform(-0.3, 0.3)
+    sim.place_robot(x, y, math.atan2(target.y - y, target.x - x) + rng.uniform(-0.3, 0.3))
 
 
 def still_after(sim: SimRemote, over: float = 0.5, settle: float = 0.3) -> bool:
