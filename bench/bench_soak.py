@@ -5,7 +5,8 @@ then runs ``--runs`` approaches (default 50), each from a random start near the 
 (up to 0.3 m off, heading up to 0.3 rad off the target's bearing, so that the target is in
 view). Every ``--fault-every``-th run (default 10) is faulted at a random moment 0.5-3 s into it,
 alternately: one skill of the command path hung (SIGSTOP, SIGCONT once the approach has ended)
-and one killed (SIGKILL; the launcher restarts it). A faulted run must end failed naming that skill, with the robot still afterwards; every other run must succeed.
+and one killed (SIGKILL; the launcher restarts it). A faulted run must end failed naming that
+skill, with the robot still afterwards; every other run must succeed.
 
 Prints: successes, failures with their causes, the spread of the final distance error, each
 process's RSS and thread count at the start (after the first five runs) and at the end, and
