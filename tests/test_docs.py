@@ -39,11 +39,13 @@ def test_plain_zenoh_and_msgpack_client_snippet_decodes_status(system):
 
 def test_every_python_snippet_parses():
     """Fragments that need a running system or a test's names still have to be Python."""
+    problems = []
     for doc, block in blocks("python"):
         try:
             ast.parse(block)
         except SyntaxError as exc:
-            pytest.fail(f"{doc.relative_to(ROOT)}: a python snippet does not parse: {exc}\n{block}")
+            problems.append(f"{doc.relative_to(ROOT)}: a python snippet does not parse: {exc}\n{block}")
+    assert not problems, "\n".join(problems)
 
 
 # --- links ---------------------------------------------------------------------------------------

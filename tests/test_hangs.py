@@ -152,3 +152,4 @@ def test_a_parent_lets_go_of_a_child_that_ended_on_its_own(system: System) -> No
     # the closing runs on a thread of its own: wait for it to be done
     wait_for(lambda: threads_of(tally.pid) <= baseline,  # readiness-ok: a thread count sends no signal
              f"tally's threads back to {baseline}", timeout=5)
+    assert threads_of(tally.pid) <= baseline, "the handles of the killed children still hold their threads"

@@ -48,7 +48,7 @@ BACK_WITHIN_S = 2.0
 DELAY_MS = 20.0
 # Prints one line per liveliness change it sees, with the wall time (shared by the namespaces).
 WATCHER = """
-import sys, time, zenoh
+import sys, threading, time, zenoh
 from ad_arch.zenoh_config import ZenohOptions, open_session
 session = open_session(ZenohOptions.from_env())
 def seen(sample):
@@ -56,8 +56,7 @@ def seen(sample):
     print(f"{kind} {sample.key_expr} {time.time():.6f}", flush=True)
 sub = session.liveliness().declare_subscriber(sys.argv[1], seen, history=True)
 print("watching", flush=True)
-while True:
-    time.sleep(3600)
+threading.Event().wait()  # serve the subscriber until the test stops this process
 """
 
 
