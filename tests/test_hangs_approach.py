@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from ad_arch.client import ActivationHandle
 from ad_arch.testing import ComposeSystem
 from ad_arch.wire import subscribe_typed
 from schemas.control import Event, InputStale, SkillState
@@ -107,6 +108,13 @@ def system(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped
         yield running
 
 
+def until_moving(handle: ActivationHandle, truth: Truth) -> None:
+    """Once the approach has reported, until the robot has moved 0.15 m (ground truth)."""
+    handle.next_report(timeout=10)
+    start = len(truth.samples)
+    truth.wait(lambda s: moved(s, start, 0.15), 30.0, "movement of 0.15 m")
+
+
 @pytest.mark.parametrize("hung", ["watch", "orientation", "object_center", "approach"])
 def test_a_hung_process_on_the_command_path_stops_the_robot_and_names_itself(system: ComposeSystem,
                                                                            hung: str) -> None:
@@ -117,9 +125,7 @@ def test_a_hung_process_on_the_command_path_stops_the_robot_and_names_itself(sys
     truth = Truth(system)
     handle = system.client.activate("approach")
     try:
-        handle.next_report(timeout=10)
-        start = len(truth.samples)
-        truth.wait(lambda s: moved(s, start, 0.15), 30.0, "movement of 0.15 m")
+        until_moving(handle, truth)
         try:
             os.killpg(group, signal.SIGSTOP)
             t_stop = time.monotonic()
@@ -169,9 +175,7 @@ def test_a_hung_simulator_fails_the_approach_on_its_stale_sensors_and_applies_no
                                   event="input_stale")
     handle = system.client.activate("approach")
     try:
-        handle.next_report(timeout=10)
-        start = len(truth.samples)
-        truth.wait(lambda s: moved(s, start, 0.15), 30.0, "movement of 0.15 m")
+        until_moving(handle, truth)
         try:
             os.killpg(group, signal.SIGSTOP)
             t_stop = time.monotonic()
