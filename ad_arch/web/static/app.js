@@ -162,6 +162,12 @@ function onActuators(view) {
 }
 
 // ------------------------------------------------------------------ camera
+// A frame is decoded off-screen and swapped in whole, so the panel never shows a
+// half-loaded image; while one decodes only the newest arrival waits, older ones are
+// dropped (a viewer wants the latest frame, not a backlog).
+let decoding = false;
+let waiting = null;
+
 function onCamera(buffer) {
   const bytes = new Uint8Array(buffer);
   const magic = String.fromCharCode(...bytes.slice(0, 4));
@@ -170,18 +176,37 @@ function onCamera(buffer) {
   const length = new DataView(buffer).getUint32(4);
   const header = JSON.parse(new TextDecoder().decode(bytes.slice(8, 8 + length)));
   const blob = new Blob([bytes.slice(8 + length)], { type: "image/jpeg" });
+  if (decoding) { waiting = { blob, header }; return; }
+  showFrame(blob, header);
+}
+
+async function showFrame(blob, header) {
+  decoding = true;
   const url = URL.createObjectURL(blob);
-  const img = $("camera");
-  img.onload = () => { if (lastImageUrl && lastImageUrl !== url) URL.revokeObjectURL(lastImageUrl); lastImageUrl = url; };
-  img.src = url;
-  img.width = header.width; img.height = header.height;
-  const counter = $("camera-frame");
-  counter.textContent = String(header.frame);
-  counter.dataset.frame = String(header.frame);
-  const now = performance.now();
-  frames.push(now);
-  frames = frames.filter((t) => now - t < 2000);
-  $("camera-fps").textContent = (frames.length / 2).toFixed(1);
+  const next = new Image();
+  next.src = url;
+  try {
+    await next.decode();
+    const shown = $("camera");
+    next.id = shown.id; next.alt = shown.alt;
+    next.width = header.width; next.height = header.height;
+    shown.replaceWith(next);
+    if (lastImageUrl) URL.revokeObjectURL(lastImageUrl);
+    lastImageUrl = url;
+    const counter = $("camera-frame");
+    counter.textContent = String(header.frame);
+    counter.dataset.frame = String(header.frame);
+    const now = performance.now();
+    frames.push(now);
+    frames = frames.filter((t) => now - t < 2000);
+    $("camera-fps").textContent = (frames.length / 2).toFixed(1);
+  } catch (err) {
+    URL.revokeObjectURL(url);
+    console.warn(`camera frame ${header.frame} could not be decoded: ${err}`);
+  } finally {
+    decoding = false;
+    if (waiting) { const w = waiting; waiting = null; showFrame(w.blob, w.header); }
+  }
 }
 
 // ------------------------------------------------------------------ robot
