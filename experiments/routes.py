@@ -18,7 +18,7 @@ from simulator.inprocess import WorldSkillRunner
 from simulator.world import SimWorld
 from skills.coordinator import LegOutcome, activation_for, conclude, evaluation_for, fallback_for, origin_after_teleport
 from skills.docking import Docking
-from skills.door_passing import PASSAGE_SKILLS
+from skills.door_passing import PASSAGE_SKILLS, PassageSkill
 from skills.route_planner import Leg, plan_route, rooms_graph, route_legs, with_reference_durations
 
 
@@ -86,6 +86,8 @@ class WorldRoutes:
                 skill = self._skill(name)
                 result = self.runner.run(skill, skill.params.model_validate(params), max_duration=budget)
                 succeeded = result.outcome.state is SkillState.SUCCEEDED
+                if isinstance(skill, PassageSkill) and skill.origin is not None:
+                    origin = skill.origin  # corrected at the door: the next leg starts from it
                 evaluation = evaluation_for(leg, selection, succeeded, result.duration, result.outcome.detail)
                 conclude(self.coordination, leg, selection, evaluation, following, outcome)
                 if succeeded:

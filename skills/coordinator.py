@@ -19,7 +19,6 @@ Candidates per kind of edge: door passing and turns: ``door_pass_odometry`` and
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,6 +36,7 @@ from schemas.refinement import CoordinationState, EdgeEvaluation, IntegrationRec
 from schemas.robot import Pose2D
 
 from .door_passing import DoorPassOdometry, DoorPassSonar
+from .localisation import origin_for
 from .route_planner import Leg, leg_from_params
 
 STATE_KEY = "skills/coordinator/state"
@@ -212,7 +212,5 @@ class Coordinator(Skill):
 
 def origin_after_teleport(pose: Pose2D, odometry: tuple[float, float, float]) -> Pose2D:
     """The odometry origin that puts the current odometry reading at ``pose`` on the map."""
-    ox, oy, ot = odometry
-    theta = pose.theta - ot
-    c, s = math.cos(theta), math.sin(theta)
-    return Pose2D(x=pose.x - (c * ox - s * oy), y=pose.y - (s * ox + c * oy), theta=theta)
+    x, y, theta = origin_for((pose.x, pose.y, pose.theta), odometry)
+    return Pose2D(x=x, y=y, theta=theta)

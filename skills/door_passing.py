@@ -57,6 +57,8 @@ from schemas.base import Message as BaseMessage
 from schemas.robot import BaseVelocityCommand, BumperState, Odometry, Pose2D, RangeScan
 from schemas.robot_description import load_robot_description
 
+from .localisation import MatchSettings, SonarRing, map_walls, match_pose, origin_for
+
 ROBOT = load_robot_description()
 CONTROL_HZ = 10.0
 ACTION_BOUNDS = np.array([ROBOT.max_linear_speed, ROBOT.max_angular_speed])
@@ -98,6 +100,8 @@ class PassageParams(ModelledParams):
     opening: Opening | None = Field(default=None, description="the door (or recess) the passage goes through")
     destination: str = Field(default="", description="the place the passage ends in (E_s: robot:place)")
     gains: dict[str, float] = Field(default_factory=dict, description="overrides of the skill's gains")
+    site_map: str = Field(default="rooms", pattern="^(rooms|docking|visual_target)$",
+                          description="the site map whose walls the pose is matched to near the door")
 
     @model_validator(mode="after")
     def _finite(self) -> PassageParams:
@@ -124,6 +128,9 @@ class PassageGains:
     recovery_clearance: float = 0.12
     recovery_steps: float = 40.0
     passed_lateral: float = 0.4
+    localise_radius: float = 2.0
+    localise_step: float = 0.05
+    localise_turn: float = 0.03
 
     def updated(self, overrides: Mapping[str, float]) -> PassageGains:
         known = set(self.__dataclass_fields__)
@@ -135,13 +142,43 @@ class PassageGains:
                      "recovery_clearance", "passed_lateral"):
             if values[name] <= 0.0:
                 raise ValueError(f"gains.{name}: must be > 0, got {values[name]}")
-        for name in ("turn", "centring", "centring_limit", "min_clearance", "recovery_steps"):
+        for name in ("turn", "centring", "centring_limit", "min_clearance", "recovery_steps", "localise_radius",
+                     "localise_step", "localise_turn"):
             if values[name] < 0.0:
                 raise ValueError(f"gains.{name}: must be >= 0, got {values[name]}")
         return PassageGains(**values)
 
     def as_dict(self) -> dict[str, float]:
         return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
+
+
+def first_not_passed(waypoints: tuple[tuple[float, float], ...], x: float, y: float, passed_lateral: float) -> int:
+    """The first waypoint the robot is not already beyond, along the path and within ``passed_lateral`` of it."""
+    index = 0
+    while index < len(waypoints) - 1:
+        (ax, ay), (bx, by) = waypoints[index], waypoints[index + 1]
+        dx, dy = bx - ax, by - ay
+        length = math.hypot(dx, dy)
+        if length == 0.0:
+            index += 1
+            continue
+        along = ((x - ax) * dx + (y - ay) * dy) / length
+        across = abs((x - ax) * dy - (y - ay) * dx) / length
+        if along <= 0.0 or across > passed_lateral:
+            break
+        index += 1
+    return index
+
+
+def next_waypoint(waypoints: tuple[tuple[float, float], ...], index: int, x: float, y: float,
+                  switch_radius: float) -> int:
+    """The waypoint to head for: ``index``, or a later one once the robot is within ``switch_radius``."""
+    while index < len(waypoints) - 1:
+        wx, wy = waypoints[index]
+        if math.hypot(wx - x, wy - y) > switch_radius:
+            break
+        index += 1
+    return index
 
 
 @dataclass
@@ -184,23 +221,6 @@ class PassageControl:
         across = -s * (x - o.x) + c * (y - o.y)
         return abs(along) < self.gains.opening_zone and abs(across) < o.width
 
-    def _first_not_passed(self, x: float, y: float) -> int:
-        """Skip the waypoints the robot is already beyond, along the path and close to it."""
-        index = 0
-        while index < len(self.waypoints) - 1:
-            (ax, ay), (bx, by) = self.waypoints[index], self.waypoints[index + 1]
-            dx, dy = bx - ax, by - ay
-            length = math.hypot(dx, dy)
-            if length == 0.0:
-                index += 1
-                continue
-            along = ((x - ax) * dx + (y - ay) * dy) / length
-            across = abs((x - ax) * dy - (y - ay) * dx) / length
-            if along <= 0.0 or across > self.gains.passed_lateral:
-                break
-            index += 1
-        return index
-
     def _recovering(self, clearance: float, bumper: float) -> bool:
         g = self.gains
         if not self.backing.started:
@@ -217,14 +237,10 @@ class PassageControl:
         x, y, theta, left, right, clearance, nearest_ahead, bumper = (float(v) for v in np.asarray(state)[:8])
         g = self.gains
         if not self.backing.started:
-            self.index = self._first_not_passed(x, y)
+            self.index = first_not_passed(self.waypoints, x, y, g.passed_lateral)
         if self._recovering(clearance, bumper):
             return np.array([-0.1 if nearest_ahead >= 0.0 else 0.1, 0.0])
-        while self.index < len(self.waypoints) - 1:
-            wx, wy = self.waypoints[self.index]
-            if math.hypot(wx - x, wy - y) > g.switch_radius:
-                break
-            self.index += 1
+        self.index = next_waypoint(self.waypoints, self.index, x, y, g.switch_radius)
         wx, wy = self.waypoints[self.index]
         distance = math.hypot(wx - x, wy - y)
         heading_error = wrap_angle(math.atan2(wy - y, wx - x) - theta)
@@ -272,6 +288,67 @@ class PassageGoal:
         return "goal" if math.hypot(values[0] - self.goal[0], values[1] - self.goal[1]) <= self.radius else None
 
 
+RING = SonarRing.evenly_spaced(ROBOT.sonar_count, ROBOT.base_radius, ROBOT.sonar_max_range)
+
+
+@dataclass
+class DoorLocalisation:
+    """The pose correction near a door: within ``radius`` of ``anchor`` (the door's centre, or a
+    corner's), the map pose is matched to the walls the sonars see (``skills.localisation``) and
+    the odometry origin moved to the match, by at most ``step`` metres and ``turn`` radians per
+    situation, so that one bad match cannot throw the robot off its path.
+
+    The match's prior is the odometry pose with the uncertainty this filter keeps: ``prior_xy`` and
+    ``prior_theta`` where the passage starts, the match's posterior (at least ``floor_xy`` and
+    ``floor_theta``) after a match, growing with the distance driven (``drift_xy`` and
+    ``drift_theta`` per metre, the odometry's drift). So the first match near a door moves the
+    pose to what the walls say, and later ones only refine it instead of following each scan's noise.
+    """
+
+    anchor: tuple[float, float]
+    radius: float
+    step: float
+    turn: float
+    walls: FloatArray
+    prior_xy: float = 0.3
+    prior_theta: float = 0.15
+    floor_xy: float = 0.02
+    floor_theta: float = 0.01
+    drift_xy: float = 0.05
+    drift_theta: float = 0.03
+    corrections: int = 0
+    moved: float = 0.0
+    sigma: tuple[float, float] = (0.0, 0.0)
+    last: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        self.sigma = (self.prior_xy, self.prior_theta)
+
+    def corrected_origin(self, origin: Pose2D, odometry: Odometry, ranges: RangeScan) -> Pose2D:
+        pose = map_pose(origin, odometry)
+        if self.last is not None:
+            driven = math.hypot(odometry.x - self.last[0], odometry.y - self.last[1])
+            self.sigma = (min(self.prior_xy, self.sigma[0] + self.drift_xy * driven),
+                          min(self.prior_theta, self.sigma[1] + self.drift_theta * driven))
+        self.last = (odometry.x, odometry.y)
+        if self.radius <= 0.0 or math.hypot(pose[0] - self.anchor[0], pose[1] - self.anchor[1]) > self.radius:
+            return origin
+        settings = MatchSettings(prior_xy=self.sigma[0], prior_theta=self.sigma[1])
+        match = match_pose(pose, np.asarray(ranges.ranges), RING, self.walls, settings)
+        if match is None:
+            return origin
+        self.sigma = (max(self.floor_xy, max(match.std[:2])), max(self.floor_theta, match.std[2]))
+        dx, dy = match.pose[0] - pose[0], match.pose[1] - pose[1]
+        shift = math.hypot(dx, dy)
+        scale = min(1.0, self.step / shift) if shift > 0.0 else 1.0
+        turn = float(np.clip(wrap_angle(match.pose[2] - pose[2]), -self.turn, self.turn))
+        corrected = (pose[0] + scale * dx, pose[1] + scale * dy, wrap_angle(pose[2] + turn))
+        self.corrections += 1
+        self.moved += scale * shift
+        x, y, theta = origin_for(corrected, (odometry.x, odometry.y, odometry.theta))
+        return Pose2D(x=x, y=y, theta=theta)
+
+
 class _NoEvaluation:
     def reset(self) -> None:
         pass
@@ -304,11 +381,15 @@ class PassageSkill(ModelledSkill):
     def __init__(self) -> None:
         super().__init__()
         self.origin: Pose2D | None = None
+        self.localisation: DoorLocalisation | None = None
 
     def skill_model(self, params: PassageParams) -> SkillModel:
         gains = self.default_gains.updated(params.gains)
         self.origin = params.odometry_origin
         points = tuple((w.x, w.y) for w in params.waypoints)
+        anchor = (params.opening.x, params.opening.y) if params.opening is not None else points[0]
+        self.localisation = DoorLocalisation(anchor, gains.localise_radius, gains.localise_step, gains.localise_turn,
+                                             map_walls(params.site_map))
         effects = (Fact("robot", "place", params.destination),) if params.destination else ()
         backing = BackingOff()
         return SkillModel(
@@ -327,6 +408,8 @@ class PassageSkill(ModelledSkill):
                   bumper: BumperState | None = None, **_: Any) -> FloatArray | None:
         if ranges is None or odometry is None or bumper is None or self.origin is None:
             return None
+        if self.localisation is not None:
+            self.origin = self.localisation.corrected_origin(self.origin, odometry, ranges)
         x, y, theta = map_pose(self.origin, odometry)
         readings = ranges.ranges
         nearest = min(FLANK_SONARS, key=lambda i: readings[i])
