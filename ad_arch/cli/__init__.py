@@ -24,19 +24,31 @@ distribution's simulator and experiments add theirs that way (``ad sim``, ``ad s
 ``ad demo``); ``ad --help`` lists them all.
 """
 
-from .command import COMMANDS_GROUP, Command, CommandSlot, add_standard_arguments, registering
-from .output import print_report, show
+from .command import (
+    COMMANDS_GROUP,
+    Command,
+    CommandSlot,
+    add_json_argument,
+    add_standard_arguments,
+    registering,
+    whole_number,
+)
+from .output import print_json, print_report, progress, show
 from .program import build_parser, command_name, main
 
 __all__ = [
     "COMMANDS_GROUP",
     "Command",
     "CommandSlot",
+    "add_json_argument",
     "add_standard_arguments",
     "build_parser",
     "command_name",
     "main",
+    "print_json",
     "print_report",
+    "progress",
     "registering",
     "show",
+    "whole_number",
 ]

@@ -58,7 +58,28 @@ def add_standard_arguments(parser: argparse.ArgumentParser, *, timeout: float | 
     if timeout is not None:
         parser.add_argument("--timeout", type=float, default=timeout, help="seconds to wait for answers")
     if json_flag:
-        parser.add_argument("--json", action="store_true", help="machine-readable output")
+        add_json_argument(parser)
+
+
+def whole_number(minimum: int) -> Callable[[str], int]:
+    """An argparse ``type``: a whole number of at least ``minimum`` (else a usage error, exit 2)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} is less than {minimum}; give at least {minimum}")
+        return value
+    parse.__name__ = f"whole number >= {minimum}"
+    return parse
+
+
+def add_json_argument(parser: argparse.ArgumentParser, prints: str | None = None) -> None:
+    """``--json``; ``prints`` says what the one JSON object a long command ends with holds (its
+    progress lines then go to stderr, on a terminal only: see :func:`ad_arch.cli.output.progress`)."""
+    parser.add_argument("--json", action="store_true", help="machine-readable output" if prints is None else
+                        f"one JSON object at the end: {prints} (progress lines on stderr, on a terminal only)")
 
 
 class CommandSlot:

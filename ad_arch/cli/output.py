@@ -1,12 +1,16 @@
-"""How ``ad`` prints what it gets: messages as JSON, binary fields by size, reports on one line."""
+"""How ``ad`` prints what it gets: messages as JSON, binary fields by size, reports on one line;
+and how a long command (a demo, a training run) says what it does and ends with one JSON object."""
 
 from __future__ import annotations
 
 import base64
 import json
-from typing import Any
+import sys
+from collections.abc import Callable
+from typing import Any, TextIO
 
 from pydantic import BaseModel
+from pydantic_core import to_json
 
 from schemas import Message
 from schemas.control import SkillReport, SkillState
@@ -42,11 +46,32 @@ def _json_default(value: object) -> object:
     return str(value)
 
 
-def print_report(report: SkillReport, as_json: bool) -> None:
-    """One line per report: ``[skill] state (final) progress=.. error=.. detail``, or its JSON."""
-    if as_json:
-        print(report.model_dump_json(), flush=True)
-        return
+def json_line(value: object) -> str:
+    """``value`` as one line of strict JSON: models, dataclasses, enums and paths as JSON would
+    hold them, binary fields in base64, NaN and infinities as null."""
+    return to_json(value, bytes_mode="base64", inf_nan_mode="null").decode()
+
+
+def print_json(value: object) -> None:
+    """The one JSON object a command prints on stdout with ``--json``: what it measured or wrote."""
+    print(json_line(value), flush=True)
+
+
+def progress(as_json: bool, stream: TextIO | None = None) -> Callable[[str], None]:
+    """Where a command's progress lines go: ``stream`` (stdout unless given); with ``--json``,
+    stderr on a terminal and nowhere otherwise, so that stdout holds the JSON object alone and a
+    script's stderr holds only errors."""
+    def say(text: str) -> None:
+        if as_json:
+            if sys.stderr.isatty():
+                print(text, file=sys.stderr, flush=True)
+            return
+        print(text, file=stream if stream is not None else sys.stdout, flush=True)
+    return say
+
+
+def report_line(report: SkillReport) -> str:
+    """A report on one line: ``[skill] state (final) progress=.. error=.. detail``."""
     parts = [f"[{report.skill}] {report.state.value}{' (final)' if report.final else ''}"]
     if report.progress is not None:
         parts.append(f"progress={report.progress:.2f}")
@@ -54,7 +79,12 @@ def print_report(report: SkillReport, as_json: bool) -> None:
         parts.append(f"error={report.error:g}")
     if report.detail:
         parts.append(report.detail)
-    print(" ".join(parts), flush=True)
+    return " ".join(parts)
+
+
+def print_report(report: SkillReport, as_json: bool) -> None:
+    """One line per report (:func:`report_line`), or its JSON."""
+    print(report.model_dump_json() if as_json else report_line(report), flush=True)
 
 
 def exit_code(report: SkillReport) -> int:
