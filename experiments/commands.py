@@ -11,7 +11,8 @@ import argparse
 from collections.abc import Callable
 from pathlib import Path
 
-from ad_arch.cli import Command, registering
+from ad_arch.cli import Command, add_json_argument, print_json, progress, registering, whole_number
+from ad_arch.cli.failure import FAILED, OK
 from ad_arch.extras import require
 
 Handler = Callable[[argparse.Namespace], int]
@@ -65,22 +66,35 @@ def _needing(modules: tuple[str, ...], what: str, handler: Handler) -> Handler:
 def cmd_demo_protocol(args: argparse.Namespace) -> int:
     from experiments.demo import run_protocol_demo
 
-    return run_protocol_demo(target=args.target)
+    result = run_protocol_demo(target=args.target, say=progress(args.json))
+    if args.json:
+        print_json({"demo": "protocol", "ok": result.ok, "target": result.target, "result": result.final.state,
+                    "detail": result.final.detail, "error": result.final.error, "reports": result.reports,
+                    "seconds": result.seconds})
+    return OK if result.ok else FAILED
 
 
 def cmd_demo_approach(args: argparse.Namespace) -> int:
     from experiments.demo import demo_compose_file, run_main_demo
+    from experiments.plots import writable_png
+
+    writable_png(args.out)
 
     if args.secure:
         require("cryptography", "`ad demo approach --secure`")
-    return run_main_demo(compose_file=demo_compose_file(args.file), out=args.out, timeout=args.timeout,
-                         secure=args.secure)
+    say = progress(args.json)
+    demo = run_main_demo(compose_file=demo_compose_file(args.file, say), out=args.out, timeout=args.timeout,
+                         secure=args.secure, say=say)
+    if args.json:
+        print_json({"demo": "approach", "ok": demo.reached, "secure": args.secure, **demo.summary()})
+    return OK if demo.reached else FAILED
 
 
 def _demo_arguments(parser: argparse.ArgumentParser) -> None:
     demos = parser.add_subparsers(dest="demo", required=True)
     p = demos.add_parser("protocol", help="the skill protocol without a robot: router, ticker and tally")
-    p.add_argument("--target", type=int, default=10)
+    p.add_argument("--target", type=whole_number(1), default=10, help="the count tally waits for (default 10)")
+    add_json_argument(p, "demo, ok, target, result (tally's final state), detail, error, reports, seconds")
     p.set_defaults(handler=cmd_demo_protocol)
     from experiments.composition_demo import add_demo_arguments
 
@@ -96,6 +110,8 @@ def _demo_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=120.0, help="seconds before the approach gives up")
     p.add_argument("--secure", action="store_true",
                    help="with compose.secure.yaml over it: TLS, client certificates, passwords, access control")
+    add_json_argument(p, "demo, ok, secure, reached, state, detail, final_distance and goal_distance (m), "
+                         "sim_seconds, wall_seconds, figure")
     p.set_defaults(handler=_needing(("mujoco", "cv2", "matplotlib"), "`ad demo approach`", cmd_demo_approach))
 
 

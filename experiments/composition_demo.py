@@ -33,6 +33,8 @@ from typing import TYPE_CHECKING, Generic, TypeVar
 
 import zenoh
 
+from ad_arch.cli import add_json_argument, print_json, progress
+from ad_arch.cli.failure import FAILED, OK
 from ad_arch.errors import DemoFailed
 from ad_arch.reflex import ReflexEvent
 from ad_arch.testing import System
@@ -182,6 +184,21 @@ def _say(text: str) -> None:
     print(text, flush=True)
 
 
+Say = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class CompositionDemo:
+    """A demonstration's verdict and what it measured, by run (``ad demo NAME --json`` prints both)."""
+
+    name: str
+    ok: bool
+    measured: dict[str, object]
+
+    def summary(self) -> dict[str, object]:
+        return {"demo": self.name, "ok": self.ok, **self.measured}
+
+
 # ------------------------------------------------------------------ fusion
 
 
@@ -241,23 +258,23 @@ def describe_decision(decision: FusionDecision) -> str:
     return f"{joiner.join(parts)} -> {result}"
 
 
-def run_fusion_demo(*, log_dir: Path | None = None) -> int:
+def run_fusion_demo(*, log_dir: Path | None = None, say: Say = _say) -> CompositionDemo:
     with System(robot="demo-fusion", log_dir=log_dir) as system:
-        _say(f"router on {system.endpoint}; starting the simulator ({WORLD}) and "
+        say(f"router on {system.endpoint}; starting the simulator ({WORLD}) and "
              "navigate, goto_goal, avoid_obstacles")
         sim = start_robot(system, ["goto_goal", "avoid_obstacles", "navigate"])
-        _say(f"robot at {FUSION_ROBOT[:2]} facing east, crate at {FUSION_CRATE}, goal {FUSION_GOAL} beyond it")
+        say(f"robot at {FUSION_ROBOT[:2]} facing east, crate at {FUSION_CRATE}, goal {FUSION_GOAL} beyond it")
         result = fusion(system, sim)
-    _say(f"navigate {result.final.state.value} after {result.seconds:.1f} s: {result.final.detail}")
-    _say(f"{result.decisions} fusion decisions; in {result.avoiding} avoid_obstacles' command was added")
+    say(f"navigate {result.final.state.value} after {result.seconds:.1f} s: {result.final.detail}")
+    say(f"{result.decisions} fusion decisions; in {result.avoiding} avoid_obstacles' command was added")
     if result.example is not None:
-        _say(f"  e.g. {describe_decision(result.example)}")
-    _say(f"ground truth: {result.end_error:.2f} m from the goal at the end; closest to the crate "
+        say(f"  e.g. {describe_decision(result.example)}")
+    say(f"ground truth: {result.end_error:.2f} m from the goal at the end; closest to the crate "
          f"{result.closest_to_crate:.2f} m; bumper {'pressed' if result.bumper_pressed else 'never pressed'}")
     ok = (result.final.state is SkillState.SUCCEEDED and result.avoiding > 0 and result.closest_to_crate > 0.0
           and not result.bumper_pressed)
-    _say("fusion demo: OK" if ok else "fusion demo: FAILED")
-    return 0 if ok else 1
+    say("fusion demo: OK" if ok else "fusion demo: FAILED")
+    return CompositionDemo("fusion", ok, {"result": result})
 
 
 # ------------------------------------------------------------------ sequence
@@ -316,30 +333,30 @@ def sequence(system: System, sim: SimRemote, crate: tuple[float, float]) -> Sequ
                           end_error=math.hypot(end.robot.x - SEQUENCE_GOAL[0], end.robot.y - SEQUENCE_GOAL[1]))
 
 
-def run_sequence_demo(*, log_dir: Path | None = None) -> int:
+def run_sequence_demo(*, log_dir: Path | None = None, say: Say = _say) -> CompositionDemo:
     with System(robot="demo-sequence", log_dir=log_dir) as system:
-        _say(f"router on {system.endpoint}; starting the simulator ({WORLD}) and "
+        say(f"router on {system.endpoint}; starting the simulator ({WORLD}) and "
              "sequencer, turn_to_goal, goto_goal, back_off")
         sim = start_robot(system, ["sequencer", "turn_to_goal", "goto_goal", "back_off"])
-        _say(f"robot at {SEQUENCE_ROBOT[:2]} facing north, goal {SEQUENCE_GOAL} to its right")
-        _say("sequence: turn (turn_to_goal) -> go (goto_goal) -> succeed; on failure: fallback (back_off) -> fail")
+        say(f"robot at {SEQUENCE_ROBOT[:2]} facing north, goal {SEQUENCE_GOAL} to its right")
+        say("sequence: turn (turn_to_goal) -> go (goto_goal) -> succeed; on failure: fallback (back_off) -> fail")
         clear = sequence(system, sim, SEQUENCE_CRATE_AWAY)
-        _say(f"1. clear path: steps {' -> '.join(clear.steps)}; sequencer {clear.final.state.value}: "
+        say(f"1. clear path: steps {' -> '.join(clear.steps)}; sequencer {clear.final.state.value}: "
              f"{clear.final.detail}")
-        _say(f"   ground truth: {clear.end_error:.2f} m from the goal")
+        say(f"   ground truth: {clear.end_error:.2f} m from the goal")
         blocked = sequence(system, sim, SEQUENCE_CRATE_IN_THE_WAY)
-        _say(f"2. crate at {SEQUENCE_CRATE_IN_THE_WAY} in the way: steps {' -> '.join(blocked.steps)}; "
+        say(f"2. crate at {SEQUENCE_CRATE_IN_THE_WAY} in the way: steps {' -> '.join(blocked.steps)}; "
              f"sequencer {blocked.final.state.value}: {blocked.final.detail}")
         for skill in ("goto_goal", "back_off"):
             report = blocked.skill_finals.get(skill)
             if report is not None:
-                _say(f"   {skill} {report.state.value}: {report.detail}")
+                say(f"   {skill} {report.state.value}: {report.detail}")
     ok = (clear.final.state is SkillState.SUCCEEDED and clear.steps == ["turn", "go"]
           and blocked.final.state is SkillState.FAILED and blocked.steps == ["turn", "go", "fallback"]
           and blocked.skill_finals.get("back_off") is not None
           and blocked.skill_finals["back_off"].state is SkillState.SUCCEEDED)
-    _say("sequence demo: OK" if ok else "sequence demo: FAILED")
-    return 0 if ok else 1
+    say("sequence demo: OK" if ok else "sequence demo: FAILED")
+    return CompositionDemo("sequence", ok, {"clear": clear, "blocked": blocked})
 
 
 # ------------------------------------------------------------------ reflex
@@ -396,27 +413,27 @@ def reflex(system: System, sim: SimRemote) -> ReflexResult:
                         bumper_pressed=pressed, started=started)
 
 
-def run_reflex_demo(*, log_dir: Path | None = None) -> int:
+def run_reflex_demo(*, log_dir: Path | None = None, say: Say = _say) -> CompositionDemo:
     with System(robot="demo-reflex", log_dir=log_dir) as system:
-        _say(f"router on {system.endpoint}; starting the simulator ({WORLD}) and goto_goal, stop_reflex")
+        say(f"router on {system.endpoint}; starting the simulator ({WORLD}) and goto_goal, stop_reflex")
         sim = start_robot(system, ["goto_goal", "stop_reflex"])
-        _say(f"robot at {REFLEX_ROBOT[:2]} facing the east wall (x = {WALL_X}); goto_goal to {REFLEX_GOAL}, behind it")
+        say(f"robot at {REFLEX_ROBOT[:2]} facing the east wall (x = {WALL_X}); goto_goal to {REFLEX_GOAL}, behind it")
         result = reflex(system, sim)
     timeline = sorted([*result.reflex_on, *result.reflex_off], key=lambda e: e.stamp)
     for event in timeline:
         payload = event.payload
         seen = f"nearest echo ahead {payload.stimulus:.2f} m, intensity {payload.intensity:.2f}" \
             if isinstance(payload, ReflexEvent) and event.name == "reflex_on" else "the way ahead is clear"
-        _say(f"  +{event.stamp - result.started:5.2f} s  {event.name:10s} {seen}")
-    _say(f"while it fired: base owner {result.overridden.owner}, reflex in force {result.overridden.reflex}")
-    _say(f"after it let go: base owner {result.resumed.owner}, reflex in force {result.resumed.reflex}")
-    _say(f"goto_goal deactivated: {result.goto_final.state.value}, {result.goto_final.detail}")
-    _say(f"ground truth: closest to the wall {result.closest_to_wall:.2f} m; "
+        say(f"  +{event.stamp - result.started:5.2f} s  {event.name:10s} {seen}")
+    say(f"while it fired: base owner {result.overridden.owner}, reflex in force {result.overridden.reflex}")
+    say(f"after it let go: base owner {result.resumed.owner}, reflex in force {result.resumed.reflex}")
+    say(f"goto_goal deactivated: {result.goto_final.state.value}, {result.goto_final.detail}")
+    say(f"ground truth: closest to the wall {result.closest_to_wall:.2f} m; "
          f"bumper {'pressed' if result.bumper_pressed else 'never pressed'}")
     ok = (len(result.reflex_on) >= 2 and len(result.reflex_off) >= 2 and result.closest_to_wall > 0.0
           and not result.bumper_pressed and result.goto_final.error is not None and result.goto_final.error > 0.5)
-    _say("reflex demo: OK" if ok else "reflex demo: FAILED")
-    return 0 if ok else 1
+    say("reflex demo: OK" if ok else "reflex demo: FAILED")
+    return CompositionDemo("reflex", ok, {"result": result})
 
 
 # ------------------------------------------------------------------ command line
@@ -429,19 +446,31 @@ def add_demo_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentP
         "sequence": (cmd_demo_sequence, "sequencing: turn_to_goal then goto_goal, back_off as the fallback"),
         "reflex": (cmd_demo_reflex, "a reflex: stop_reflex overrides goto_goal before a wall"),
     }
+    measured = {"fusion": "result (navigate's final report, seconds, end_error, closest_to_crate, bumper_pressed, "
+                          "decisions, avoiding)",
+                "sequence": "clear and blocked (each: final, steps, skill_finals, end_error, bumper_pressed)",
+                "reflex": "result (reflex_on and reflex_off events, goto_final, closest_to_wall, bumper_pressed)"}
     for name, (handler, help_text) in demos.items():
         parser = subparsers.add_parser(name, help=help_text, description=help_text)
         parser.add_argument("--log-dir", type=Path, default=None, help="keep every process's log here")
+        add_json_argument(parser, f"demo, ok, {measured[name]}")
         parser.set_defaults(handler=handler)
 
 
+def _run(demo: Callable[..., CompositionDemo], args: argparse.Namespace) -> int:
+    outcome = demo(log_dir=args.log_dir, say=progress(args.json))
+    if args.json:
+        print_json(outcome.summary())
+    return OK if outcome.ok else FAILED
+
+
 def cmd_demo_fusion(args: argparse.Namespace) -> int:
-    return run_fusion_demo(log_dir=args.log_dir)
+    return _run(run_fusion_demo, args)
 
 
 def cmd_demo_sequence(args: argparse.Namespace) -> int:
-    return run_sequence_demo(log_dir=args.log_dir)
+    return _run(run_sequence_demo, args)
 
 
 def cmd_demo_reflex(args: argparse.Namespace) -> int:
-    return run_reflex_demo(log_dir=args.log_dir)
+    return _run(run_reflex_demo, args)

@@ -21,9 +21,10 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ad_arch.cli import add_json_argument, print_json, progress
 from ad_arch.learning.messages import NetworkSource
 from ad_arch.testing import System
-from experiments.plots import GREY, new_figure, save
+from experiments.plots import GREY, new_figure, save, writable_folder
 from experiments.training.cycles import (
     NEW_START_CYCLES,
     CycleOutcome,
@@ -170,7 +171,7 @@ def _pipeline(in_process: bool, memory_dir: Path) -> Iterator[Pipeline]:
 def make_figures(out: Path, *, seed: int = 0, watch_cycles: int = 7, orientation_cycles: int = 6,
                  new_start_cycles: int = NEW_START_CYCLES, in_process: bool = False, log: Any = print) -> list[Path]:
     """Train from scratch (watch, then orientation), run approach with the shipped weights, write the PNGs."""
-    out.mkdir(parents=True, exist_ok=True)
+    writable_folder(out)
     with tempfile.TemporaryDirectory(prefix="ad-figures-memory-") as memory_dir, \
             _pipeline(in_process, Path(memory_dir)) as pipeline:
         log(f"watch: {watch_cycles} learning cycles from the paper's start")
@@ -195,12 +196,17 @@ def add_figures_arguments(subparsers: Any) -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=Path("docs/img"), help="directory for the PNGs (default docs/img)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--in-process", action="store_true", help="run the skill classes in this process")
+    add_json_argument(parser, "written (the PNGs' paths), seed")
     parser.set_defaults(handler=run_figures)
     return parser
 
 
 def run_figures(args: argparse.Namespace) -> int:
-    for path in make_figures(args.out, seed=args.seed, in_process=args.in_process,
-                             log=lambda text: print(text, file=sys.stderr)):
-        print(path)
+    written = make_figures(args.out, seed=args.seed, in_process=args.in_process,
+                           log=progress(args.json, stream=sys.stderr))
+    if args.json:
+        print_json({"written": written, "seed": args.seed})
+    else:
+        for path in written:
+            print(path)
     return 0

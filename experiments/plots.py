@@ -11,9 +11,11 @@ matplotlib is the ``figures`` extra; without it :func:`new_figure` raises Missin
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ad_arch.errors import ConfigError
 from ad_arch.extras import require
 
 if TYPE_CHECKING:
@@ -49,3 +51,23 @@ def save(figure: Figure, path: str | Path) -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(target, dpi=DPI, format="png")
     return target
+
+
+def writable_folder(folder: Path, option: str = "--out") -> Path:
+    """``folder``, made if need be, checked before the work whose figures go there."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{option} {folder}: cannot make that folder ({exc.strerror}); "
+                          "give one you can write to") from None
+    if not os.access(folder, os.W_OK):
+        raise ConfigError(f"{option} {folder}: that folder is not writable; give one you can write to")
+    return folder
+
+
+def writable_png(path: Path, option: str = "--out") -> Path:
+    """``path`` for a figure, checked before the work that draws it: a PNG in a writable folder."""
+    if path.suffix.lower() != ".png":
+        raise ConfigError(f"{option} {path}: figures are written as PNG; give a path ending in .png")
+    writable_folder(path.parent, option)
+    return path

@@ -17,13 +17,15 @@ insertions per trial of the first seed and the success rate per trial over all s
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ad_arch.cli import add_json_argument, print_json, progress, whole_number
+from ad_arch.errors import ConfigError
 from ad_arch.refinement.coordination import Fig11Result, run_fig11
-from experiments.plots import new_figure, save
+from experiments.plots import new_figure, save, writable_png
 from schemas.refinement import RefinementTrial
 
 DEFAULT_FIG11 = Path("docs/img/fig11_coordination.png")
@@ -60,7 +62,7 @@ def run_table1(seeds: int = 5, world_seed: int = 0) -> Table1Result:
     from skills.docking import CONTROL_HZ, Docking, build_docking_model, docking_task
 
     if seeds < 1:
-        raise ValueError(f"seeds: run at least one, got {seeds}")
+        raise ConfigError(f"seeds: run at least one, got {seeds}")
     task = docking_task()
     everything: list[tuple[RefinementTrial, ...]] = []
     built = None
@@ -162,39 +164,58 @@ def format_table1_result(result: Table1Result) -> str:
 # ---- the command line ----------------------------------------------------------------------------
 
 
-def write_refinement_figure(figure: str, out: Path | None = None, runs: int = 100, seeds: int = 5) -> Path:
-    """Compute and write ``fig11`` or ``table1``, printing its numbers; return the PNG's path."""
+@dataclass(frozen=True)
+class WrittenFigure:
+    """A figure written, and the numbers it was drawn from."""
+
+    figure: str
+    written: Path
+    result: Fig11Result | Table1Result
+
+
+def write_refinement_figure(figure: str, out: Path | None = None, runs: int = 100, seeds: int = 5,
+                            say: Callable[[str], None] = print) -> WrittenFigure:
+    """Compute and write ``fig11`` or ``table1``, saying its numbers."""
+    if figure not in ("fig11", "table1"):
+        raise ConfigError(f"figure: {figure!r} is not 'fig11' or 'table1'")
+    path = writable_png(out or (DEFAULT_FIG11 if figure == "fig11" else DEFAULT_TABLE1))
+    result: Fig11Result | Table1Result
     if figure == "fig11":
         if runs < 1:
-            raise ValueError(f"runs: must be >= 1, got {runs}")
+            raise ConfigError(f"--runs {runs}: run at least one per point")
         result = run_fig11(runs=runs)
-        print(format_fig11(result.learning_rate_sweep, result.skill_count_sweep, result.temperature))
-        return write_fig11(result, out or DEFAULT_FIG11)
-    if figure == "table1":
-        table = run_table1(seeds=seeds)
-        print(format_table1_result(table))
-        return write_table1(table, out or DEFAULT_TABLE1)
-    raise ValueError(f"figure: {figure!r} is not 'fig11' or 'table1'")
+        say(format_fig11(result.learning_rate_sweep, result.skill_count_sweep, result.temperature))
+        return WrittenFigure(figure, write_fig11(result, path), result)
+    if seeds < 1:
+        raise ConfigError(f"--seeds {seeds}: run at least one seed")
+    result = run_table1(seeds=seeds)
+    say(format_table1_result(result))
+    return WrittenFigure(figure, write_table1(result, path), result)
 
 
 def add_refinement_figures_arguments(subparsers: Any) -> argparse.ArgumentParser:
-    """``ad refinement-figures fig11|table1``; the lead wires it into ``ad_arch.cli`` (handler:
-    :func:`cmd_refinement_figures`)."""
+    """``ad refinement-figures fig11|table1`` (handler: :func:`cmd_refinement_figures`)."""
     parser: argparse.ArgumentParser = subparsers.add_parser(
         "refinement-figures", help="reproduce Fig. 11 and Table 1 of Kaiser & Dillmann 1997 as PNG",
         description="fig11: trials until P(s_opt) > 0.9 against alpha and the number of skills. table1: "
                     "docking refinement per trial, in this process against a SimWorld.")
     parser.add_argument("figure", choices=["fig11", "table1"])
     parser.add_argument("--out", type=Path, default=None, help="PNG path (default docs/img/...)")
-    parser.add_argument("--runs", type=int, default=100, help="fig11: runs per point")
-    parser.add_argument("--seeds", type=int, default=5, help="table1: seeds of the exploration noise")
+    parser.add_argument("--runs", type=whole_number(1), default=100, help="fig11: runs per point")
+    parser.add_argument("--seeds", type=whole_number(1), default=5, help="table1: seeds of the exploration noise")
+    add_json_argument(parser, "figure, written (the PNG's path), result (fig11: learning_rate_sweep, "
+                              "skill_count_sweep, temperature, runs; table1: trials per seed, selected_sonars, "
+                              "control_clusters, evaluation_clusters, demonstration_actions)")
     parser.set_defaults(handler=cmd_refinement_figures)
     return parser
 
 
 def cmd_refinement_figures(args: argparse.Namespace) -> int:
-    path = write_refinement_figure(args.figure, args.out, runs=args.runs, seeds=args.seeds)
-    print(f"wrote {path}")
+    say = progress(args.json)
+    written = write_refinement_figure(args.figure, args.out, runs=args.runs, seeds=args.seeds, say=say)
+    say(f"wrote {written.written}")
+    if args.json:
+        print_json(written)
     return 0
 
 

@@ -30,11 +30,12 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, TextIO
 
 import numpy as np
 
@@ -526,7 +527,8 @@ def format_table1(rows: Sequence[RefinementTrial]) -> str:
 
 
 def add_teach_arguments(subparsers: Any) -> argparse.ArgumentParser:
-    """``ad teach SKILL``: the lead wires this into ``ad_arch.cli`` (handler: :func:`cmd_teach`)."""
+    """``ad teach SKILL`` (handler: :func:`cmd_teach`)."""
+    from ad_arch.cli import add_json_argument, whole_number
     from ad_arch.zenoh_config import add_zenoh_arguments
 
     parser: argparse.ArgumentParser = subparsers.add_parser(
@@ -536,26 +538,44 @@ def add_teach_arguments(subparsers: Any) -> argparse.ArgumentParser:
                     "docking`).")
     add_zenoh_arguments(parser)
     parser.add_argument("skill", choices=["docking"], help="the refined skill to teach")
-    parser.add_argument("--demonstrations", type=int, default=0,
+    parser.add_argument("--demonstrations", type=whole_number(0), default=0,
                         help="demonstrations to record first (builds a new model; 0 keeps the stored one)")
-    parser.add_argument("--trials", type=int, default=4, help="applications with refinement")
+    parser.add_argument("--trials", type=whole_number(0), default=4, help="applications with refinement")
     parser.add_argument("--teacher", choices=["scripted", "interactive"], default="scripted",
                         help="scripted: judged from sim/truth; interactive: you answer the questions")
     parser.add_argument("--seed", type=int, default=0, help="simulator seed (odometry errors, sonar noise)")
     parser.add_argument("--timeout", type=float, default=120.0, help="longest wall time of one application")
+    add_json_argument(parser, "skill, demonstrations (actions, docked), model (clusters built, or null), trials "
+                              "(Table 1's row of each, its verdict, the skill's final state and detail); "
+                              "an interactive teacher's questions go to stderr")
     parser.set_defaults(handler=cmd_teach)
     return parser
 
 
+def _asker(stream: TextIO) -> Callable[[str], str]:
+    """Ask a question on ``stream`` and read the answer from stdin (``--json`` keeps stdout for the JSON)."""
+    def ask(question: str) -> str:
+        stream.write(question)
+        stream.flush()
+        line = sys.stdin.readline()
+        if not line:
+            raise TeachingError("stdin closed before the teacher answered; answer at a terminal, "
+                                "or use `--teacher scripted`")
+        return line.rstrip("\n")
+    return ask
+
+
 def cmd_teach(args: argparse.Namespace) -> int:
+    from ad_arch.cli import print_json, progress
     from ad_arch.client import Client
     from ad_arch.zenoh_config import ZenohOptions
     from simulator.remote import SimRemote
     from skills.docking import docking_task
 
-    if args.demonstrations < 0 or args.trials < 0:
-        raise TeachingError("--demonstrations and --trials must be >= 0")
+    say = progress(args.json)
     task = docking_task()
+    demonstrations: list[dict[str, Any]] = []
+    model: dict[str, Any] | None = None
     with Client.connect(ZenohOptions.from_args(args)) as client:
         sim = SimRemote.for_client(client)
         backend = ZenohBackend(client, sim, args.skill, seed=args.seed)
@@ -566,23 +586,32 @@ def cmd_teach(args: argparse.Namespace) -> int:
                 demos = []
                 for start in task.demonstration_starts[: args.demonstrations]:
                     demo = session.demonstrate(start)
-                    print(f"demonstration: {len(demo.actions)} actions, docked: {demo.reached_goal}")
+                    say(f"demonstration: {len(demo.actions)} actions, docked: {demo.reached_goal}")
+                    demonstrations.append({"actions": len(demo.actions), "docked": demo.reached_goal})
                     demos.append(demo)
                 built = task.build(demos)
                 backend.store.store(task.model_key, built)
-                print(f"model built: {len(built.control.centres)} C_s clusters, "
-                      f"{len(built.evaluation.centres)} r_s clusters, situation {built.situation}")
-            teacher = InteractiveTeacher() if args.teacher == "interactive" else None
+                model = {"control_clusters": len(built.control.centres),
+                         "evaluation_clusters": len(built.evaluation.centres), "situation": built.situation}
+                say(f"model built: {model['control_clusters']} C_s clusters, "
+                    f"{model['evaluation_clusters']} r_s clusters, situation {built.situation}")
+            stream = sys.stderr if args.json else sys.stdout
+            teacher = InteractiveTeacher(ask=_asker(stream), say=lambda text: print(text, file=stream)) \
+                if args.teacher == "interactive" else None
             starts = task.trial_starts
             for index in range(args.trials):
                 start = starts[index % len(starts)]
-                if args.teacher == "interactive":
-                    input(f"trial {index + 1}: the robot goes to {start}; press Enter to start")
+                if teacher is not None:
+                    _asker(stream)(f"trial {index + 1}: the robot goes to {start}; press Enter to start")
                 result = session.apply(start, seed=index, teacher=teacher)
-                print(f"trial {index + 1}: {trial_verdict(result.row)}; the skill ended {result.outcome.state.value} "
-                      f"({result.outcome.detail})")
+                say(f"trial {index + 1}: {trial_verdict(result.row)}; the skill ended {result.outcome.state.value} "
+                    f"({result.outcome.detail})")
             if session.trials:
-                print(format_table1([t.row for t in session.trials]))
+                say(format_table1([t.row for t in session.trials]))
         finally:
             backend.close()
+    if args.json:
+        print_json({"skill": args.skill, "demonstrations": demonstrations, "model": model,
+                    "trials": [{**t.row.model_dump(mode="json"), "verdict": trial_verdict(t.row),
+                                "state": t.outcome.state, "detail": t.outcome.detail} for t in session.trials]})
     return 0

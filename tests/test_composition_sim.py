@@ -156,7 +156,7 @@ def navigating(robot: Robot, goal: tuple[float, float] = FAR_EAST,
 
 @pytest.mark.scenario
 def test_fusion_demo_reaches_the_goal_past_the_crate(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert run_fusion_demo(log_dir=tmp_path) == 0, capsys.readouterr().out
+    assert run_fusion_demo(log_dir=tmp_path).ok, capsys.readouterr().out
     out = capsys.readouterr().out
     assert "navigate succeeded" in out and "avoid_obstacles' command was added" in out
     assert "bumper never pressed" in out and "fusion demo: OK" in out
@@ -164,7 +164,7 @@ def test_fusion_demo_reaches_the_goal_past_the_crate(tmp_path: Path, capsys: pyt
 
 @pytest.mark.scenario
 def test_sequence_demo_turns_goes_and_falls_back(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert run_sequence_demo(log_dir=tmp_path) == 0, capsys.readouterr().out
+    assert run_sequence_demo(log_dir=tmp_path).ok, capsys.readouterr().out
     out = capsys.readouterr().out
     assert "1. clear path: steps turn -> go; sequencer succeeded" in out
     assert "steps turn -> go -> fallback; sequencer failed" in out
@@ -173,7 +173,7 @@ def test_sequence_demo_turns_goes_and_falls_back(tmp_path: Path, capsys: pytest.
 
 @pytest.mark.scenario
 def test_reflex_demo_stops_short_of_the_wall(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert run_reflex_demo(log_dir=tmp_path) == 0, capsys.readouterr().out
+    assert run_reflex_demo(log_dir=tmp_path).ok, capsys.readouterr().out
     out = capsys.readouterr().out
     assert out.count("reflex_on") >= 2 and out.count("reflex_off") >= 2
     assert "while it fired: base owner goto_goal, reflex in force stop_reflex" in out

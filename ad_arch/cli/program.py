@@ -84,7 +84,9 @@ def build_parser(command: str | None = None, *, plugins: bool = True,
     from .. import __version__
 
     parser = _Parser(prog="ad", description="AD architecture skill servers over zenoh", formatter_class=_CommandLines,
-                     epilog=EXIT_CODES + "; with --json an error is one JSON object {error, hint, exit} on stderr")
+                     epilog=EXIT_CODES + "; with --json an error is one JSON object {error, hint, exit} on stderr, "
+                     "and a long command (demo, train, figures, teach) ends with one JSON object on stdout, "
+                     "its progress lines on stderr only on a terminal")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     parser.add_argument("--version", action="version", version=f"ad {__version__}")
     # What a command that describes the program itself (shell completion) builds on; passed down
@@ -136,7 +138,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     as_json = "--json" in argv
     try:
         args = parse_command_line(argv)
-        logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+        # With --json, a script reads stderr for errors: the info lines are for a terminal only.
+        quiet = as_json and not sys.stderr.isatty()
+        logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING if quiet else logging.INFO,
                             format="%(asctime)s %(name)s %(levelname)s %(message)s")
         return int(args.handler(args))
     except ADError as exc:

@@ -16,7 +16,6 @@ Each cycle ends with the network stored in long-term memory (``skills/<skill>/ne
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -24,8 +23,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TextIO
 
+from ad_arch.cli import add_json_argument, print_json, progress, whole_number
 from ad_arch.client import Client
-from ad_arch.errors import ConfigError, MemoryError_
+from ad_arch.errors import MemoryError_
 from ad_arch.learning.messages import NetworkSource
 from ad_arch.learning.network import NetworkState
 from ad_arch.learning.skill import memory_key, save_weights, shipped_weights_path
@@ -37,6 +37,7 @@ from experiments.training.harness import InProcessPipeline
 from experiments.training.launch import start_training_system
 from experiments.training.lockstep import LockstepPipeline
 from experiments.training.pipeline import DEFAULT_CONTROL_HZ, Pipeline
+from simulator.worlds.visual_target import STARTS as VISUAL_TARGET_STARTS
 
 DEFAULT_STARTS = {"watch": "paper", "orientation": "orientation"}
 DEFAULT_MEMORY_DIR = Path(".ad/memory")
@@ -73,9 +74,10 @@ def add_train_arguments(subparsers: Any) -> argparse.ArgumentParser:
         "train", help="learn watch or orientation through the real pipeline",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("skill", choices=sorted(DEFAULT_STARTS), help="the skill to train")
-    parser.add_argument("--cycles", type=int, default=10, help="learning cycles (default 10)")
+    parser.add_argument("--cycles", type=whole_number(1), default=10, help="learning cycles (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="seed of a new network and of random starts")
-    parser.add_argument("--start", default=None, help="simulator start (default: paper for watch, orientation "
+    parser.add_argument("--start", default=None, choices=VISUAL_TARGET_STARTS,
+                        help="simulator start (default: paper for watch, orientation "
                         "for orientation; random for many positions)")
     parser.add_argument("--network", choices=[s.value for s in NetworkSource], default=NetworkSource.NEW.value,
                         help="network of the first cycle: new (default), remembered (continue), shipped")
@@ -86,7 +88,8 @@ def add_train_arguments(subparsers: Any) -> argparse.ArgumentParser:
     where.add_argument("--attach", action="store_true", help="drive the running system (AD_ROBOT, zenoh options)")
     where.add_argument("--in-process", action="store_true", help="the same skill classes in this process")
     parser.add_argument("--ship", action="store_true", help="also write the network to skills/weights/<skill>.msgpack")
-    parser.add_argument("--json", action="store_true", help="one JSON line per cycle on stdout")
+    add_json_argument(parser, "skill, cycles (per cycle: start, outcome, steps, steps_to_reach, steps_to_goal, "
+                              "success, mean_reinforcement, nodes), learned_at, nodes, memory_key, stored_in, shipped")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
     add_zenoh_arguments(parser)
     parser.set_defaults(handler=run_train)
@@ -120,38 +123,42 @@ def open_pipeline(args: argparse.Namespace) -> Iterator[tuple[Pipeline, Any]]:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    if args.cycles < 1:
-        raise ConfigError(f"--cycles {args.cycles}: train at least one cycle")
     start = args.start or DEFAULT_STARTS[args.skill]
-    progress = ProgressLine(args.skill, enabled=not args.quiet)
+    # With --json, stdout holds the JSON object alone and the progress line is for a person.
+    line = ProgressLine(args.skill, enabled=not args.quiet and (not args.json or sys.stderr.isatty()))
+    say = progress(args.json, stream=sys.stderr)
     trainer = train_watch if args.skill == "watch" else train_orientation
     with open_pipeline(args) as (pipeline, memory):
         results = trainer(pipeline, cycles=args.cycles, seed=args.seed, start=start,
-                          network=NetworkSource(args.network), progress=progress)
+                          network=NetworkSource(args.network), progress=line)
         state = memory.load(memory_key(args.skill), NetworkState)
     if state is None:
         raise MemoryError_(f"the trained {args.skill} network is not in long-term memory ({memory_key(args.skill)})")
-    print_results(results, json_lines=args.json)
+    if not args.json:
+        print_results(results)
     learned = first_learned_cycle(results)
     where = ("in-process memory" if args.in_process
              else "the running system's memory" if args.attach else args.memory_dir)
     verdict = f"learned at cycle {learned}" if learned else "not learned yet (no 3 successes in a row)"
-    print(f"{args.skill}: {verdict}; {len(state.centres)} nodes; stored as {memory_key(args.skill)} in {where}",
-          file=sys.stderr)
-    if args.ship:
-        path = save_weights(state, shipped_weights_path(args.skill))
-        print(f"shipped weights written to {path}", file=sys.stderr)
+    say(f"{args.skill}: {verdict}; {len(state.centres)} nodes; stored as {memory_key(args.skill)} in {where}")
+    shipped = save_weights(state, shipped_weights_path(args.skill)) if args.ship else None
+    if shipped is not None:
+        say(f"shipped weights written to {shipped}")
+    if args.json:
+        print_json({"skill": args.skill, "cycles": [cycle_figures(r) for r in results], "learned_at": learned,
+                    "nodes": len(state.centres), "memory_key": memory_key(args.skill), "stored_in": str(where),
+                    "shipped": shipped})
     return 0
 
 
-def print_results(results: list[CycleResult], *, json_lines: bool) -> None:
-    if json_lines:
-        for r in results:
-            print(json.dumps({"skill": r.skill, "cycle": r.index, "start": r.start, "outcome": r.outcome.value,
-                              "steps": r.steps, "steps_to_reach": r.steps_to_reach,
-                              "steps_to_goal": r.steps_to_goal, "success": r.success,
-                              "mean_reinforcement": r.mean_reinforcement, "nodes": r.network_size}))
-        return
+def cycle_figures(r: CycleResult) -> dict[str, object]:
+    """One cycle's figures, as ``--json`` gives them."""
+    return {"cycle": r.index, "start": r.start, "outcome": r.outcome.value, "steps": r.steps,
+            "steps_to_reach": r.steps_to_reach, "steps_to_goal": r.steps_to_goal, "success": r.success,
+            "mean_reinforcement": r.mean_reinforcement, "nodes": r.network_size}
+
+
+def print_results(results: list[CycleResult]) -> None:
     # reached: actions until first at the goal; for good: until it stayed there; ok: a success.
     print(f"{'cycle':>5}  {'start':<12} {'outcome':<8} {'steps':>5} {'reached':>7} {'for good':>8} {'ok':>3} "
           f"{'reward':>6} {'nodes':>5}")

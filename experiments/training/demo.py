@@ -17,9 +17,11 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ad_arch.cli import add_json_argument, print_json, progress
 from ad_arch.client import Client
 from ad_arch.errors import RequestTimeout
 from ad_arch.wire import subscribe_typed
@@ -30,6 +32,7 @@ from schemas.control import SkillReport
 from schemas.robot import GroundTruth, Odometry
 from schemas.sim import SimMode
 from simulator.remote import SimRemote
+from simulator.worlds.visual_target import STARTS as VISUAL_TARGET_STARTS
 from skills.approach import ApproachParams, goal_distance
 
 DEFAULT_FIGURE = Path("docs/img/fig14_approach.png")
@@ -83,10 +86,32 @@ def _watch_free_running(client: Client, sim: SimRemote, params: ApproachParams, 
         start_pose=(first.robot.x, first.robot.y, first.robot.theta) if first else (math.nan,) * 3)
 
 
+@dataclass(frozen=True)
+class ApproachDemoResult:
+    """One approach of the demo, with its goal, its wall time and the figure written."""
+
+    result: ApproachResult
+    goal_distance: float  # m, where the approach should stop (NaN if the target was not seen)
+    wall_seconds: float
+    figure: Path | None
+
+    @property
+    def reached(self) -> bool:
+        return self.result.reached
+
+    def summary(self) -> dict[str, Any]:
+        """What ``--json`` prints: the outcome, the final distance against the goal, the durations."""
+        r = self.result
+        return {"reached": r.reached, "state": r.report.state, "detail": r.report.detail,
+                "final_distance": r.true_distance, "goal_distance": self.goal_distance,
+                "skill_error": r.report.error, "sim_seconds": r.duration, "wall_seconds": self.wall_seconds,
+                "start": r.start, "seed": r.seed, "figure": self.figure}
+
+
 def run_approach_demo(client: Client | None = None, *, out: Path | None = DEFAULT_FIGURE, start: str = "approach",
                       seed: int = 0, timeout: float = 90.0, params: ApproachParams | None = None,
-                      show: Callable[[str], None] = print) -> ApproachResult:
-    """Approach from ``start`` on the running system; prints the result, writes the figure to ``out``."""
+                      show: Callable[[str], None] = print) -> ApproachDemoResult:
+    """Approach from ``start`` on the running system; says the result, writes the figure to ``out``."""
     from experiments.figures import approach_figure
 
     own = client is None
@@ -116,9 +141,10 @@ def run_approach_demo(client: Client | None = None, *, out: Path | None = DEFAUL
     show(f"final distance {distance} (goal {goal:.2f} m; the skill's own error "
          f"{result.report.error if result.report.error is not None else float('nan'):+.2f} m), "
          f"{result.duration:.1f} s of sim time, {wall:.1f} s of wall time")
-    if out is not None:
-        show(f"trajectory (odometry and truth): {approach_figure(result, out)}")
-    return result
+    figure = approach_figure(result, out) if out is not None else None
+    if figure is not None:
+        show(f"trajectory (odometry and truth): {figure}")
+    return ApproachDemoResult(result, goal, wall, figure)
 
 
 def add_approach_demo_arguments(subparsers: Any) -> argparse.ArgumentParser:
@@ -126,15 +152,24 @@ def add_approach_demo_arguments(subparsers: Any) -> argparse.ArgumentParser:
         "approach-demo", help="approach the target on the running system (Fig. 14)",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=DEFAULT_FIGURE, help=f"the figure (default {DEFAULT_FIGURE})")
-    parser.add_argument("--start", default="approach", help="simulator start (default approach)")
+    parser.add_argument("--start", default="approach", choices=VISUAL_TARGET_STARTS,
+                        help="simulator start (default approach)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timeout", type=float, default=90.0, help="seconds before giving up")
+    add_json_argument(parser, "reached, state, detail, final_distance and goal_distance (m), sim_seconds, "
+                              "wall_seconds, figure")
     add_zenoh_arguments(parser)
     parser.set_defaults(handler=run_approach_demo_command)
     return parser
 
 
 def run_approach_demo_command(args: argparse.Namespace) -> int:
+    from experiments.plots import writable_png
+
+    writable_png(args.out)
     with Client.connect(ZenohOptions.from_args(args)) as client:
-        result = run_approach_demo(client, out=args.out, start=args.start, seed=args.seed, timeout=args.timeout)
-    return 0 if result.reached else 1
+        demo = run_approach_demo(client, out=args.out, start=args.start, seed=args.seed, timeout=args.timeout,
+                                 show=progress(args.json))
+    if args.json:
+        print_json(demo.summary())
+    return 0 if demo.reached else 1
