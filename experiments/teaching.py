@@ -39,7 +39,8 @@ from typing import TYPE_CHECKING, Any, Protocol, TextIO
 
 import numpy as np
 
-from ad_arch.errors import TeachingError
+from ad_arch.cli.failure import UsageError
+from ad_arch.errors import RequestTimeout, TeachingError
 from ad_arch.memory import LongTermMemory
 from ad_arch.refinement.arrays import FloatArray
 from ad_arch.refinement.persistence import skill_from_state, skill_to_state
@@ -343,7 +344,7 @@ class ZenohBackend:
                     return view
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
-                    raise TeachingError(f"the teacher saw no current sim/truth, odometry and bumper within "
+                    raise RequestTimeout(f"the teacher saw no current sim/truth, odometry and bumper within "
                                         f"{timeout:g} s; is the simulator running on robot {self.client.robot!r}?")
                 self._latest.changed.wait(remaining)
 
@@ -559,8 +560,8 @@ def _asker(stream: TextIO) -> Callable[[str], str]:
         stream.flush()
         line = sys.stdin.readline()
         if not line:
-            raise TeachingError("stdin closed before the teacher answered; answer at a terminal, "
-                                "or use `--teacher scripted`")
+            raise UsageError("stdin closed before the teacher answered; answer at a terminal, "
+                             "or use `--teacher scripted`")
         return line.rstrip("\n")
     return ask
 

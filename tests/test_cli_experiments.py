@@ -125,3 +125,17 @@ def test_json_lines_are_strict_json():
     assert json.loads(json_line({"a": math.inf, "b": math.nan, "s": SkillState.FAILED, "p": Path("x"),
                                  "raw": b"\x00"}), parse_constant=pytest.fail) == {
         "a": None, "b": None, "s": "failed", "p": "x", "raw": "AA=="}
+
+
+def test_the_teachers_questions_keep_off_stdout_and_a_closed_stdin_is_a_usage_error(monkeypatch):
+    from ad_arch.cli.failure import USAGE, exit_status
+    from ad_arch.errors import ADError, TeachingError
+    from experiments.teaching import _asker
+
+    questions = io.StringIO()
+    monkeypatch.setattr(sys, "stdin", io.StringIO("y\n"))
+    assert _asker(questions)("Is that right? [y/n] ") == "y" and questions.getvalue() == "Is that right? [y/n] "
+    with pytest.raises(ADError) as closed:
+        _asker(questions)("Overall evaluation? ")  # stdin is at its end now
+    assert exit_status(closed.value) == USAGE and "--teacher scripted" in str(closed.value)
+    assert exit_status(TeachingError("docking stored no application record")) == 1  # the session failed

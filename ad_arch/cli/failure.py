@@ -1,7 +1,8 @@
 """How ``ad`` ends on an error: its exit status, and one message (or JSON object) without traceback.
 
     0  ok
-    1  the operation failed (a skill ended failed, a request was refused, a process failed)
+    1  the operation failed (a skill ended failed, a request was refused, a process failed, a
+       demonstration or a teaching session did not go as it should)
     2  bad usage or input (unknown option, malformed parameters, unknown key or schema)
     3  nothing answered (no skill, router or value within the timeout)
   130  interrupted by Ctrl-C (SIGINT); 143 by SIGTERM (a followed activation is deactivated first)
@@ -30,6 +31,7 @@ from ..errors import (
     RequestTimeout,
     SimRequestRefused,
     SkillNotFound,
+    TeachingError,
 )
 
 OK, FAILED, USAGE, NO_ANSWER = 0, 1, 2, 3
@@ -59,7 +61,7 @@ def exit_status(exc: BaseException) -> int:
     if isinstance(exc, InvalidParameters):
         return USAGE
     if isinstance(exc, (ActivationRefused, ActuatorUnavailable, RemoteError, ProcessStartError, ProjectStartFailed,
-                        ProjectStopFailed, SimRequestRefused, DemoFailed)):
+                        ProjectStopFailed, SimRequestRefused, DemoFailed, TeachingError)):
         return FAILED
     return USAGE
 
