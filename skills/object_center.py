@@ -53,19 +53,23 @@ def find_blob(image: CameraImage, params: ObjectCenterParams) -> ObjectCenter:
     mask = np.zeros(hsv.shape[:2], dtype=np.uint8)
     for low, high in HUE_BANDS[params.colour]:
         mask |= cv2.inRange(hsv, (low, params.min_saturation, params.min_value), (high, 255, 255))
-    count, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
     missing = ObjectCenter(stamp=image.stamp, frame=image.frame, image_width=image.width, image_height=image.height,
                            colour=params.colour, tag=params.tag, found=False)
-    if count <= 1:
+    # Labelling costs by the area it scans (0.6 ms for a whole 320x240 mask, most of the step), so it
+    # runs on the bounding box of the mask's pixels: every blob lies inside it, labelled in the same order.
+    x0, y0, box_width, box_height = cv2.boundingRect(mask)
+    if box_width == 0:
         return missing
+    _, _, stats, centroids = cv2.connectedComponentsWithStats(
+        mask[y0:y0 + box_height, x0:x0 + box_width], connectivity=8)
     largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     area = float(stats[largest, cv2.CC_STAT_AREA])
     if area < params.min_area:
         return missing
-    left, top = stats[largest, cv2.CC_STAT_LEFT], stats[largest, cv2.CC_STAT_TOP]
+    left, top = x0 + stats[largest, cv2.CC_STAT_LEFT], y0 + stats[largest, cv2.CC_STAT_TOP]
     right = left + stats[largest, cv2.CC_STAT_WIDTH]
     bottom = top + stats[largest, cv2.CC_STAT_HEIGHT]
-    cx, cy = centroids[largest]
+    cx, cy = x0 + centroids[largest][0], y0 + centroids[largest][1]
     # Pixel index i has its centre at i + 0.5 - W/2 from the image centre.
     return ObjectCenter(
         stamp=image.stamp, frame=image.frame, image_width=image.width, image_height=image.height,

@@ -76,6 +76,37 @@ def test_reports_not_found_with_no_blob_fields_and_flags_cut_blobs() -> None:
     assert cut.found and cut.touches_border
 
 
+def whole_mask_blob(pixels: np.ndarray) -> tuple[float, float, float, bool] | None:
+    """The largest red blob labelled over the whole mask: what find_blob's bounding box must equal."""
+    hsv = cv2.cvtColor(pixels, cv2.COLOR_RGB2HSV)
+    mask = cv2.inRange(hsv, (0, 120, 60), (10, 255, 255)) | cv2.inRange(hsv, (170, 120, 60), (179, 255, 255))
+    count, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if count <= 1:
+        return None
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    left, top, width, height = (int(v) for v in stats[largest, :4])
+    border = left == 0 or top == 0 or left + width == 320 or top + height == 240
+    return float(centroids[largest][0]), float(centroids[largest][1]), float(stats[largest, cv2.CC_STAT_AREA]), border
+
+
+def test_the_blob_is_the_one_labelling_the_whole_mask_finds() -> None:
+    rng = np.random.default_rng(17)
+    for _ in range(40):
+        pixels = np.full((240, 320, 3), 128, dtype=np.uint8)
+        for _ in range(int(rng.integers(0, 4))):  # equal sizes too: the tie goes to the first in raster order
+            centre = (int(rng.integers(-10, 330)), int(rng.integers(-10, 250)))
+            cv2.circle(pixels, centre, int(rng.choice([3, 8, 8, 20])), (220, 10, 10), thickness=-1)
+        expected = whole_mask_blob(pixels)
+        found = find_blob(CameraImage.from_array(pixels, stamp=0.0), ObjectCenterParams(min_area=1))
+        if expected is None:
+            assert not found.found
+            continue
+        cx, cy, area, border = expected
+        assert found.found and found.x is not None and found.y is not None
+        assert (found.x, found.y) == pytest.approx((cx + 0.5 - 160, cy + 0.5 - 120), abs=1e-9)
+        assert found.area == area and found.touches_border == border
+
+
 def test_a_mono_image_and_an_inconsistent_centre_are_refused_with_the_reason() -> None:
     mono = CameraImage.from_array(np.zeros((240, 320), dtype=np.uint8), stamp=0.0)
     assert mono.encoding is PixelEncoding.MONO8
