@@ -55,6 +55,7 @@ class SimPublishing:
         self._timeline = timeline
         self._actuator_state = actuator_state
         self._sensors = SensorSampler()
+        self._rendered = frozenset(name for name, spec in SENSORS.items() if spec.rendered)
         self.outputs: dict[str, Output] = {
             name: Output(keys.sensor(name), spec.schema, self._sensor_sample(name)) for name, spec in SENSORS.items()
         }
@@ -121,6 +122,12 @@ class SimPublishing:
         if ACTUATOR_STATE in names:
             samples.extend((f"state:{a}", self._actuator_state(a)) for a in ACTUATORS)
         return samples
+
+    def split_rendered(self, samples: list[tuple[str, Message]]) -> tuple[list[tuple[str, Message]],
+                                                                           list[tuple[str, Message]]]:
+        """``samples`` as (the rendered sensors' frames, the rest), each in its order."""
+        return ([s for s in samples if s[0] in self._rendered],
+                [s for s in samples if s[0] not in self._rendered])
 
     def publish(self, samples: list[tuple[str, Message]]) -> None:
         for name, message in samples:

@@ -20,11 +20,11 @@ Sim time runs on across resets (so skills on ``AD_CLOCK=sim`` never see it go ba
 time restarts at 0 and sets the rate schedule, so every episode samples at the same instants.
 
 One loop, run by the caller's thread, owns SimWorld: it steps the physics to the next due output
-(or watchdog deadline), renders the camera when it is due, then publishes (in realtime mode, when
-the wall clock reaches that time). Everything that arrives — commands, service calls, released
-claims — goes through one inbox and is handled in arrival order between iterations. Zenoh's
-callbacks only decode, check the sender against the claim book and enqueue; claims, which wait on
-a liveliness query, are decided on their own thread.
+(or watchdog deadline), renders the camera when it is due, then publishes (in realtime mode, a
+rendered frame at once, the rest when the wall clock reaches their time). Everything that
+arrives — commands, service calls, released claims — goes through one inbox and is handled in
+arrival order between iterations. Zenoh's callbacks only decode, check the sender against the
+claim book and enqueue; claims, which wait on a liveliness query, are decided on their own thread.
 
 The parts, by concern: ``publishing`` (outputs and their latest values), ``actuators`` (commands,
 reflex overrides, watchdog), ``claims`` (ownership), ``services`` (``sim/ctl``), ``inbox``; this
@@ -289,6 +289,10 @@ class SimServer:
         actuators.update_saturation(world)
         samples = self.publishing.sample(world, self._schedule.pop_due(self.episode_step))
         if paced:
+            # A frame goes out as soon as it is rendered: what it shows is fixed, and holding it until
+            # its sim time on the wall clock only delayed its readers (docs/latency.md). The rest waits.
+            frames, samples = self.publishing.split_rendered(samples)
+            self.publishing.publish(frames)
             self.meter.waited(self.pacer.wait_until(self.time, lambda: self._stop_requested,
                                                     self._wait_applying_commands))
         self.publishing.publish(samples)

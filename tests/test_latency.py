@@ -1,17 +1,28 @@
-"""sim/latency's figures from the provenance of the commands that took effect, and the simulator's
-inbox handing commands over while its loop waits for the wall clock (pure logic)."""
+"""sim/latency's figures from the provenance of the commands that took effect, the simulator's
+inbox handing commands over while its loop waits for the wall clock (pure logic), and a real-time
+simulator in this process sending a frame before that wait."""
 
 from __future__ import annotations
 
-import pytest
+import threading
 
+import pytest
+import zenoh
+
+from ad_arch.frames import RING_CHUNK
 from ad_arch.provenance import newest
+from ad_arch.testing import System, wait_for
+from schemas.frames import unpack_frame
 from schemas.provenance import HopEvent, Provenance
 from schemas.robot import BaseVelocityCommand
+from schemas.sim import SensorRates, SimMode
 from simulator.actuators import OwnerCommand
 from simulator.claims import ClaimChanged
 from simulator.inbox import Inbox
 from simulator.latency import LatencyMeter
+from simulator.server import SimServer
+from simulator.settings import SimSettings
+from simulator.world import SimConfig
 
 
 def travelled(frame: int, rendered: float, *hops: tuple[str, HopEvent, float]) -> Provenance:
@@ -53,3 +64,36 @@ def test_commands_at_the_head_of_the_inbox_are_taken_while_the_rest_keep_their_o
     assert inbox.wait_for_commands(0.0) == [first, second]
     assert inbox.wait_for_commands(0.0) == []  # a claim change waits for the loop, and what follows it too
     assert inbox.drain()[0] is claim
+
+
+def test_in_real_time_a_frame_goes_out_once_rendered_not_when_the_wall_clock_reaches_it(system: System) -> None:
+    only_camera = SensorRates(camera=30.0, turret=0.0, wheels=0.0, odometry=0.0, ranges=0.0, bumper=0.0, clock=0.0,
+                              truth=0.0, actuator_state=0.0)
+    server = SimServer(SimSettings(world=SimConfig(world="visual_target", start="approach"), mode=SimMode.REALTIME,
+                                   rates=only_camera), system.options)
+    server.start()
+    stamps: list[float] = []  # of the frames that went out
+    arrived = threading.Condition()
+
+    def on_header(sample: zenoh.Sample) -> None:  # every frame's header goes out on <key>/@shm
+        with arrived:
+            stamps.append(float(unpack_frame(sample.payload.to_bytes()).fields["stamp"]))  # type: ignore[arg-type]
+            arrived.notify_all()
+    subscriber = system.client.session.declare_subscriber(f"{system.keys.sensor('camera')}/{RING_CHUNK}", on_header)
+    try:
+        wait_for(lambda: server.iterate(paced=False) or stamps, "a frame reaching the subscriber")
+        sent_before_the_wait: list[bool] = []
+        wait_until = server.pacer.wait_until
+
+        def waiting(sim_time: float, *args: object, **kwargs: object) -> float:
+            with arrived:  # the frame rendered for sim_time must not wait for the wall clock to reach it
+                sent_before_the_wait.append(arrived.wait_for(lambda: sim_time in stamps, timeout=5.0))
+            return wait_until(sim_time, *args, **kwargs)  # type: ignore[arg-type]
+
+        server.pacer.wait_until = waiting  # type: ignore[method-assign]
+        server.restart_pacing()
+        server.iterate(paced=True)  # the camera is the only output: this iteration renders it
+        assert sent_before_the_wait == [True]
+    finally:
+        subscriber.undeclare()
+        server.close()
