@@ -2,10 +2,19 @@
 
 A :class:`~ad_arch.refinement.skill.RefinedSkill` on the base, stepped at 10 Hz. Its situation x(t)
 is the readings of the sonars that matter plus the offsets of the robot from the docked pose in
-the dock's frame (along the recess axis, across it, heading error), all from odometry relative to
+the dock's frame (along the recess axis, across it, heading error), from odometry relative to
 the dock's known map pose: ``odometry_origin`` says where on the map the odometry started, the
 dock pose comes from the map. Ground truth is never read by the skill (the scripted teacher in
 ``experiments.teaching`` reads it, as a human teacher would look).
+
+Localisation at the dock (:func:`recess_fix`): odometry drifts by several centimetres over the
+approach (8 cm across the recess from some starts), more than the dock's tolerance, so inside the
+recess the offsets are corrected from the sonars. The echoes are put on the recess's three walls
+(back and sides, known from the map) from the odometry's estimate, and the pose that puts them
+on their walls is fitted by least squares; a fix that leaves the echoes more than
+``max_rms`` off their walls, or moves the estimate further than ``max_correction``, is not
+taken. A fix moves the odometry origin by ``gain`` of its correction, so the offsets stay
+continuous and the fixes' noise averages out over the steps.
 
 Learning, done by :func:`build_docking_model` from :class:`~schemas.refinement.DemonstrationRecord`
 s of all 24 sonars and the offsets:
@@ -43,10 +52,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field
 
 from ad_arch import Level, SkillKind, from_sensor, register
-from ad_arch.geometry import compose, offsets_in, wrap_angle
+from ad_arch.geometry import compose, offsets_in, origin_of, wrap_angle
 from ad_arch.refinement.arrays import FloatArray
 from ad_arch.refinement.persistence import skill_to_state
 from ad_arch.refinement.region_list import error_regions_from_demonstrations, termination_regions_from_demonstrations
@@ -94,6 +104,54 @@ def dock_pose(world: str) -> Pose2D:
 DOCKING_WORLD_DOCK = dock_pose("docking")
 
 
+# The site maps give walls as centre lines; the worlds build them this thick (and the recess's
+# width and depth between their faces).
+WALL_THICKNESS = 0.1
+
+
+class Recess(BaseModel):
+    """The dock's recess seen from the docked pose: the walls the sonars localise the robot against."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    width: float = Field(gt=0.0, description="m between the side walls; they lie at +-width/2 across the axis")
+    back: float = Field(gt=0.0, description="m from the docked pose to the back wall, along the recess axis")
+    mouth: float = Field(gt=0.0, description="m from the docked pose back to the recess mouth (the wall's centre line)")
+    front: float = Field(gt=0.0, description="m from the docked pose back to the room-side face of the wall the "
+                                             "recess opens in")
+
+    @classmethod
+    def of(cls, dock: DockSpec, wall_thickness: float = WALL_THICKNESS) -> Recess:
+        mouth = math.hypot(dock.pose.x - dock.mouth[0], dock.pose.y - dock.mouth[1])
+        return cls(width=dock.recess_width, back=dock.recess_depth - mouth, mouth=mouth,
+                   front=mouth + wall_thickness / 2.0)
+
+
+DOCKING_WORLD_RECESS = Recess.of(dock_spec("docking"))
+
+
+class RecessLocalisation(BaseModel):
+    """When the sonars' echoes off the recess walls fix the robot's offsets (see :func:`recess_fix`)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    gate: float = Field(default=0.1, gt=0.0, description="m; an echo further than this from every wall is not used")
+    inlier_gate: float = Field(default=0.04, gt=0.0,
+                               description="m; the echoes the final fit keeps (the sonars' noise is 0.01 m)")
+    min_echoes: int = Field(default=4, ge=3, description="echoes off the dock's walls a fix needs")
+    max_rms: float = Field(default=0.02, gt=0.0, description="m; the fitted echoes' RMS distance from their walls")
+    max_correction: tuple[float, float, float] = Field(
+        default=(0.15, 0.15, 0.15), description="the largest change of (along, across, heading) a fix may make")
+    iterations: int = Field(default=4, ge=1, description="Gauss-Newton steps per assignment of echoes to walls")
+    rounds: int = Field(default=6, ge=1, description="assignments of echoes to walls at the most")
+    gain: float = Field(default=0.3, gt=0.0, le=1.0,
+                        description="the fraction of a fix's correction taken at once: the fixes' noise (about 1 cm "
+                                    "and 0.015 rad each, from the sonars' 1 cm) averages over the steps")
+
+
+DEFAULT_LOCALISATION = RecessLocalisation()
+
+
 def map_pose(origin: Pose2D, odometry: Odometry) -> Pose2D:
     """The odometry pose on the map, given where on the map the odometry started."""
     x, y, theta = compose(origin, odometry)
@@ -123,9 +181,99 @@ def situation_from(components: Sequence[str], ranges: RangeScan, odometry: Odome
     return np.asarray(values, dtype=np.float64)
 
 
+_BACK, _LEFT, _RIGHT, _FRONT = 0, 1, 2, 3
+
+
+def _echo_points(ranges: Sequence[float]) -> FloatArray:
+    """The echoes as points in the robot's frame (a sonar measures from the skin; no echo: dropped)."""
+    readings = np.asarray(ranges, dtype=np.float64)
+    angles = np.arange(len(readings)) * ROBOT.sonar_spacing
+    echo = readings < ROBOT.sonar_max_range
+    distance = ROBOT.base_radius + readings[echo]
+    return np.stack([distance * np.cos(angles[echo]), distance * np.sin(angles[echo])], axis=1)
+
+
+def _walls(points: FloatArray, pose: FloatArray, recess: Recess,
+           gate: float) -> tuple[npt.NDArray[np.intp], FloatArray]:
+    """Each point's wall (back, left, right, the wall the recess opens in; -1: none within ``gate``)
+    and its signed distance from it, with the robot at ``pose`` (along, across, heading)."""
+    along, lateral, heading = pose
+    c, s = math.cos(heading), math.sin(heading)
+    qa = along + points[:, 0] * c - points[:, 1] * s
+    ql = lateral + points[:, 0] * s + points[:, 1] * c
+    half = recess.width / 2.0
+    inside_along = (qa > -recess.mouth) & (qa < recess.back + gate)
+    candidates = np.stack([
+        np.where(np.abs(ql) <= half + gate, qa - recess.back, np.inf),
+        np.where(inside_along, ql - half, np.inf),
+        np.where(inside_along, ql + half, np.inf),
+        np.where(np.abs(ql) >= half - gate, qa + recess.front, np.inf),
+    ], axis=1)
+    nearest = np.argmin(np.abs(candidates), axis=1)
+    residual = np.asarray(candidates[np.arange(len(points)), nearest], dtype=np.float64)
+    return np.where(np.abs(residual) <= gate, nearest, -1).astype(np.intp), residual
+
+
+def _fit(points: FloatArray, wall: npt.NDArray[np.intp], pose: FloatArray, targets: FloatArray,
+         iterations: int) -> FloatArray:
+    """Gauss-Newton on (along, across, heading): the pose that puts the used echoes on their walls."""
+    used = wall >= 0
+    px, py, on = points[used, 0], points[used, 1], wall[used]
+    across = (on == _LEFT) | (on == _RIGHT)
+    for _ in range(iterations):
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        value = np.where(across, pose[1] + px * s + py * c, pose[0] + px * c - py * s)
+        jacobian = np.zeros((len(on), 3))
+        jacobian[~across, 0] = 1.0
+        jacobian[across, 1] = 1.0
+        jacobian[:, 2] = np.where(across, px * c - py * s, -px * s - py * c)
+        step, *_ = np.linalg.lstsq(jacobian, targets[on] - value, rcond=None)
+        pose = pose + step
+    return pose
+
+
+def recess_fix(ranges: Sequence[float], estimate: tuple[float, float, float], recess: Recess,
+               config: RecessLocalisation = DEFAULT_LOCALISATION) -> tuple[float, float, float] | None:
+    """The robot's offsets from the docked pose (along, across, heading) fitted to the sonars'
+    echoes off the dock's walls (the recess's back and sides, and the wall it opens in), starting
+    from ``estimate`` (odometry's); None when the echoes do not fix them (too few, or they fit no
+    pose well). Without echoes off the recess's sides the offset across stays the estimate's.
+
+    The echoes are put on their nearest wall within ``gate`` and the pose fitted, again from the
+    fit until the assignment stays; then the same within ``inlier_gate``, which drops the echoes
+    off other things (a corner, the station's edge) that the wide gate let in."""
+    points = _echo_points(ranges)
+    if len(points) == 0:
+        return None
+    start = np.asarray(estimate, dtype=np.float64)
+    pose = start.copy()
+    targets = np.array([recess.back, recess.width / 2.0, -recess.width / 2.0, -recess.front])
+    for gate in (config.gate, config.inlier_gate):
+        assigned: npt.NDArray[np.intp] | None = None
+        for _ in range(config.rounds):
+            wall, _residual = _walls(points, pose, recess, gate)
+            if assigned is not None and np.array_equal(wall, assigned):
+                break
+            if np.sum(wall >= 0) < config.min_echoes:
+                return None
+            assigned = wall
+            pose = _fit(points, wall, pose, targets, config.iterations)
+    wall, residual = _walls(points, pose, recess, config.inlier_gate)
+    used = wall >= 0
+    if np.sum(used) < config.min_echoes or float(np.sqrt(np.mean(residual[used] ** 2))) > config.max_rms:
+        return None
+    change = np.abs(pose - start)
+    change[2] = abs(wrap_angle(float(pose[2] - start[2])))
+    if np.any(change > np.asarray(config.max_correction)):
+        return None
+    return float(pose[0]), float(pose[1]), wrap_angle(float(pose[2]))
+
+
 class DockingParams(RefinedParams):
     odometry_origin: Pose2D = Field(description="map pose at which the odometry read (0, 0, 0): the start pose")
     dock: Pose2D = Field(default=DOCKING_WORLD_DOCK, description="map pose of the docked robot")
+    recess: Recess = Field(default=DOCKING_WORLD_RECESS, description="the dock's recess, from the map")
+    localise: bool = Field(default=True, description="correct the odometry from the sonars inside the recess")
 
 
 @register
@@ -146,11 +294,33 @@ class Docking(RefinedSkill):
         super().__init__()
         self.origin: Pose2D | None = None
         self.dock = DOCKING_WORLD_DOCK
+        self.recess = DOCKING_WORLD_RECESS
+        self.localise = True
+        self.localisation = DEFAULT_LOCALISATION
+        self.fixes = 0
 
     def on_activate(self, params: DockingParams) -> None:
         self.origin = params.odometry_origin
         self.dock = params.dock
+        self.recess = params.recess
+        self.localise = params.localise
+        self.fixes = 0
         super().on_activate(params)
+
+    def correct_odometry(self, ranges: RangeScan, odometry: Odometry) -> None:
+        """Move the odometry origin so that odometry agrees with a fix from the recess walls, if any."""
+        assert self.origin is not None
+        estimate = dock_offsets(map_pose(self.origin, odometry), self.dock)
+        fix = recess_fix(ranges.ranges, estimate, self.recess, self.localisation)
+        if fix is None:
+            return
+        gain = self.localisation.gain
+        along, lateral = (e + gain * (f - e) for e, f in zip(estimate[:2], fix[:2], strict=True))
+        heading = estimate[2] + gain * wrap_angle(fix[2] - estimate[2])
+        x, y, theta = compose(self.dock, Pose2D(x=along, y=lateral, theta=heading))
+        ox, oy, otheta = origin_of(Pose2D(x=x, y=y, theta=theta), odometry)
+        self.origin = Pose2D(x=ox, y=oy, theta=otheta)
+        self.fixes += 1
 
     def candidate_situation(self) -> list[str]:
         return list(CANDIDATE_SITUATION)
@@ -159,6 +329,8 @@ class Docking(RefinedSkill):
                   odometry: Odometry | None = None, **_: Any) -> FloatArray | None:
         if ranges is None or odometry is None or self.origin is None or components is None:
             return None
+        if self.localise:
+            self.correct_odometry(ranges, odometry)
         return situation_from(components, ranges, odometry, self.origin, self.dock)
 
     def command(self, action: FloatArray) -> Message:
@@ -428,17 +600,21 @@ class DockingTask:
     refinement: RefinementConfig
     learning: DockingLearning
     model_key: str = MODEL_KEY
+    localise: bool = True
 
     @property
     def base_params(self) -> dict[str, Any]:
-        return {"dock": self.judge.dock_pose.model_dump(), "context": docking_context(),
+        return {"dock": self.judge.dock_pose.model_dump(), "recess": Recess.of(self.judge.dock).model_dump(),
+                "localise": self.localise, "context": docking_context(),
                 "context_name": f"{self.world}:dock_front>dock"}
 
     def build(self, demonstrations: Sequence[DemonstrationRecord]) -> RefinableSkillState:
         return build_docking_model(demonstrations, self.learning, context=self.world).state
 
 
-def docking_task(world: str = "docking", budget: int = 250) -> DockingTask:
+def docking_task(world: str = "docking", budget: int = 250, localise: bool = True) -> DockingTask:
+    """Docking in ``world``; ``localise=False`` keeps the offsets on odometry alone (the skill before
+    the recess fix, for comparison)."""
     dock = dock_spec(world)
     pose = Pose2D(x=dock.pose.x, y=dock.pose.y, theta=dock.pose.theta)
     return DockingTask(
@@ -448,4 +624,5 @@ def docking_task(world: str = "docking", budget: int = 250) -> DockingTask:
         trial_starts=tuple(docking_start(pose, *s) for s in TRIAL_STARTS),
         refinement=RefinementConfig(max_actions=budget, control_rate=0.05, critic_rate=0.3, discount=0.99),
         learning=DockingLearning(),
+        localise=localise,
     )
