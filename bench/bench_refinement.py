@@ -1,14 +1,22 @@
 """Kaiser & Dillmann 1997 reproduced: Table 1, Fig. 11, and how fast the route coordination settles.
 
-    python bench/bench_refinement.py                  # all three
-    python bench/bench_refinement.py table1 --seeds 5
+    python bench/bench_refinement.py                  # Table 1, Fig. 11 and the routes
+    python bench/bench_refinement.py table1 --seeds 5 --first-seed 0
+    python bench/bench_refinement.py docking-processes --process-runs 5 [--odometry-only]
     python bench/bench_refinement.py fig11 --runs 100
     python bench/bench_refinement.py routes --loops 8 --seeds 3
 
-All three run in this process, for speed: Table 1 and the routes drive the skills' own hooks
+Those three run in this process, for speed: Table 1 and the routes drive the skills' own hooks
 against a SimWorld (``simulator.inprocess.WorldSkillRunner``) instead of the simulator and skill
 processes (the integration tests run those over zenoh); Fig. 11 is the simulated learner of the
-paper.
+paper. Table 1 prints, per exploration seed, whether issue 18's docking targets are met.
+
+docking-processes (not in ``all``: about a minute per run): the docking experiment with real
+processes (the realtime simulator, long-term memory and the docking skill), ``--process-runs`` times;
+each run's Table 1 row and whether the targets are met: the dock reached in every trial, t_s
+firing by itself in at least 2 of trials 2-4, fewer C_s and r_s insertions in trial 4 than in
+trial 1. ``--odometry-only`` runs the skill without the localisation at the dock, as before
+issue 18. The load average is printed with it: the process runs' timing depends on it.
 
 routes: a tour of eight routes over the rooms world (each of the six doors once, the corridor
 corner both ways) is driven ``--loops`` times. First each candidate skill drives every tour alone
@@ -24,6 +32,7 @@ import argparse
 import sys
 import time
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,12 +43,15 @@ from ad_arch.refinement.integration import RouteCoordination
 from experiments.refinement_figures import (
     DEFAULT_FIG11,
     DEFAULT_TABLE1,
+    DockingTargets,
     format_fig11,
     format_table1_result,
+    run_docking_processes,
     run_table1,
     write_fig11,
     write_table1,
 )
+from schemas.refinement import RefinementTrial
 
 ROOT = Path(__file__).resolve().parent.parent
 TOUR = (
@@ -159,10 +171,46 @@ def routes(loops: int, probe_loops: int, seeds: int) -> None:
     print(f"(routes: {time.time() - started:.1f} s)")
 
 
+def table1_rows(rows: Sequence[RefinementTrial]) -> str:
+    def row(values: Sequence[int]) -> str:
+        return " ".join(str(v) for v in values)
+    return (f"C_s {row([r.control_clusters_inserted for r in rows])} | "
+            f"r_s {row([r.evaluation_clusters_inserted for r in rows])} | "
+            f"t_s {row([r.termination_regions_added for r in rows])} | "
+            f"goal {row([int(r.goal_reached) for r in rows])} | success {row([int(r.success) for r in rows])}")
+
+
+def docking_processes(runs: int, world_seed: int, localise: bool) -> None:
+    import os
+    import tempfile
+
+    started = time.time()
+    met = 0
+    what = "with the localisation at the dock" if localise else "on odometry alone"
+    print(f"docking with real processes, {what}, {runs} runs (world seed {world_seed}; "
+          f"load average {os.getloadavg()[0]:.1f} at the start)")
+    for index in range(runs):
+        with tempfile.TemporaryDirectory(prefix="bench-docking-") as log_dir:
+            rows = run_docking_processes(Path(log_dir), world_seed=world_seed, localise=localise)
+        targets = DockingTargets.of(rows)
+        met += targets.met
+        print(f"  run {index + 1}: {table1_rows(rows)}\n         {targets.describe()}", flush=True)
+    print(f"targets met in {met} of {runs} runs (target: every run); load average {os.getloadavg()[0]:.1f} "
+          f"at the end ({time.time() - started:.0f} s)")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("part", nargs="?", choices=["all", "table1", "fig11", "routes"], default="all")
+    parser.add_argument("part", nargs="?", choices=["all", "table1", "fig11", "routes", "docking-processes"],
+                        default="all")
     parser.add_argument("--seeds", type=int, default=None, help="table1: 5; routes: 3")
+    parser.add_argument("--first-seed", type=int, default=0, help="table1: the first exploration seed")
+    parser.add_argument("--world-seed", type=int, default=0,
+                        help="table1, docking-processes: the world's seed (odometry errors, sonar noise)")
+    parser.add_argument("--process-runs", type=int, default=5,
+                        help="docking-processes: runs")
+    parser.add_argument("--odometry-only", action="store_true",
+                        help="table1, docking-processes: the docking skill without the localisation at the dock")
     parser.add_argument("--runs", type=int, default=100, help="fig11: runs per point")
     parser.add_argument("--loops", type=int, default=8, help="routes: tours with coordination")
     parser.add_argument("--probe-loops", type=int, default=5, help="routes: tours per candidate alone")
@@ -171,8 +219,11 @@ def main() -> int:
     args = parser.parse_args()
     if args.part in ("all", "table1"):
         started = time.time()
-        result = run_table1(seeds=args.seeds or 5)
+        result = run_table1(seeds=args.seeds or 5, world_seed=args.world_seed, first_seed=args.first_seed,
+                            localise=not args.odometry_only)
         print(format_table1_result(result))
+        for seed, rows in enumerate(result.trials, start=args.first_seed):
+            print(f"  seed {seed}: {table1_rows(rows)}; {DockingTargets.of(rows).describe()}")
         print(f"wrote {write_table1(result, args.table1_png)} ({time.time() - started:.1f} s)\n")
     if args.part in ("all", "fig11"):
         started = time.time()
@@ -181,6 +232,8 @@ def main() -> int:
         print(f"wrote {write_fig11(fig, args.fig11_png)} ({time.time() - started:.1f} s)\n")
     if args.part in ("all", "routes"):
         routes(args.loops, args.probe_loops, args.seeds or 3)
+    if args.part == "docking-processes":
+        docking_processes(args.process_runs, args.world_seed, localise=not args.odometry_only)
     return 0
 
 

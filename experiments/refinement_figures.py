@@ -55,20 +55,22 @@ class Table1Result:
                 for t in range(self.trial_count)]
 
 
-def run_table1(seeds: int = 5, world_seed: int = 0) -> Table1Result:
-    """The docking experiment of section 3.1.1, in this process (see the module docstring)."""
+def run_table1(seeds: int = 5, world_seed: int = 0, first_seed: int = 0, localise: bool = True) -> Table1Result:
+    """The docking experiment of section 3.1.1, in this process (see the module docstring), for the
+    exploration seeds ``first_seed`` .. ``first_seed + seeds - 1``; ``localise=False``: the skill
+    on odometry alone, without the fix from the recess walls."""
     from experiments.teaching import TeachingSession, WorldBackend
     from simulator.world import SimConfig, SimWorld
     from skills.docking import CONTROL_HZ, Docking, build_docking_model, docking_task
 
     if seeds < 1:
         raise ConfigError(f"seeds: run at least one, got {seeds}")
-    task = docking_task()
+    task = docking_task(localise=localise)
     everything: list[tuple[RefinementTrial, ...]] = []
     built = None
     demonstrations: tuple[int, ...] = ()
     with SimWorld(SimConfig(world=task.world, seed=world_seed)) as world:
-        for seed in range(seeds):
+        for seed in range(first_seed, first_seed + seeds):
             backend = WorldBackend(world, Docking, 1.0 / CONTROL_HZ, seed=world_seed)
             session = TeachingSession(backend, "docking", task.judge, task.refinement, task.base_params)
             demos = [session.demonstrate(start) for start in task.demonstration_starts]
@@ -83,6 +85,69 @@ def run_table1(seeds: int = 5, world_seed: int = 0) -> Table1Result:
     assert built is not None
     return Table1Result(tuple(everything), built.selection.selected, len(built.state.control.centres),
                         len(built.state.evaluation.centres), demonstrations)
+
+
+@dataclass(frozen=True)
+class DockingTargets:
+    """Issue 18's targets for one run of the docking trials: the dock reached in every trial, t_s
+    firing by itself in at least 2 of trials 2-4, and fewer C_s and r_s insertions in the last
+    trial than in the first."""
+
+    docked_every_trial: bool
+    successes_after_first: int
+    insertions_fall: bool
+
+    @classmethod
+    def of(cls, rows: Sequence[RefinementTrial]) -> DockingTargets:
+        return cls(
+            docked_every_trial=all(r.goal_reached for r in rows),
+            successes_after_first=sum(r.success for r in rows[1:]),
+            insertions_fall=(rows[-1].control_clusters_inserted < rows[0].control_clusters_inserted
+                             and rows[-1].evaluation_clusters_inserted < rows[0].evaluation_clusters_inserted),
+        )
+
+    @property
+    def met(self) -> bool:
+        return self.docked_every_trial and self.successes_after_first >= 2 and self.insertions_fall
+
+    def describe(self) -> str:
+        return (f"docked in every trial: {'yes' if self.docked_every_trial else 'NO'}; "
+                f"t_s by itself in {self.successes_after_first} of trials 2-4 (target >= 2); "
+                f"insertions fall by the last trial: {'yes' if self.insertions_fall else 'NO'}; "
+                f"{'met' if self.met else 'NOT met'}")
+
+
+def run_docking_processes(log_dir: Path, world_seed: int = 0, localise: bool = True,
+                          run_timeout: float = 60.0) -> tuple[RefinementTrial, ...]:
+    """The docking experiment with real processes: the simulator (realtime), long-term memory and
+    the docking skill, each its own process on a router of free ports; the teaching session here
+    over zenoh (``experiments.teaching.ZenohBackend``). Two demonstrations, then the four trials."""
+    import sys
+
+    from ad_arch.testing import System, ad_command
+    from experiments.teaching import TeachingSession, ZenohBackend
+    from simulator.remote import SimRemote
+    from skills.docking import docking_task
+
+    task = docking_task(localise=localise)
+    with System(log_dir=log_dir) as system:
+        sim = system.start("sim", [sys.executable, "-m", "simulator", "--camera-hz", "0", "--world", task.world,
+                                   "--start", "front", "--seed", str(world_seed)])
+        system.wait_alive(system.keys.alive_sim(), sim)
+        memory = system.start("memory", ad_command("memory", "--dir", str(log_dir / "memory")))
+        system.wait_alive(f"{system.keys.prefix}/alive/memory", memory)
+        system.start_skill("docking", env={"AD_CLOCK": "sim"})
+        backend = ZenohBackend(system.client, SimRemote.for_client(system.client), "docking", seed=world_seed)
+        try:
+            session = TeachingSession(backend, "docking", task.judge, task.refinement, task.base_params,
+                                      run_timeout=run_timeout)
+            demos = [session.demonstrate(start) for start in task.demonstration_starts]
+            backend.store.store(task.model_key, task.build(demos))
+            for index, start in enumerate(task.trial_starts):
+                session.apply(start, seed=index)
+        finally:
+            backend.close()
+    return tuple(t.row for t in session.trials)
 
 
 def write_table1(result: Table1Result, path: str | Path = DEFAULT_TABLE1) -> Path:

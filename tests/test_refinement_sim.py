@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 import pytest
 
+from ad_arch.geometry import compose
 from ad_arch.memory import MemoryClient
 from ad_arch.refinement.integration import RouteCoordination, Selection, Variant, edge_evaluation
 from ad_arch.refinement.persistence import skill_from_state, skill_to_state
@@ -32,7 +33,7 @@ from ad_arch.refinement.srv import (
 )
 from ad_arch.refinement.tdrbf import TimeDelayRBFNetwork
 from ad_arch.testing import InProcessMemory, System, ad_command
-from experiments.refinement_figures import run_table1, write_table1
+from experiments.refinement_figures import DockingTargets, run_table1, write_table1
 from experiments.routes import WorldRoutes
 from experiments.teaching import (
     InteractiveTeacher,
@@ -57,7 +58,17 @@ from simulator.inprocess import WorldSkillRunner
 from simulator.remote import SimRemote
 from simulator.world import SimConfig, SimWorld
 from skills.coordinator import STATE_KEY, activation_for, make_coordination, origin_after_teleport
-from skills.docking import CONTROL_HZ, Docking, build_docking_model, docking_context, docking_task
+from skills.docking import (
+    CONTROL_HZ,
+    DOCKING_WORLD_DOCK,
+    DOCKING_WORLD_RECESS,
+    Docking,
+    build_docking_model,
+    dock_offsets,
+    docking_context,
+    docking_task,
+    recess_fix,
+)
 from skills.door_passing import PASSAGE_SKILLS, DoorPassOdometry, DoorPassSonar
 from skills.route_planner import plan_route, rooms_graph, route_legs, with_reference_durations
 
@@ -160,6 +171,31 @@ def test_docking_demonstrations_select_the_sonars_that_matter(docking_world: Sim
         build_docking_model([demos[0].model_copy(update={"reached_goal": False})], task.learning)
 
 
+@pytest.mark.parametrize(("dock_offset", "error"), [
+    ((-1.4, 0.3, 0.25), (0.04, -0.06, 0.04)),  # in the room, facing the dock: the wall the recess opens in
+    ((-0.3, -0.05, -0.1), (-0.02, 0.05, 0.04)),  # entering the recess
+    ((0.0, 0.03, 0.08), (0.02, -0.08, -0.05)),  # docked
+])
+def test_the_recess_walls_fix_the_offsets_that_odometry_got_wrong(
+        docking_world: SimWorld, dock_offset: tuple[float, float, float], error: tuple[float, float, float]) -> None:
+    """Odometry that is centimetres off (as after an approach: up to 9 cm across) is corrected from
+    the sonars' echoes off the dock's walls to within the dock's tolerance and better."""
+    dock = DOCKING_WORLD_DOCK
+    x, y, theta = compose(dock, Pose2D(x=dock_offset[0], y=dock_offset[1], theta=dock_offset[2]))
+    docking_world.reset(0, "front")
+    docking_world.place_robot(x, y, theta)
+    truth = np.array(dock_offset)
+    estimate = truth + np.array(error)
+    fix = recess_fix(docking_world.ranges().tolist(), (estimate[0], estimate[1], estimate[2]), DOCKING_WORLD_RECESS)
+    assert fix is not None
+    off = np.abs(np.array(fix) - truth)
+    assert off[0] < 0.01 and off[1] < 0.01 and off[2] < 0.03, off
+    # In the far corner of the room the dock's wall is out of the sonars' range: no fix.
+    far = Pose2D(x=2.5, y=-2.5, theta=-math.pi / 2)
+    docking_world.place_robot(far.x, far.y, far.theta)
+    assert recess_fix(docking_world.ranges().tolist(), dock_offsets(far, dock), DOCKING_WORLD_RECESS) is None
+
+
 def test_docking_refuses_activation_where_a_s_does_not_hold(docking_world: SimWorld) -> None:
     task = docking_task()
     backend = WorldBackend(docking_world, Docking, 1.0 / CONTROL_HZ)
@@ -187,6 +223,7 @@ def test_docking_refuses_activation_where_a_s_does_not_hold(docking_world: SimWo
 def test_table1_in_process_docking_succeeds_from_the_second_trial(tmp_path: Path) -> None:
     result = run_table1(seeds=1)
     rows = result.trials[0]
+    assert DockingTargets.of(rows).met
     assert [r.goal_reached for r in rows] == [True, True, True, True]
     assert rows[0].termination_regions_added >= 1 and not rows[0].success  # t_s had to be extended
     assert all(r.success for r in rows[1:])
@@ -400,12 +437,12 @@ def test_docking_improves_over_trials_with_real_processes(tmp_path: Path) -> Non
         assert stored is not None and stored.revision == len(rows)  # every trial refined the model
         record = memory.load(application_key("docking"), ApplicationRecord)
         assert record is not None and record.activation_id == session.trials[-1].outcome.activation_id
-    # Improvement: fewer new situations at the end than at the start, and the refined skill docks
-    # again after the first trial. (Over five runs the goal was reached in trials 1-4 as 1 1 1 0,
-    # 1 1 0 0, 1 1 0 1, 1 1 0 1, 1 1 0 1: trial 3 ends 5.1 cm across the recess axis, 1 mm outside
-    # the dock's tolerance; in-process, without the processes' delays, all 24 of 6 x 4 dock.)
-    assert rows[-1].control_clusters_inserted < rows[0].control_clusters_inserted
-    assert rows[0].goal_reached and sum(r.goal_reached for r in rows[1:]) >= 1
+    # Issue 18's targets: the dock reached in every trial, t_s firing by itself in at least 2 of
+    # trials 2-4, fewer C_s and r_s insertions in trial 4 than in trial 1. On odometry alone
+    # (localise=False) t_s rarely fired by itself (docs/refinement.md, Docking);
+    # `bench/bench_refinement.py docking-processes` runs five of these.
+    targets = DockingTargets.of(rows)
+    assert targets.met, f"{targets.describe()}\n{format_table1(rows)}"
 
 
 def attempts_told(detail: str, memory: MemoryClient) -> str:
