@@ -40,14 +40,6 @@ def compose(origin: PlanarPose, local: PlanarPose) -> tuple[float, float, float]
             wrap_angle(origin.theta + local.theta))
 
 
-def origin_of(pose: PlanarPose, local: PlanarPose) -> tuple[float, float, float]:
-    """The origin that :func:`compose` with ``local`` puts at ``pose``: where a frame must be for a
-    reading ``local`` in it to be ``pose`` (an odometry origin corrected by a position fix)."""
-    theta = pose.theta - local.theta
-    c, s = math.cos(theta), math.sin(theta)
-    return pose.x - (c * local.x - s * local.y), pose.y - (s * local.x + c * local.y), wrap_angle(theta)
-
-
 @dataclass(frozen=True)
 class Bearing:
     """Where a goal is from the robot: ``distance`` (m) and ``heading_error`` (rad, > 0: to the left)."""

@@ -56,7 +56,7 @@ import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field
 
 from ad_arch import Level, SkillKind, from_sensor, register
-from ad_arch.geometry import compose, offsets_in, origin_of, wrap_angle
+from ad_arch.geometry import compose, offsets_in, wrap_angle
 from ad_arch.refinement.arrays import FloatArray
 from ad_arch.refinement.persistence import skill_to_state
 from ad_arch.refinement.region_list import error_regions_from_demonstrations, termination_regions_from_demonstrations
@@ -77,6 +77,7 @@ from schemas.maps import DockSpec, load_site_map
 from schemas.refinement import DemonstrationRecord, RefinableSkillState, TeacherAdvice
 from schemas.robot import BaseVelocityCommand, Odometry, Pose2D, RangeScan
 from schemas.robot_description import load_robot_description
+from skills.localisation import WALL_THICKNESS, origin_for
 
 ROBOT = load_robot_description()
 SONAR_COUNT = ROBOT.sonar_count
@@ -102,11 +103,6 @@ def dock_pose(world: str) -> Pose2D:
 
 # The map is known: by default the skill docks at the docking world's dock.
 DOCKING_WORLD_DOCK = dock_pose("docking")
-
-
-# The site maps give walls as centre lines; the worlds build them this thick (and the recess's
-# width and depth between their faces).
-WALL_THICKNESS = 0.1
 
 
 class Recess(BaseModel):
@@ -318,7 +314,7 @@ class Docking(RefinedSkill):
         along, lateral = (e + gain * (f - e) for e, f in zip(estimate[:2], fix[:2], strict=True))
         heading = estimate[2] + gain * wrap_angle(fix[2] - estimate[2])
         x, y, theta = compose(self.dock, Pose2D(x=along, y=lateral, theta=heading))
-        ox, oy, otheta = origin_of(Pose2D(x=x, y=y, theta=theta), odometry)
+        ox, oy, otheta = origin_for((x, y, theta), (odometry.x, odometry.y, odometry.theta))
         self.origin = Pose2D(x=ox, y=oy, theta=otheta)
         self.fixes += 1
 
