@@ -19,11 +19,14 @@ trial 1. ``--odometry-only`` runs the skill without the localisation at the dock
 issue 18. The load average is printed with it: the process runs' timing depends on it.
 
 routes: a tour of eight routes over the rooms world (each of the six doors once, the corridor
-corner both ways) is driven ``--loops`` times. First each candidate skill drives every tour alone
+corner both ways) is driven ``--loops`` times. The candidates are the hand-made passage skills and
+(unless ``--no-learned``) ``door_pass_learned``, which the scripted teacher first demonstrates
+through four doors and then refines after each use. First each candidate skill drives every tour alone
 (``--probe-loops``), which gives its mean evaluation per door; the best of them is s_opt. Then the
 coordination skill drives the tours, choosing by its Q values, and the bench prints, per door, the
 number of route executions after which P(s_opt | door) first exceeded 0.9 and whether it still
-did at the end, the 6-step decisions, and the Q values.
+did at the end, the 6-step decisions, and the Q values; and whether the target is met: per door,
+settled within the 64 route executions and still settled at the end in 2 of 3 seeds.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import argparse
 import sys
 import time
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,19 +54,11 @@ from experiments.refinement_figures import (
     write_fig11,
     write_table1,
 )
+from experiments.routes import TOUR
 from schemas.refinement import RefinementTrial
 
 ROOT = Path(__file__).resolve().parent.parent
-TOUR = (
-    ("corridor_south", "room_2"),
-    ("room_2", "corridor_east"),
-    ("corridor_east", "room_3"),
-    ("room_3", "room_4"),
-    ("room_4", "room_1"),
-    ("room_1", "corridor_south"),
-    ("corridor_south", "corridor_east"),
-    ("corridor_east", "corridor_south"),
-)
+TARGET_SEEDS = 2  # of every 3 seeds, each door settles on s_opt and is still settled at the end
 
 
 @dataclass
@@ -76,33 +71,23 @@ class Settling:
 
 
 def _tours(coordination: RouteCoordination, loops: int, seed: int,
-           on_route: object | None = None) -> tuple[dict[tuple[str, str], list[float]], int]:
-    from experiments.routes import WorldRoutes
-    from simulator.world import SimConfig, SimWorld
+           on_route: Callable[[int], None] | None = None) -> tuple[dict[tuple[str, str], list[float]], int]:
+    from experiments.routes import run_tours
 
     evaluations: dict[tuple[str, str], list[float]] = defaultdict(list)
-    executions = 0
-    rng = np.random.default_rng(seed)
-    with SimWorld(SimConfig(world="rooms", seed=0, start="corridor")) as world:
-        routes = WorldRoutes(world, coordination)
-        for _ in range(loops):
-            for start, goal in TOUR:
-                run = routes.run(start, goal, rng)
-                executions += 1
-                for leg, outcome in run.legs:
-                    first = outcome.attempts[0]
-                    evaluations[(leg.context, first.variant)].append(first.evaluation)
-                if callable(on_route):
-                    on_route(executions)
-    return evaluations, executions
+    attempts = run_tours(coordination, loops, seed, on_route)
+    for attempt in attempts:
+        if attempt.first:
+            evaluations[(attempt.context, attempt.variant)].append(attempt.evaluation)
+    return evaluations, max((a.execution for a in attempts), default=0)
 
 
-def probe_best(loops: int) -> dict[str, tuple[str, dict[str, float]]]:
+def probe_best(loops: int, learned: bool = True) -> dict[str, tuple[str, dict[str, float]]]:
     """Each candidate alone: its mean evaluation per context, and the best candidate there."""
     from skills.coordinator import make_coordination
 
     means: dict[str, dict[str, float]] = defaultdict(dict)
-    template = make_coordination()
+    template = make_coordination(learned=learned)
     for candidate in template.base_variants["door_passing"]:
         coordination = RouteCoordination(base_variants={"door_passing": [candidate], "turn": [candidate]},
                                          adaptable_gains=template.adaptable_gains, integration=False)
@@ -112,10 +97,15 @@ def probe_best(loops: int) -> dict[str, tuple[str, dict[str, float]]]:
     return {context: (max(row, key=lambda n: row[n]), row) for context, row in means.items()}
 
 
-def settle(loops: int, seed: int, best: dict[str, str]) -> tuple[list[Settling], RouteCoordination, int]:
+def settle(loops: int, seed: int, best: dict[str, str], learned: bool = True,
+           learning_rate: float | None = None, initial_q: float | None = None,
+           ) -> tuple[list[Settling], RouteCoordination, int]:
     from skills.coordinator import make_coordination
 
-    coordination = make_coordination()
+    coordination = make_coordination(learned=learned)
+    if learning_rate is not None:
+        coordination.learning_rate = learning_rate
+    coordination.initial_q = initial_q
     first: dict[str, int] = {}
 
     def check(executions: int) -> None:
@@ -135,9 +125,11 @@ def settle(loops: int, seed: int, best: dict[str, str]) -> tuple[list[Settling],
     return rows, coordination, executions
 
 
-def routes(loops: int, probe_loops: int, seeds: int) -> None:
+def routes(loops: int, probe_loops: int, seeds: int, first_seed: int = 0, learned: bool = True,
+           learning_rate: float | None = None, initial_q: float | None = None) -> bool:
+    """Print the settling table; True when every door meets the target (see the module docstring)."""
     started = time.time()
-    probed = probe_best(probe_loops)
+    probed = probe_best(probe_loops, learned)
     print(f"candidates alone ({probe_loops} tours each), mean evaluation per door:")
     for context, (winner, row) in sorted(probed.items()):
         cells = "  ".join(f"{name} {value:.2f}" for name, value in sorted(row.items()))
@@ -148,8 +140,8 @@ def routes(loops: int, probe_loops: int, seeds: int) -> None:
     per_context: dict[str, list[int | None]] = defaultdict(list)
     at_end: dict[str, list[bool]] = defaultdict(list)
     last: RouteCoordination | None = None
-    for seed in range(seeds):
-        rows, coordination, _ = settle(loops, seed, best)
+    for seed in range(first_seed, first_seed + seeds):
+        rows, coordination, _ = settle(loops, seed, best, learned, learning_rate, initial_q)
         last = coordination
         for row in rows:
             per_context[row.context].append(row.first_settled)
@@ -158,17 +150,25 @@ def routes(loops: int, probe_loops: int, seeds: int) -> None:
                               + (f" -> {d.new_variant}" if d.new_variant else "")
                               for d in coordination.decisions) or "none"
         print(f"  seed {seed}: decisions {decisions}")
+    met_everywhere = True
     for context in sorted(per_context):
         values = per_context[context]
         settled = [v for v in values if v is not None]
         mean = f"{np.mean(settled):.1f}" if settled else "-"
+        held = sum(1 for v, end in zip(values, at_end[context], strict=True) if v is not None and end)
+        met = held >= TARGET_SEEDS * len(values) / 3
+        met_everywhere &= met
         print(f"  {context:18s} s_opt {best[context]:20s} settled after {values} (mean {mean}); "
-              f"still settled at the end in {sum(at_end[context])}/{len(values)}")
+              f"still settled at the end in {sum(at_end[context])}/{len(values)}; "
+              f"target {'met' if met else 'NOT met'}")
     if last is not None:
         print("\nQ values of the last seed:")
         for context, row in sorted(last.q.items()):
             print(f"  {context:18s} " + "  ".join(f"{n} {q:.2f}" for n, q in sorted(row.items())))
-    print(f"(routes: {time.time() - started:.1f} s)")
+    print(f"target (per door: P(s_opt) > 0.9 within {loops * len(TOUR)} route executions and still at the end, "
+          f"in {TARGET_SEEDS} of 3 seeds): {'met' if met_everywhere else 'NOT met'}")
+    print(f"(routes: {time.time() - started:.1f} s, seeds {first_seed}-{first_seed + seeds - 1})")
+    return met_everywhere
 
 
 def table1_rows(rows: Sequence[RefinementTrial]) -> str:
@@ -204,7 +204,8 @@ def main() -> int:
     parser.add_argument("part", nargs="?", choices=["all", "table1", "fig11", "routes", "docking-processes"],
                         default="all")
     parser.add_argument("--seeds", type=int, default=None, help="table1: 5; routes: 3")
-    parser.add_argument("--first-seed", type=int, default=0, help="table1: the first exploration seed")
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="table1: the first exploration seed; routes: the first seed of the coordination's")
     parser.add_argument("--world-seed", type=int, default=0,
                         help="table1, docking-processes: the world's seed (odometry errors, sonar noise)")
     parser.add_argument("--process-runs", type=int, default=5,
@@ -214,6 +215,12 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=100, help="fig11: runs per point")
     parser.add_argument("--loops", type=int, default=8, help="routes: tours with coordination")
     parser.add_argument("--probe-loops", type=int, default=5, help="routes: tours per candidate alone")
+    parser.add_argument("--learning-rate", type=float, default=None,
+                        help="routes: alpha of the coordination's Q updates (default: the coordinator's)")
+    parser.add_argument("--initial-q", type=float, default=None,
+                        help="routes: the Q value of a candidate new in a door (default: uniform in [0, 1])")
+    parser.add_argument("--no-learned", dest="learned", action="store_false",
+                        help="routes: only the hand-made passage skills as candidates (no door_pass_learned)")
     parser.add_argument("--table1-png", type=Path, default=ROOT / DEFAULT_TABLE1)
     parser.add_argument("--fig11-png", type=Path, default=ROOT / DEFAULT_FIG11)
     args = parser.parse_args()
@@ -231,7 +238,8 @@ def main() -> int:
         print(format_fig11(fig.learning_rate_sweep, fig.skill_count_sweep, fig.temperature))
         print(f"wrote {write_fig11(fig, args.fig11_png)} ({time.time() - started:.1f} s)\n")
     if args.part in ("all", "routes"):
-        routes(args.loops, args.probe_loops, args.seeds or 3)
+        routes(args.loops, args.probe_loops, args.seeds or 3, args.first_seed, args.learned, args.learning_rate,
+               args.initial_q)
     if args.part == "docking-processes":
         docking_processes(args.process_runs, args.world_seed, localise=not args.odometry_only)
     return 0

@@ -2,6 +2,7 @@
 
     ad refinement-figures fig11  [--out docs/img/fig11_coordination.png] [--runs 100]
     ad refinement-figures table1 [--out docs/img/table1_docking.png] [--seeds 5]
+    ad refinement-figures doors  [--out docs/img/doors_coordination.png] [--seed 0]
 
 (``ad figures`` already draws the AD paper's Figs. 12-14; :func:`write_refinement_figure` is the
 one call an ``ad figures fig11`` / ``ad figures table1`` would make.)
@@ -30,6 +31,7 @@ from schemas.refinement import RefinementTrial
 
 DEFAULT_FIG11 = Path("docs/img/fig11_coordination.png")
 DEFAULT_TABLE1 = Path("docs/img/table1_docking.png")
+DEFAULT_DOORS = Path("docs/img/doors_coordination.png")
 
 
 @dataclass(frozen=True)
@@ -226,7 +228,83 @@ def format_table1_result(result: Table1Result) -> str:
     return "\n".join(lines)
 
 
+# ---- door passing over route executions -----------------------------------------------------------
+
+
+def run_doors(seed: int = 0, loops: int = 8) -> list[Any]:
+    """The coordination over ``loops`` tours of the rooms world with the hand-made and the learned
+    passage skills as candidates (``experiments.routes.run_tours``): every attempt."""
+    from experiments.routes import run_tours
+    from skills.coordinator import make_coordination
+
+    return run_tours(make_coordination(learned=True), loops, seed)
+
+
+def _door_widths() -> dict[str, float]:
+    from skills.route_planner import rooms_graph
+
+    return {p.name: p.width for p in rooms_graph().doors() if p.width is not None}
+
+
+def format_doors(attempts: Sequence[Any]) -> str:
+    """Per door and candidate: successes / attempts and the mean time of the successes."""
+    lines = ["door (width)             candidate                          success   mean time (s)"]
+    widths = _door_widths()
+    for context in sorted({a.context for a in attempts}):
+        for variant in sorted({a.variant for a in attempts if a.context == context}):
+            mine = [a for a in attempts if a.context == context and a.variant == variant]
+            times = [a.duration for a in mine if a.succeeded]
+            width = f" ({widths[context]:.1f} m)" if context in widths else ""
+            mean = f"{sum(times) / len(times):.1f}" if times else "-"
+            lines.append(f"  {context + width:24s} {variant:34s} {sum(a.succeeded for a in mine):3d}/{len(mine):<3d}"
+                         f"   {mean}")
+    return "\n".join(lines)
+
+
+def write_doors(attempts: Sequence[Any], path: str | Path = DEFAULT_DOORS, seed: int = 0) -> Path:
+    """One panel per door: each attempt's time against the route execution, by candidate (filled:
+    passed, a cross: failed, at the time it took to fail)."""
+    widths = _door_widths()
+    contexts = sorted({a.context for a in attempts}, key=lambda c: (-widths.get(c, 0.0), c))
+    skills = sorted({a.skill for a in attempts})
+    colours = {skill: f"C{i}" for i, skill in enumerate(skills)}
+    columns = 4
+    rows = (len(contexts) + columns - 1) // columns
+    figure = new_figure(1600, 380 * rows + 80)
+    figure.suptitle(f"Door passing over route executions: the coordination's attempts (seed {seed})",
+                    fontsize="x-large", fontweight="bold")
+    grid = figure.subplots(rows, columns, squeeze=False)
+    for index, context in enumerate(contexts):
+        axes = grid[index // columns][index % columns]
+        width = f", {widths[context]:.1f} m" if context in widths else ""
+        axes.set(title=f"{context}{width}", xlabel="route execution", ylabel="time (s)")
+        for skill in skills:
+            mine = [a for a in attempts if a.context == context and a.skill == skill]
+            series = [("passed", [a for a in mine if a.succeeded and "@" not in a.variant], "o", 22, skill),
+                      ("clone", [a for a in mine if a.succeeded and "@" in a.variant], "D", 36, f"{skill}@{context}"),
+                      ("failed", [a for a in mine if not a.succeeded], "x", 40, f"{skill} failed")]
+            for _, points, marker, size, label in series:
+                if points:
+                    axes.scatter([a.execution for a in points], [a.duration for a in points], color=colours[skill],
+                                 s=size, marker=marker, label=label)
+        axes.set_ylim(bottom=0.0, top=max((a.duration for a in attempts if a.context == context), default=1.0) * 1.3)
+        axes.set_xlim(0, max((a.execution for a in attempts), default=1) + 1)
+        axes.grid(True, alpha=0.3)
+        axes.legend(loc="upper center", fontsize="small", ncols=2)
+    for index in range(len(contexts), rows * columns):
+        grid[index // columns][index % columns].set_axis_off()
+    return save(figure, path)
+
+
 # ---- the command line ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DoorsResult:
+    """Every attempt of the coordination over the tours, and its seed."""
+
+    seed: int
+    attempts: tuple[Any, ...]
 
 
 @dataclass(frozen=True)
@@ -235,15 +313,22 @@ class WrittenFigure:
 
     figure: str
     written: Path
-    result: Fig11Result | Table1Result
+    result: Fig11Result | Table1Result | DoorsResult
+
+
+FIGURES = {"fig11": DEFAULT_FIG11, "table1": DEFAULT_TABLE1, "doors": DEFAULT_DOORS}
 
 
 def write_refinement_figure(figure: str, out: Path | None = None, runs: int = 100, seeds: int = 5,
-                            say: Callable[[str], None] = print) -> WrittenFigure:
-    """Compute and write ``fig11`` or ``table1``, saying its numbers."""
-    if figure not in ("fig11", "table1"):
-        raise ConfigError(f"figure: {figure!r} is not 'fig11' or 'table1'")
-    path = writable_png(out or (DEFAULT_FIG11 if figure == "fig11" else DEFAULT_TABLE1))
+                            say: Callable[[str], None] = print, seed: int = 0) -> WrittenFigure:
+    """Compute and write ``fig11``, ``table1`` or ``doors``, saying its numbers."""
+    if figure not in FIGURES:
+        raise ConfigError(f"figure: {figure!r} is not one of {sorted(FIGURES)}")
+    path = writable_png(out or FIGURES[figure])
+    if figure == "doors":
+        attempts = run_doors(seed=seed)
+        say(format_doors(attempts))
+        return WrittenFigure(figure, write_doors(attempts, path, seed), DoorsResult(seed, tuple(attempts)))
     result: Fig11Result | Table1Result
     if figure == "fig11":
         if runs < 1:
@@ -263,21 +348,24 @@ def add_refinement_figures_arguments(subparsers: Any) -> argparse.ArgumentParser
     parser: argparse.ArgumentParser = subparsers.add_parser(
         "refinement-figures", help="reproduce Fig. 11 and Table 1 of Kaiser & Dillmann 1997 as PNG",
         description="fig11: trials until P(s_opt) > 0.9 against alpha and the number of skills. table1: "
-                    "docking refinement per trial, in this process against a SimWorld.")
-    parser.add_argument("figure", choices=["fig11", "table1"])
+                    "docking refinement per trial, in this process against a SimWorld. doors: the coordination's "
+                    "door passing over 64 route executions of the rooms world, per door and candidate.")
+    parser.add_argument("figure", choices=["fig11", "table1", "doors"])
     parser.add_argument("--out", type=Path, default=None, help="PNG path (default docs/img/...)")
     parser.add_argument("--runs", type=whole_number(1), default=100, help="fig11: runs per point")
     parser.add_argument("--seeds", type=whole_number(1), default=5, help="table1: seeds of the exploration noise")
+    parser.add_argument("--seed", type=whole_number(0), default=0, help="doors: seed of the coordination's selections")
     add_json_argument(parser, "figure, written (the PNG's path), result (fig11: learning_rate_sweep, "
                               "skill_count_sweep, temperature, runs; table1: trials per seed, selected_sonars, "
-                              "control_clusters, evaluation_clusters, demonstration_actions)")
+                              "control_clusters, evaluation_clusters, demonstration_actions; doors: seed, attempts)")
     parser.set_defaults(handler=cmd_refinement_figures)
     return parser
 
 
 def cmd_refinement_figures(args: argparse.Namespace) -> int:
     say = progress(args.json)
-    written = write_refinement_figure(args.figure, args.out, runs=args.runs, seeds=args.seeds, say=say)
+    written = write_refinement_figure(args.figure, args.out, runs=args.runs, seeds=args.seeds, say=say,
+                                      seed=args.seed)
     say(f"wrote {written.written}")
     if args.json:
         print_json(written)

@@ -5,6 +5,7 @@ runner against a SimWorld, instead of the skill processes and zenoh."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,12 +13,15 @@ import numpy as np
 from ad_arch.memory import LongTermMemory
 from ad_arch.refinement.integration import RouteCoordination, Selection
 from ad_arch.skill import Skill
+from experiments.door_teaching import PassageFeedback
 from schemas.control import SkillState
 from schemas.robot import Pose2D
 from simulator.inprocess import WorldSkillRunner
 from simulator.world import SimWorld
 from skills.coordinator import LegOutcome, activation_for, conclude, evaluation_for, fallback_for, origin_after_teleport
 from skills.docking import Docking
+from skills.door_learning import NAME as LEARNED
+from skills.door_learning import DoorPassLearned, ensure_clone_model
 from skills.door_passing import PASSAGE_SKILLS, PassageSkill
 from skills.route_planner import Leg, plan_route, rooms_graph, route_legs, with_reference_durations
 
@@ -46,7 +50,10 @@ class WorldRoutes:
     """
 
     def __init__(self, world: SimWorld, coordination: RouteCoordination, model_store: LongTermMemory | None = None,
-                 control_period: float = 0.1, localise_every_leg: bool = False) -> None:
+                 control_period: float = 0.1, localise_every_leg: bool = False,
+                 feedback: PassageFeedback | None = None) -> None:
+        self.feedback = feedback
+        self.runs = 0
         self.localise_every_leg = localise_every_leg
         self.world = world
         self.coordination = coordination
@@ -65,6 +72,10 @@ class WorldRoutes:
             skill = Docking()
             skill.model_store = self.model_store
             return skill
+        if name == LEARNED:
+            learned = DoorPassLearned()
+            learned.model_store = self.model_store
+            return learned
         return PASSAGE_SKILLS[name]()
 
     def run(self, start: str, goal: str, rng: np.random.Generator) -> RouteRun:
@@ -82,11 +93,18 @@ class WorldRoutes:
             selection: Selection | None = self.coordination.select(leg.context, leg.kind, rng)
             for _ in range(2):
                 assert selection is not None
-                name, params, budget = activation_for(leg, selection, origin)
+                self.runs += 1
+                name, params, budget = activation_for(leg, selection, origin, seed=self.runs)
                 skill = self._skill(name)
-                result = self.runner.run(skill, skill.params.model_validate(params), max_duration=budget)
+                if name == LEARNED and self.model_store is not None:
+                    ensure_clone_model(self.model_store, selection.variant.name)
+                activation_id = f"route-{self.runs}"
+                result = self.runner.run(skill, skill.params.model_validate(params), max_duration=budget,
+                                         activation_id=activation_id)
+                if name == LEARNED and self.feedback is not None:
+                    self.feedback.refine(self.world, leg, activation_id)
                 succeeded = result.outcome.state is SkillState.SUCCEEDED
-                if isinstance(skill, PassageSkill) and skill.origin is not None:
+                if isinstance(skill, PassageSkill | DoorPassLearned) and skill.origin is not None:
                     origin = skill.origin  # corrected at the door: the next leg starts from it
                 evaluation = evaluation_for(leg, selection, succeeded, result.duration, result.outcome.detail)
                 conclude(self.coordination, leg, selection, evaluation, following, outcome)
@@ -110,3 +128,65 @@ class WorldRoutes:
             heading = leg.dock[2]
         self.world.set_base_velocity(0.0, 0.0)
         self.world.place_robot(x1, y1, heading)
+
+
+# A tour of eight routes over the rooms world: each of the six doors once, the corridor corner both ways.
+TOUR = (
+    ("corridor_south", "room_2"),
+    ("room_2", "corridor_east"),
+    ("corridor_east", "room_3"),
+    ("room_3", "room_4"),
+    ("room_4", "room_1"),
+    ("room_1", "corridor_south"),
+    ("corridor_south", "corridor_east"),
+    ("corridor_east", "corridor_south"),
+)
+
+
+@dataclass(frozen=True)
+class Attempt:
+    """One attempt at one leg of a tour: which route execution, where, by which variant, how it went."""
+
+    execution: int
+    context: str
+    variant: str
+    skill: str
+    succeeded: bool
+    duration: float
+    evaluation: float
+    first: bool
+
+
+def run_tours(coordination: RouteCoordination, loops: int, seed: int,
+              on_route: Callable[[int], None] | None = None) -> list[Attempt]:
+    """``loops`` tours in a fresh rooms world, choosing by ``coordination`` (seed of its selections).
+
+    When ``door_pass_learned`` is a candidate, the scripted teacher first demonstrates it through
+    four doors (``experiments.door_teaching``) and refines it after each of its applications.
+    """
+    from experiments.door_teaching import teach_passage
+    from simulator.world import SimConfig
+
+    attempts: list[Attempt] = []
+    executions = 0
+    rng = np.random.default_rng(seed)
+    with SimWorld(SimConfig(world="rooms", seed=0, start="corridor")) as world:
+        learned = any(v.skill == LEARNED for variants in coordination.base_variants.values() for v in variants)
+        if learned:
+            backend, _, _ = teach_passage(world, seed=0)
+            world.reset(0, "corridor")
+            routes = WorldRoutes(world, coordination, model_store=backend.store,
+                                 feedback=PassageFeedback(backend.store))
+        else:
+            routes = WorldRoutes(world, coordination)
+        for _ in range(loops):
+            for start, goal in TOUR:
+                run = routes.run(start, goal, rng)
+                executions += 1
+                for leg, outcome in run.legs:
+                    for index, attempt in enumerate(outcome.attempts):
+                        attempts.append(Attempt(executions, leg.context, attempt.variant, attempt.skill,
+                                                attempt.succeeded, attempt.duration, attempt.evaluation, index == 0))
+                if on_route is not None:
+                    on_route(executions)
+    return attempts

@@ -13,7 +13,8 @@ attempt is evaluated and then retried once with the best other candidate, from w
 stopped; the coordinator fails if that fails too.
 
 Candidates per kind of edge: door passing and turns: ``door_pass_odometry`` and
-``door_pass_sonar``; docking: ``docking`` (the learned skill, applied as it is) and
+``door_pass_sonar``, and with ``learned`` ``door_pass_learned`` (its clones get their own model in
+memory, copied from the original's when first used); docking: ``docking`` (the learned skill, applied as it is) and
 ``door_pass_sonar`` (into the recess as through a door).
 """
 
@@ -35,6 +36,8 @@ from schemas.control import SkillState
 from schemas.refinement import CoordinationState, EdgeEvaluation, IntegrationRecord
 from schemas.robot import Pose2D
 
+from .door_learning import NAME as LEARNED
+from .door_learning import clone_model_key, ensure_clone_model
 from .door_passing import DoorPassOdometry, DoorPassSonar
 from .localisation import origin_for
 from .route_planner import Leg, leg_from_params
@@ -43,13 +46,19 @@ STATE_KEY = "skills/coordinator/state"
 DOCKING_BUDGET = 300
 
 
-def make_coordination(rule: str = "simple", learning_rate: float = 0.3, sufficient: float = 0.6) -> RouteCoordination:
-    """The candidates of the rooms world and the gains a coordination may adapt (gamma_r each)."""
+def make_coordination(rule: str = "simple", learning_rate: float = 1.0, sufficient: float = 0.6,
+                      learned: bool = False) -> RouteCoordination:
+    """The candidates of the rooms world and the gains a coordination may adapt (gamma_r each);
+    ``learned`` adds the passage skill learned from demonstrations (``door_pass_learned``) for
+    doors and the corner."""
     odometry = Variant("door_pass_odometry", "door_pass_odometry", "passage", DoorPassOdometry.default_gains.as_dict())
     sonar = Variant("door_pass_sonar", "door_pass_sonar", "passage", DoorPassSonar.default_gains.as_dict())
     docking = Variant("docking", "docking", "docking", {})
+    passages: list[Variant] = [odometry, sonar]
+    if learned:
+        passages.append(Variant(LEARNED, LEARNED, "learned_passage", {}))
     return RouteCoordination(
-        base_variants={"door_passing": [odometry, sonar], "turn": [odometry, sonar], "docking": [docking, sonar]},
+        base_variants={"door_passing": passages, "turn": passages, "docking": [docking, sonar]},
         adaptable_gains={
             "door_pass_odometry": {"speed": 0.15, "door_speed": 0.2},
             "door_pass_sonar": {"speed": 0.15, "door_speed": 0.1, "centring": 1.0},
@@ -60,10 +69,16 @@ def make_coordination(rule: str = "simple", learning_rate: float = 0.3, sufficie
     )
 
 
-def activation_for(leg: Leg, selection: Selection, origin: Pose2D) -> tuple[str, dict[str, Any], float]:
+def activation_for(leg: Leg, selection: Selection, origin: Pose2D, seed: int = 0) -> tuple[str, dict[str, Any], float]:
     """The skill to activate for the leg, its parameters, and how long it may take (s)."""
     skill = selection.variant.skill
     budget = max(60.0, 4.0 * leg.reference_duration)
+    if skill == LEARNED:
+        # A clone of the learned skill is the same skill with its own model (refined on line).
+        params = leg.passage_params(origin, {}, int(budget * 10))
+        del params["gains"]
+        params.update(refine=True, seed=seed, model_key=clone_model_key(selection.variant.name))
+        return skill, params, budget
     if skill == "docking":
         assert leg.dock is not None
         x, y, theta = leg.dock
@@ -124,6 +139,7 @@ class CoordinatorParams(Params):
     seed: int = Field(default=0, ge=0)
     retry: bool = Field(default=True, description="after a failed attempt, finish the leg with the best other skill")
     rule: str = Field(default="simple", pattern="^(simple|watkins)$")
+    learned: bool = Field(default=False, description="door_pass_learned is a candidate too (its model in memory)")
     memory_key: str = Field(default=STATE_KEY)
 
 
@@ -149,7 +165,7 @@ class Coordinator(Skill):
         self.config = params
         self.leg = leg_from_params(params)
         self.rng = np.random.default_rng(params.seed)
-        self.coordination = make_coordination(rule=params.rule)
+        self.coordination = make_coordination(rule=params.rule, learned=params.learned)
         try:
             stored = self.memory.load(params.memory_key, CoordinationState)
         except (MemoryError_, RemoteError) as exc:
@@ -163,7 +179,9 @@ class Coordinator(Skill):
 
     def _start(self, selection: Selection) -> None:
         assert self.leg is not None
-        skill, params, budget = activation_for(self.leg, selection, self.config.odometry_origin)
+        skill, params, budget = activation_for(self.leg, selection, self.config.odometry_origin, self.config.seed)
+        if skill == LEARNED:
+            ensure_clone_model(self.memory, selection.variant.name)
         self.selection = selection
         self.started = self.now()
         self.budget = budget

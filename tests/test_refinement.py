@@ -618,3 +618,16 @@ def test_the_figures_frame_rejects_bad_input(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"\.png"):
         save(new_figure(200, 200), tmp_path / "figure.jpg")
     assert not (tmp_path / "figure.jpg").exists()
+
+
+def test_route_coordination_starts_new_q_values_at_random_or_at_the_given_value() -> None:
+    from ad_arch.refinement.integration import RouteCoordination, Variant
+
+    variants = {"door": [Variant("a", "a", "door", {}), Variant("b", "b", "door", {})]}
+    rng = np.random.default_rng(0)
+    paper = RouteCoordination(base_variants=variants, adaptable_gains={}).ensure_context("C", "door", rng)
+    assert len(set(paper.values())) == 2 and all(0.0 <= q <= 1.0 for q in paper.values())
+    optimistic = RouteCoordination(base_variants=variants, adaptable_gains={}, initial_q=1.0)
+    assert optimistic.ensure_context("C", "door", rng) == {"a": 1.0, "b": 1.0}
+    with pytest.raises(ValueError, match="initial_q"):
+        RouteCoordination(base_variants=variants, adaptable_gains={}, initial_q=1.5)

@@ -117,6 +117,7 @@ class RouteCoordination:
     adaptation_budget: int = 8
     adaptation_rate: float = 0.5
     integration: bool = True
+    initial_q: float | None = None
     q: dict[str, dict[str, float]] = field(default_factory=dict)
     applications: dict[str, dict[str, int]] = field(default_factory=dict)
     history: dict[tuple[str, str], list[float]] = field(default_factory=dict)
@@ -128,6 +129,8 @@ class RouteCoordination:
     _pending: tuple[str, SRVAction] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
+        if self.initial_q is not None and not 0.0 <= self.initial_q <= 1.0:
+            raise ValueError(f"initial_q: Q values lie in [0, 1], got {self.initial_q}")
         if self.rule not in ("simple", "watkins"):
             raise ValueError(f"rule: {self.rule!r} is not 'simple' or 'watkins'")
         for kind, variants in self.base_variants.items():
@@ -157,11 +160,12 @@ class RouteCoordination:
         return [*self.base_variants[kind], *(c for c in self.clones.values() if c.context == context)]
 
     def ensure_context(self, context: str, kind: str, rng: np.random.Generator) -> dict[str, float]:
-        """Q values for the context, new ones uniform in [0, 1] (the paper's random initialisation)."""
+        """Q values for the context, new ones uniform in [0, 1] (the paper's random initialisation),
+        or ``initial_q`` when it is set."""
         row = self.q.setdefault(context, {})
         for variant in self.candidates(context, kind):
             if variant.name not in row:
-                row[variant.name] = float(rng.uniform(0.0, 1.0))
+                row[variant.name] = float(rng.uniform(0.0, 1.0)) if self.initial_q is None else self.initial_q
         return row
 
     def probabilities(self, context: str, kind: str) -> dict[str, float]:
