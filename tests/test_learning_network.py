@@ -11,6 +11,7 @@ import pytest
 from pydantic import ValidationError
 
 from ad_arch.learning import (
+    Activated,
     NetworkParams,
     NetworkState,
     StochasticRBFNetwork,
@@ -199,6 +200,60 @@ def test_only_activated_nodes_update_their_reward_and_weights() -> None:
     assert after.node_rewards[1] == before.node_rewards[1] == 0.5
     assert after.node_rewards[0] == 0.7
     assert after.weights[0] != before.weights[0]
+
+
+def test_with_the_nearest_reading_only_the_nearest_node_of_the_receptive_field_learns() -> None:
+    """Two nodes both above a_min for an input between them: with ``activated=nearest`` only
+    the nearer one takes the reinforcement and changes its weights (eq. 9)."""
+    params = small_params(activated=Activated.NEAREST)
+    network = StochasticRBFNetwork(params)
+    radius = receptive_radius(params)
+    first, second = np.array([0.0, 0.0]), np.array([1.1 * radius, 0.0])
+    for x in (first, second):
+        network.act(x)
+        network.reinforce(0.5)
+    between = np.array([0.4 * radius, 0.0])  # nearer the first node, within both receptive fields
+    raw, _ = network.activations(between)
+    assert np.all(raw >= params.a_min)
+    before = network.to_state()
+    for reinforcement in (0.9, 0.1, 0.7):
+        network.act(between)
+        network.reinforce(reinforcement)
+    after = network.to_state()
+    assert after.node_rewards == [0.7, 0.5]
+    assert after.weights[1] == before.weights[1]
+    assert after.weights[0] != before.weights[0]
+    assert after.node_experience[1] == before.node_experience[1]
+
+
+def test_exploration_beyond_the_actuator_limit_is_not_credited() -> None:
+    """A recommendation past the limit with the final action past it too performs the limit
+    both ways: eq. 7's eligibility is zero and no weight moves, whatever the reward change."""
+    network = StochasticRBFNetwork(small_params(n_outputs=1, sigma_action_initial=0.01, sigma_action_min=0.01,
+                                                initial_weight_scale=0.0))
+    x = np.array([0.0, 0.0])
+    network.act(x)
+    network.reinforce(0.5)
+    network.end_cycle()
+    state = network.to_state()
+    network = StochasticRBFNetwork.from_state(state.model_copy(update={"weights": [[2.0]]}))
+    limits = np.array([1.5])
+    action = network.act(x, limits=limits)
+    assert abs(float(action.final[0]) - 2.0) < 0.1
+    np.testing.assert_array_equal(action.performed, limits)
+    network.reinforce(0.9)
+    assert network.to_state().weights == [[2.0]]
+    # without limits the same exploration is credited
+    free = StochasticRBFNetwork.from_state(state.model_copy(update={"weights": [[2.0]]}))
+    free.act(x)
+    free.reinforce(0.9)
+    assert free.to_state().weights != [[2.0]]
+
+
+def test_limits_must_match_the_outputs() -> None:
+    network = StochasticRBFNetwork(small_params())
+    with pytest.raises(ValueError, match="limits must have shape"):
+        network.act(np.array([0.0, 0.0]), limits=np.array([1.0]))
 
 
 # --- reward and validation ---------------------------------------------------------------

@@ -6,6 +6,7 @@ of the watch and orientation cycles, for unit tests only.
 
 from ad_arch.learning.network import (
     Action,
+    Activated,
     GeneratorState,
     NetworkParams,
     NetworkState,
@@ -17,6 +18,7 @@ from ad_arch.learning.network import (
 
 __all__ = [
     "Action",
+    "Activated",
     "GeneratorState",
     "NetworkParams",
     "NetworkState",

@@ -78,6 +78,7 @@ reward however good the action), not how well the action has been learned.
 
 from __future__ import annotations
 
+import enum
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -93,6 +94,16 @@ FloatArray = NDArray[np.float64]
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+
+
+class Activated(str, enum.Enum):
+    """The nodes that eq. 9 counts as *activated* for a perceived situation."""
+
+    RECEPTIVE_FIELD = "receptive_field"
+    """every node whose raw activation is at least a_min"""
+    NEAREST = "nearest"
+    """the node with the highest activation: the region of the discretised input space the
+    situation is in"""
 
 
 class NetworkParams(Message):
@@ -126,6 +137,8 @@ class NetworkParams(Message):
     reward_delay: Annotated[int, Field(ge=0, le=10)] = 0
     """Actions taken after an action before its reinforcement arrives: 0 when an action's
     effect shows in the next observation; see the module docstring."""
+    activated: Activated = Activated.RECEPTIVE_FIELD
+    """Which nodes eq. 9 counts as activated (the module docstring has both readings)."""
     seed: Annotated[int, Field(ge=0)]
 
     @model_validator(mode="after")
@@ -200,17 +213,20 @@ class NetworkState(Message):
 
 @dataclass(frozen=True, eq=False)
 class Action:
-    """What ``act`` chose: the action to apply, the network's recommendation and
-    the exploration standard deviation used (all in action units)."""
+    """What ``act`` chose, in action units: the final action of eq. 4, the network's
+    recommendation (eq. 3), the exploration standard deviation used, and the action performed
+    (the final one within the actuator's ``limits``; the final one without limits)."""
 
     final: FloatArray
     recommended: FloatArray
     sigma: float
+    performed: FloatArray
 
 
 @dataclass(frozen=True, eq=False)
 class _PendingAction:
     action: Action
+    performed_recommendation: FloatArray
     activations: FloatArray
     normalised_activations: FloatArray
 
@@ -289,13 +305,16 @@ class StochasticRBFNetwork:
         normalised = raw / total if total > 0.0 else np.zeros_like(raw)
         return raw, normalised
 
-    def act(self, x: FloatArray, explore: bool = True) -> Action:
+    def act(self, x: FloatArray, explore: bool = True, limits: FloatArray | None = None) -> Action:
         """Choose an action for the normalised input ``x`` (eqs. 1-4).
 
         Allocates a node centred on ``x`` when every activation is below
         ``a_min``, also when not exploring, because without it the
         normalisation of eq. 2 is undefined far from every node. With
-        ``explore=False`` the final action is the recommended one. Up to
+        ``explore=False`` the final action is the recommended one. ``limits``
+        is the largest magnitude of each component the actuator performs: the
+        performed action is the final one within them, and eq. 7 credits the
+        exploration that was performed (see the module docstring). Up to
         ``reward_delay + 1`` actions wait for their reinforcement, oldest
         first; beyond that the oldest, never reinforced, is forgotten.
         """
@@ -308,10 +327,17 @@ class StochasticRBFNetwork:
         recommended = normalised @ self._weights
         sigma = float(normalised @ self._node_sigmas())
         final = self._rng.normal(recommended, sigma) if explore else recommended.copy()
-        recommended.flags.writeable = False
-        final.flags.writeable = False
-        action = Action(final=final, recommended=recommended, sigma=sigma)
-        self._pending.append(_PendingAction(action, raw, normalised))
+        if limits is None:
+            performed, performed_recommendation = final.copy(), recommended.copy()
+        else:
+            bound = np.abs(np.asarray(limits, dtype=float))
+            if bound.shape != recommended.shape:
+                raise ValueError(f"limits must have shape {recommended.shape}, got shape {bound.shape}")
+            performed, performed_recommendation = np.clip(final, -bound, bound), np.clip(recommended, -bound, bound)
+        for array in (recommended, final, performed):
+            array.flags.writeable = False
+        action = Action(final=final, recommended=recommended, sigma=sigma, performed=performed)
+        self._pending.append(_PendingAction(action, performed_recommendation, raw, normalised))
         self._last_sigma = sigma
         return action
 
@@ -326,14 +352,18 @@ class StochasticRBFNetwork:
         missing = self.size - pending.activations.size  # nodes allocated since that action: inactive for it
         activations = np.pad(pending.activations, (0, missing))
         normalised_activations = np.pad(pending.normalised_activations, (0, missing))
-        # eq. 7
-        eligibility = np.outer(
-            normalised_activations, (action.final - action.recommended) / action.sigma
-        )
+        # eq. 7, of the performed exploration: beyond the actuator's limit a change of the final
+        # action changes nothing, so it must not be credited
+        exploration = action.performed - pending.performed_recommendation
+        eligibility = np.outer(normalised_activations, exploration / action.sigma)
         # eq. 8
         self._traces = self._params.nu * self._traces + (1.0 - self._params.nu) * eligibility
         # eq. 9: see the module docstring for the reading of its condition
-        activated = activations >= self._params.a_min
+        if self._params.activated is Activated.NEAREST:
+            activated = np.zeros(self.size, dtype=bool)
+            activated[int(np.argmax(activations))] = True
+        else:
+            activated = activations >= self._params.a_min
         reward_change = np.zeros(self.size)
         compared = activated & self._node_has_reward
         reward_change[compared] = reinforcement - self._node_rewards[compared]

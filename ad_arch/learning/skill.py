@@ -11,8 +11,9 @@ The loop is this class's: each step it first gives the action of the previous st
 reinforcement (eq. 10 of the error observed now; 0 when the target was lost), then acts on the
 new observation (eqs. 1-4); with the network's ``reward_delay`` d it is the action d steps
 older that is reinforced, once its effect can be seen. An action is limited to ``limits()``
-before it is sent, because the actuator refuses commands beyond its range; the network's
-exploration is unchanged (the ``LearningStep`` data object shows both). With ``learn=False``
+before it is sent, because the actuator refuses commands beyond its range, and the network
+learns from the action performed (the ``LearningStep`` data object shows it and the
+recommendation). With ``learn=False``
 the skill acts greedily and leaves the network as it is.
 
 Persistence: on activation the network comes from long-term memory (``skills/<name>/network``),
@@ -173,9 +174,8 @@ class LearningSkill(Skill):
         if observation.x is None:
             stop = np.zeros(network.params.n_outputs)
             return self._outputs(observation, reinforcement, stop, stop, network.sigma)
-        action = network.act(observation.x, explore=self.learning)
-        applied = np.clip(action.final, -self.limits(), self.limits())
-        return self._outputs(observation, reinforcement, applied, action.recommended, action.sigma)
+        action = network.act(observation.x, explore=self.learning, limits=self.limits())
+        return self._outputs(observation, reinforcement, action.performed, action.recommended, action.sigma)
 
     def _outputs(self, observation: Observation, reinforcement: float | None, applied: FloatArray,
                  recommended: FloatArray, sigma: float) -> dict[str, Message]:
