@@ -47,9 +47,31 @@ node is always activated); an activated node takes ``r_j = r_ext`` and the
 others keep their last value, so their reward change and their weight update
 are zero. The reinforcement does not depend on the output ``k``, so one value
 is kept per node. A node's first reinforcement has nothing to be compared with
-and changes no weight. Node rewards persist across cycles: the first action of
-a cycle is compared with the first action of the previous cycle from the same
-start, which is exactly the comparison the paper describes.
+and changes no weight. Node rewards persist across cycles.
+
+Which nodes are activated has two readings (``NetworkParams.activated``). With
+``receptive_field`` (above) a node is activated up to the allocation radius from
+its centre, 0.25 normalised units (40 px) for watch, about the distance the
+target moves in one saturated step: the node on the paper's start is still
+activated after the first action, and its next cycle compares its first action
+with that later, nearer situation, and every node on the path compares
+consecutive steps. The reward change is then mostly the progress between two
+situations, whatever the exploration did, and times the unit-scale eligibility
+of eq. 7 it makes the weights random-walk (watch, seed 104 after 10 cycles:
+the start node's pan weight -0.25 rad/s where -1.5 is needed, at an experience of
+29, so at sigma 0.09 rad/s). With ``nearest`` only the node with the highest activation is
+activated: the input layer "discretizes the input space" and the text
+compares "the action result with the last action result performed in the same
+state", the state being the region the situation falls in. The start node then
+compares a cycle's first action with the previous cycle's first action, the
+comparison the paper describes; watch uses it.
+
+Eq. 7's final action is the action performed. The skills' actuators take rates
+up to a limit, and ``act`` (given ``limits``) credits the exploration that was
+performed: ``clip(final) - clip(recommended)``. Beyond the limit a change of the
+final action changes nothing, and crediting it lets a saturated node's weight
+random-walk beyond the limit, where through eq. 2 it still pulls the actions of
+its neighbours.
 
 Delayed reinforcement. Eq. 10's reinforcement "after the action is performed"
 must see the action's effect. For watch the next observation does (the turret
@@ -478,11 +500,15 @@ def watch_network_params(seed: int) -> NetworkParams:
     - sigma_action_initial = 0.8 rad/s and sigma_decay_experience = 10: wide exploration
       where the network is new, quickly narrowed where it is practised (the centre, where the
       target must stay within 10 px).
+    - activated = nearest (eq. 9, module docstring): with every node of the receptive field
+      activated, consecutive steps compared different situations and the weights drifted.
+      beta = 4.0 (was 3.0) with it: the nearest node alone learns at each step, so each node
+      takes fewer updates.
     """
     return NetworkParams(
         n_inputs=2,
         n_outputs=2,
-        beta=3.0,
+        beta=4.0,
         nu=0.3,
         sigma_rbf=0.2,
         a_min=0.2,
@@ -491,6 +517,7 @@ def watch_network_params(seed: int) -> NetworkParams:
         sigma_decay_experience=10.0,
         reward_k=8.0,
         reward_history_length=2000,
+        activated=Activated.NEAREST,
         seed=seed,
     )
 

@@ -232,14 +232,16 @@ def _orientation_params(source: NetworkSource, seed: int, learn: bool = True) ->
     return OrientationParams(learn=learn, network=source, seed=seed)
 
 
-NEW_START_CYCLES = 20
+NEW_START_CYCLES = 40
 NEW_START_PAPER_EVERY = 4
 
 
 def new_start_schedule(cycles: int = NEW_START_CYCLES, paper_every: int = NEW_START_PAPER_EVERY) -> list[str]:
     """The starts of ``cycles`` cycles from random starts where every ``paper_every``-th (0: none)
     is the paper's start again, so that learning new starts rehearses the first one (without it
-    the paper's start was no longer centred after the new starts in some seeds)."""
+    the paper's start was no longer centred after the new starts in some seeds). 40 cycles by
+    default: with 20 the far side of the image had too few visits (held-out starts centred in
+    83 % against 91 % with 40, seeds 120-126)."""
     if paper_every < 0:
         raise ValueError(f"paper_every must be 0 (never) or positive, got {paper_every}")
     return ["paper" if paper_every and index % paper_every == 0 else "random" for index in range(1, cycles + 1)]
