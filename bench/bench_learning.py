@@ -9,7 +9,7 @@ Per seed, from a new network (experiments.training.cycles defines cycles and suc
 
 - watch: ``--watch-cycles`` learning cycles from the paper's start; the cycle it is *learned* at
   is the first of 3 consecutive successes (centred within 10 px and held 5 steps, reached within
-  15 actions); its final steps are those of a greedy cycle (no exploration) from the same start.
+  10 actions); its final steps are those of a greedy cycle (no exploration) from the same start.
   Then ``--new-start-cycles`` learning cycles from random starts (every ``--paper-every``-th from the
   paper's start again: ``new_start_schedule``), and greedy cycles from the
   paper's start (not forgotten?) and from ``--new-starts`` held-out random starts (the same for
@@ -349,7 +349,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         report.approach = bench_approach(pipeline, memory, args)
     sys.stderr.write("\n")
     print_table(report)
-    print(f"\ntotal {time.monotonic() - started:.0f} s")
+    load = ", ".join(f"{value:.1f}" for value in os.getloadavg())
+    print(f"\ntotal {time.monotonic() - started:.0f} s; load average {load} on {os.cpu_count()} cores")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(asdict(report), indent=1))
