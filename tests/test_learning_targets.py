@@ -5,7 +5,8 @@ The skills' own classes run in this process (InProcessPipeline): the same cycles
 processes in the simulator's lockstep mode, bit for bit (tests/test_approach.py checks it). Per
 seed: the paper's 10 watch cycles, then the benchmark's new-start schedule, then orientation's 8
 cycles with that watch greedy beside it. The reference is the proportional watch at the gain the
-benchmark's sweep picks (8 rad/s per rad), from the same start.
+benchmark's sweep picks (8 rad/s per rad), from the same start. On both seeds the learning before
+issue 18's second round took 5 greedy steps from the paper's start (the limit is 4).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from experiments.training import (
 )
 from experiments.training.baselines import ProportionalParams, ProportionalWatch
 
-SEEDS = (0, 5)
+SEEDS = (121, 122)  # tuning seeds of issue 18 (not in the benchmark's blocks)
 HELD_OUT = (90_000, 90_002, 90_004)  # the benchmark's held-out random starts
 WATCH_BY, ORIENTATION_BY, STEPS_RATIO = 6, 4, 1.5
 
