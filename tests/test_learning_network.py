@@ -47,6 +47,8 @@ def receptive_radius(params: NetworkParams) -> float:
 
 
 WATCH_REWARD_K = watch_network_params(0).reward_k
+WATCH_LIMITS = np.full(2, km.PanTiltCameraConfig().max_rate_rad_s)  # the stand-in's motor limits, as the skill's
+ORIENTATION_LIMITS = np.array([km.OrientationConfig().max_body_rate_rad_s])
 ORIENTATION_REWARD_K = orientation_network_params(0).reward_k
 
 
@@ -360,7 +362,7 @@ def test_watch_is_learned_within_six_cycles_and_reward_improves() -> None:
     improved = 0
     for seed in SEEDS:
         network = StochasticRBFNetwork(watch_network_params(seed))
-        results = km.learn_cycles(network, watch_run(), 12)
+        results = km.learn_cycles(network, watch_run(), 12, limits=WATCH_LIMITS)
         learned_cycles.append(km.first_learned_cycle(results))
         first, last_three = results[0].mean_reward, [r.mean_reward for r in results[-3:]]
         improved += float(np.mean(last_three)) > first
@@ -374,10 +376,10 @@ def test_learned_watch_centres_from_new_starts_without_forgetting_the_first() ->
     kept_original = centres_new = 0
     for seed in SEEDS:
         network = StochasticRBFNetwork(watch_network_params(seed))
-        km.learn_cycles(network, watch_run(), 8)
+        km.learn_cycles(network, watch_run(), 8, limits=WATCH_LIMITS)
         for start in new_starts:
-            km.learn_cycles(network, watch_run(start_px=start), 4)
-        greedy = km.network_policy(network, explore=False)
+            km.learn_cycles(network, watch_run(start_px=start), 4, limits=WATCH_LIMITS)
+        greedy = km.network_policy(network, explore=False, limits=WATCH_LIMITS)
         kept_original += watch_run()(greedy, None).done
         centres_new += all(watch_run(start_px=start)(greedy, None).done for start in new_starts)
     assert kept_original >= 16
@@ -390,10 +392,10 @@ def test_orientation_is_learned_within_four_cycles_and_gets_faster() -> None:
     run = functools.partial(km.run_orientation_cycle, reward_k=ORIENTATION_REWARD_K)
     for seed in SEEDS:
         network = StochasticRBFNetwork(orientation_network_params(seed))
-        results = km.learn_cycles(network, run, 8)
+        results = km.learn_cycles(network, run, 8, limits=ORIENTATION_LIMITS)
         learned_cycles.append(km.first_learned_cycle(results))
         first_steps.append(results[0].steps)
-        greedy = run(km.network_policy(network, explore=False), None)
+        greedy = run(km.network_policy(network, explore=False, limits=ORIENTATION_LIMITS), None)
         greedy_steps.append(greedy.steps if greedy.done else math.inf)
     within_four = sum(1 for c in learned_cycles if c is not None and c <= 4)
     assert within_four >= 17, learned_cycles

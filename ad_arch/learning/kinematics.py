@@ -303,8 +303,12 @@ def run_orientation_cycle(
     return _finish("timeout", errors, rewards, held)
 
 
-def network_policy(network: StochasticRBFNetwork, explore: bool = True) -> Policy:
-    return lambda x: network.act(x, explore=explore).final
+def network_policy(
+    network: StochasticRBFNetwork, explore: bool = True, limits: FloatArray | None = None
+) -> Policy:
+    """The network's actions; with the motors' ``limits`` the network learns from the
+    performed action, as the skills do (``StochasticRBFNetwork.act``)."""
+    return lambda x: network.act(x, explore=explore, limits=limits).performed
 
 
 def learn_cycles(
@@ -312,11 +316,12 @@ def learn_cycles(
     run_cycle: Callable[[Policy, Learner | None], CycleResult],
     n_cycles: int,
     explore: bool = True,
+    limits: FloatArray | None = None,
 ) -> list[CycleResult]:
     """Run ``n_cycles`` learning cycles, ending each with ``network.end_cycle()``."""
     results = []
     for _ in range(n_cycles):
-        results.append(run_cycle(network_policy(network, explore), network.reinforce))
+        results.append(run_cycle(network_policy(network, explore, limits), network.reinforce))
         network.end_cycle()
     return results
 
