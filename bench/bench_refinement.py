@@ -98,7 +98,7 @@ def probe_best(loops: int, learned: bool = True) -> dict[str, tuple[str, dict[st
 
 
 def settle(loops: int, seed: int, best: dict[str, str], learned: bool = True,
-           learning_rate: float | None = None, initial_q: float | None = None,
+           learning_rate: float | None = None, initial_q: float | None = None, transfer: bool = True,
            ) -> tuple[list[Settling], RouteCoordination, int]:
     from skills.coordinator import make_coordination
 
@@ -106,6 +106,7 @@ def settle(loops: int, seed: int, best: dict[str, str], learned: bool = True,
     if learning_rate is not None:
         coordination.learning_rate = learning_rate
     coordination.initial_q = initial_q
+    coordination.transfer = transfer
     first: dict[str, int] = {}
 
     def check(executions: int) -> None:
@@ -126,7 +127,7 @@ def settle(loops: int, seed: int, best: dict[str, str], learned: bool = True,
 
 
 def routes(loops: int, probe_loops: int, seeds: int, first_seed: int = 0, learned: bool = True,
-           learning_rate: float | None = None, initial_q: float | None = None) -> bool:
+           learning_rate: float | None = None, initial_q: float | None = None, transfer: bool = True) -> bool:
     """Print the settling table; True when every door meets the target (see the module docstring)."""
     started = time.time()
     probed = probe_best(probe_loops, learned)
@@ -141,7 +142,7 @@ def routes(loops: int, probe_loops: int, seeds: int, first_seed: int = 0, learne
     at_end: dict[str, list[bool]] = defaultdict(list)
     last: RouteCoordination | None = None
     for seed in range(first_seed, first_seed + seeds):
-        rows, coordination, _ = settle(loops, seed, best, learned, learning_rate, initial_q)
+        rows, coordination, _ = settle(loops, seed, best, learned, learning_rate, initial_q, transfer)
         last = coordination
         for row in rows:
             per_context[row.context].append(row.first_settled)
@@ -219,6 +220,9 @@ def main() -> int:
                         help="routes: alpha of the coordination's Q updates (default: the coordinator's)")
     parser.add_argument("--initial-q", type=float, default=None,
                         help="routes: the Q value of a candidate new in a door (default: uniform in [0, 1])")
+    parser.add_argument("--no-transfer", dest="transfer", action="store_false",
+                        help="routes: a candidate new in a door starts at a random Q (the paper's), not at its mean "
+                             "evaluation in the other doors")
     parser.add_argument("--no-learned", dest="learned", action="store_false",
                         help="routes: only the hand-made passage skills as candidates (no door_pass_learned)")
     parser.add_argument("--table1-png", type=Path, default=ROOT / DEFAULT_TABLE1)
@@ -239,7 +243,7 @@ def main() -> int:
         print(f"wrote {write_fig11(fig, args.fig11_png)} ({time.time() - started:.1f} s)\n")
     if args.part in ("all", "routes"):
         routes(args.loops, args.probe_loops, args.seeds or 3, args.first_seed, args.learned, args.learning_rate,
-               args.initial_q)
+               args.initial_q, args.transfer)
     if args.part == "docking-processes":
         docking_processes(args.process_runs, args.world_seed, localise=not args.odometry_only)
     return 0

@@ -270,7 +270,7 @@ def write_doors(attempts: Sequence[Any], path: str | Path = DEFAULT_DOORS, seed:
     colours = {skill: f"C{i}" for i, skill in enumerate(skills)}
     columns = 4
     rows = (len(contexts) + columns - 1) // columns
-    figure = new_figure(1600, 380 * rows + 80)
+    figure = new_figure(1800, 420 * rows + 80)
     figure.suptitle(f"Door passing over route executions: the coordination's attempts (seed {seed})",
                     fontsize="x-large", fontweight="bold")
     grid = figure.subplots(rows, columns, squeeze=False)
@@ -290,7 +290,7 @@ def write_doors(attempts: Sequence[Any], path: str | Path = DEFAULT_DOORS, seed:
         axes.set_ylim(bottom=0.0, top=max((a.duration for a in attempts if a.context == context), default=1.0) * 1.3)
         axes.set_xlim(0, max((a.execution for a in attempts), default=1) + 1)
         axes.grid(True, alpha=0.3)
-        axes.legend(loc="upper center", fontsize="small", ncols=2)
+        axes.legend(loc="best", fontsize="x-small")
     for index in range(len(contexts), rows * columns):
         grid[index // columns][index % columns].set_axis_off()
     return save(figure, path)

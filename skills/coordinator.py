@@ -47,10 +47,11 @@ DOCKING_BUDGET = 300
 
 
 def make_coordination(rule: str = "simple", learning_rate: float = 1.0, sufficient: float = 0.6,
-                      learned: bool = False) -> RouteCoordination:
+                      learned: bool = False, transfer: bool = True) -> RouteCoordination:
     """The candidates of the rooms world and the gains a coordination may adapt (gamma_r each);
     ``learned`` adds the passage skill learned from demonstrations (``door_pass_learned``) for
-    doors and the corner."""
+    doors and the corner; with ``transfer`` a candidate new in a door starts at its mean
+    evaluation in the other doors (``RouteCoordination.transfer``)."""
     odometry = Variant("door_pass_odometry", "door_pass_odometry", "passage", DoorPassOdometry.default_gains.as_dict())
     sonar = Variant("door_pass_sonar", "door_pass_sonar", "passage", DoorPassSonar.default_gains.as_dict())
     docking = Variant("docking", "docking", "docking", {})
@@ -65,6 +66,7 @@ def make_coordination(rule: str = "simple", learning_rate: float = 1.0, sufficie
         },
         rule=rule,
         learning_rate=learning_rate,
+        transfer=transfer,
         sufficient=sufficient,
     )
 

@@ -631,3 +631,19 @@ def test_route_coordination_starts_new_q_values_at_random_or_at_the_given_value(
     assert optimistic.ensure_context("C", "door", rng) == {"a": 1.0, "b": 1.0}
     with pytest.raises(ValueError, match="initial_q"):
         RouteCoordination(base_variants=variants, adaptable_gains={}, initial_q=1.5)
+
+
+def test_with_transfer_a_skill_new_in_a_context_starts_at_its_evaluations_elsewhere() -> None:
+    from ad_arch.refinement.integration import RouteCoordination, Selection, Variant
+    from schemas.refinement import EdgeEvaluation
+
+    variants = {"door": [Variant("a", "a", "door", {}), Variant("b", "b", "door", {})]}
+    rng = np.random.default_rng(0)
+    c = RouteCoordination(base_variants=variants, adaptable_gains={}, transfer=True)
+    c.ensure_context("C", "door", rng)
+    for value in (0.8, 0.6):
+        c.record("C", Selection(c.variant("a"), {}, 1.0), EdgeEvaluation(
+            context="C", variant="a", skill="a", evaluation=value, succeeded=True, duration=1.0))
+    row = c.ensure_context("D", "door", rng)
+    assert row["a"] == pytest.approx(0.7)  # what a earned in C
+    assert 0.0 <= row["b"] <= 1.0 and row["b"] != pytest.approx(0.7)  # never evaluated: random

@@ -118,6 +118,7 @@ class RouteCoordination:
     adaptation_rate: float = 0.5
     integration: bool = True
     initial_q: float | None = None
+    transfer: bool = False
     q: dict[str, dict[str, float]] = field(default_factory=dict)
     applications: dict[str, dict[str, int]] = field(default_factory=dict)
     history: dict[tuple[str, str], list[float]] = field(default_factory=dict)
@@ -161,10 +162,17 @@ class RouteCoordination:
 
     def ensure_context(self, context: str, kind: str, rng: np.random.Generator) -> dict[str, float]:
         """Q values for the context, new ones uniform in [0, 1] (the paper's random initialisation),
-        or ``initial_q`` when it is set."""
+        or ``initial_q`` when it is set; with ``transfer``, a skill already evaluated in other
+        contexts starts at its mean evaluation there (r_{D,s})."""
         row = self.q.setdefault(context, {})
         for variant in self.candidates(context, kind):
-            if variant.name not in row:
+            if variant.name in row:
+                continue
+            elsewhere = [v for (ctx, name), values in self.history.items()
+                         if name == variant.name and ctx != context for v in values] if self.transfer else []
+            if elsewhere:
+                row[variant.name] = float(np.mean(elsewhere))
+            else:
                 row[variant.name] = float(rng.uniform(0.0, 1.0)) if self.initial_q is None else self.initial_q
         return row
 
