@@ -1,6 +1,6 @@
 """Camera-to-actuator latency: from a frame's render completing to the command it causes taking effect.
 
-    python bench/bench_e2e.py [--seconds 12] [--frames 300]
+    python bench/bench_e2e.py [--seconds 12] [--frames 300] [--hosted]
 
 Processes: compose.yaml's approach system on the local launcher (``ad_arch.testing.ComposeSystem``:
 router, memory, the simulator in real time with the camera at 30 Hz, object_center, watch,
@@ -14,6 +14,9 @@ Baseline: the same skill classes in one process through the public in-process ha
 (``simulator.inprocess.WorldSkillRunner``, each skill in an ``ad_arch.testing.SkillHarness``), a
 frame rendered by the simulator's own sensor table, ``--frames`` frames: the same hops, timed in
 the harness's output sinks.
+
+``--hosted`` runs the same system a second time with compose.hosted.yaml layered over it (the
+four approach skills in one skill host, docs/hosts.md) and prints its figures and targets too.
 
 Targets: median under 10 ms end to end excluding rendering, and at most 1.5x the in-process
 baseline. Wall time, so a loaded machine shows in both.
@@ -44,6 +47,7 @@ from skills.approach import ApproachParams
 
 ROOT = Path(__file__).resolve().parent.parent
 SERVICES = ["router", "memory", "sim", "object_center", "watch", "orientation", "approach"]
+HOSTED_SERVICES = ["router", "memory", "sim", "skills"]
 CAMERA_HZ = 30.0
 TARGET_MS = 10.0
 TARGET_RATIO = 1.5
@@ -56,9 +60,10 @@ def ms(seconds: float) -> str:
 
 
 # ------------------------------------------------------------------ processes
-def processes(seconds: float) -> LatencyReport:
+def processes(seconds: float, hosted: bool = False) -> LatencyReport:
+    files = [ROOT / "compose.yaml"] + ([ROOT / "compose.hosted.yaml"] if hosted else [])
     with tempfile.TemporaryDirectory(prefix="ad-bench-e2e-") as state, \
-            ComposeSystem(ROOT / "compose.yaml", SERVICES, state_dir=Path(state),
+            ComposeSystem(files, HOSTED_SERVICES if hosted else SERVICES, state_dir=Path(state),
                           env={"AD_SIM_MODE": "realtime"}) as system:
         handle = system.client.activate("approach", PARAMS)
         try:
@@ -138,36 +143,45 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=12.0, help="how long approach runs through processes")
     parser.add_argument("--frames", type=int, default=300, help="frames through the in-process harness")
+    parser.add_argument("--hosted", action="store_true",
+                        help="also run the approach skills in one host (compose.hosted.yaml)")
     args = parser.parse_args()
 
     baseline = in_process(args.frames)
-    report = processes(args.seconds)
-
-    print("processes (compose.yaml, realtime, camera 30 Hz), from sim/latency:")
-    for path in report.paths:
-        show_path(path)
-    turret = next((p for p in report.paths if p.actuator == "turret" and p.path == TURRET_PATH), None)
-    if turret is None or len(baseline) == 0:
-        print("\nno turret command descending from a frame took effect: no figures", file=sys.stderr)
+    runs = [("compose.yaml", processes(args.seconds))]
+    if args.hosted:
+        runs.append(("compose.yaml + compose.hosted.yaml", processes(args.seconds, hosted=True)))
+    if len(baseline) == 0:
+        print("\nthe in-process harness timed no frame: no baseline", file=sys.stderr)
         return 1
 
     names = ["render", "render end -> object_center output", "-> watch output", "-> approach output (applied)",
              "render end -> applied"]
-    print(f"\nin one process (WorldSkillRunner, {len(baseline)} frames):")
+    print(f"in one process (WorldSkillRunner, {len(baseline)} frames):")
     print(f"  {'hop':<48} {'median ms':>9} {'p99 ms':>8}")
     for i, name in enumerate(names):
         column = baseline[:, i]
         print(f"  {name:<48} {ms(float(np.median(column))):>9} {ms(float(np.percentile(column, 99))):>8}")
-
-    median = turret.total.median
     base = float(np.median(baseline[:, -1]))
-    ratio = median / base if base > 0 else float("inf")
-    print(f"\nturret, render end -> applied: median {median * 1e3:.2f} ms, p99 {turret.total.p99 * 1e3:.2f} ms; "
-          f"in one process {base * 1e3:.2f} ms ({ratio:.2f}x)")
-    print(f"target median < {TARGET_MS:g} ms excluding rendering: {'met' if median * 1e3 < TARGET_MS else 'not met'}")
-    print(f"target <= {TARGET_RATIO}x the in-process baseline: {'met' if ratio <= TARGET_RATIO else 'not met'}")
-    return 0
 
+    status = 0
+    for label, report in runs:
+        print(f"\nprocesses ({label}, realtime, camera 30 Hz), from sim/latency:")
+        for path in report.paths:
+            show_path(path)
+        turret = next((p for p in report.paths if p.actuator == "turret" and p.path == TURRET_PATH), None)
+        if turret is None:
+            print(f"\n{label}: no turret command descending from a frame took effect: no figures", file=sys.stderr)
+            status = 1
+            continue
+        median = turret.total.median
+        ratio = median / base if base > 0 else float("inf")
+        print(f"\n{label}: turret, render end -> applied: median {median * 1e3:.2f} ms, "
+              f"p99 {turret.total.p99 * 1e3:.2f} ms; in one process {base * 1e3:.2f} ms ({ratio:.2f}x)")
+        print(f"  target median < {TARGET_MS:g} ms excluding rendering: "
+              f"{'met' if median * 1e3 < TARGET_MS else 'not met'}")
+        print(f"  target <= {TARGET_RATIO}x the in-process baseline: {'met' if ratio <= TARGET_RATIO else 'not met'}")
+    return status
 
 if __name__ == "__main__":
     sys.exit(main())
