@@ -75,8 +75,9 @@ def prime(publisher: FramePublisher, received: Received, ready, first: int = 1) 
         n += 1
         assert n < first + 100, "the readers never got going"
         publisher.put(frame(n))
-        with received.arrived:
-            received.arrived.wait_for(lambda n=n: received.frames and received.frames[-1].frame == n, 0.2)
+        with received.arrived:  # every frame is sent reliably, so each one arrives
+            assert received.arrived.wait_for(lambda n=n: received.frames and received.frames[-1].frame == n, 10), \
+                f"frame {n} never arrived"
     return n
 
 
