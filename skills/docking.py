@@ -60,7 +60,7 @@ from ad_arch.geometry import compose, offsets_in, wrap_angle
 from ad_arch.refinement.arrays import FloatArray
 from ad_arch.refinement.persistence import skill_to_state
 from ad_arch.refinement.region_list import error_regions_from_demonstrations, termination_regions_from_demonstrations
-from ad_arch.refinement.skill import ADVICE_SENSOR, RefinedParams, RefinedSkill, bounded
+from ad_arch.refinement.skill import ADVICE_SENSOR, RefinedParams, RefinedSkill
 from ad_arch.refinement.skill_model import (
     AttributeRequirement,
     ContextRequirements,
@@ -72,11 +72,11 @@ from ad_arch.refinement.skill_model import (
 from ad_arch.refinement.srv import RefinementConfig, demonstration_reinforcement, exploration_width_from_demonstration
 from ad_arch.refinement.tdrbf import ClusteringConfig, Demonstration, TimeDelayRBFNetwork
 from ad_arch.refinement.teacher import TeacherView
-from schemas import Message
 from schemas.maps import DockSpec, load_site_map
 from schemas.refinement import DemonstrationRecord, RefinableSkillState, TeacherAdvice
 from schemas.robot import BaseVelocityCommand, Odometry, Pose2D, RangeScan
 from schemas.robot_description import load_robot_description
+from skills.base_drive import DrivesBase
 from skills.localisation import WALL_THICKNESS, origin_for
 
 ROBOT = load_robot_description()
@@ -84,7 +84,6 @@ SONAR_COUNT = ROBOT.sonar_count
 OFFSETS = ("dock_along", "dock_lateral", "dock_heading")
 CANDIDATE_SITUATION = tuple(f"range_{i:02d}" for i in range(SONAR_COUNT)) + OFFSETS
 CONTROL_HZ = 10.0
-ACTION_BOUNDS = np.array([ROBOT.max_linear_speed, ROBOT.max_angular_speed])
 MODEL_KEY = "skills/docking/model"
 
 
@@ -273,7 +272,7 @@ class DockingParams(RefinedParams):
 
 
 @register
-class Docking(RefinedSkill):
+class Docking(DrivesBase, RefinedSkill):
     name = "docking"
     level = Level.AUTOMATIC
     kind = SkillKind.SENSORIMOTOR
@@ -328,12 +327,6 @@ class Docking(RefinedSkill):
         if self.localise:
             self.correct_odometry(ranges, odometry)
         return situation_from(components, ranges, odometry, self.origin, self.dock)
-
-    def command(self, action: FloatArray) -> Message:
-        return BaseVelocityCommand(v=float(action[0]), omega=float(action[1]))
-
-    def limit(self, action: FloatArray) -> FloatArray:
-        return bounded(action, ACTION_BOUNDS)
 
 
 # ---- the teacher's demonstrations (they see the real pose) -----------------------------------

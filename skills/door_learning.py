@@ -52,7 +52,7 @@ from ad_arch.memory import LongTermMemory
 from ad_arch.refinement.arrays import FloatArray
 from ad_arch.refinement.persistence import skill_to_state
 from ad_arch.refinement.region_list import error_regions_from_demonstrations, termination_regions_from_demonstrations
-from ad_arch.refinement.skill import ADVICE_SENSOR, RefinedParams, RefinedSkill, bounded, model_key
+from ad_arch.refinement.skill import ADVICE_SENSOR, RefinedParams, RefinedSkill, model_key
 from ad_arch.refinement.skill_model import (
     AttributeRequirement,
     ContextRequirements,
@@ -65,12 +65,11 @@ from ad_arch.refinement.skill_model import (
 from ad_arch.refinement.srv import RefinementConfig, demonstration_reinforcement, exploration_width_from_demonstration
 from ad_arch.refinement.tdrbf import ClusteringConfig, Demonstration, TimeDelayRBFNetwork
 from ad_arch.refinement.teacher import TeacherView
-from schemas import Message
 from schemas.refinement import DemonstrationRecord, RefinableSkillState, TeacherAdvice
 from schemas.robot import BaseVelocityCommand, BumperState, Odometry, Pose2D, RangeScan
 
+from .base_drive import DrivesBase
 from .door_passing import (
-    ACTION_BOUNDS,
     CONTROL_HZ,
     FLANK_SONARS,
     LEFT_SONARS,
@@ -161,7 +160,7 @@ class LearnedPassageParams(RefinedParams):
 
 
 @register
-class DoorPassLearned(RefinedSkill):
+class DoorPassLearned(DrivesBase, RefinedSkill):
     name = NAME
     level = Level.AUTOMATIC
     kind = SkillKind.SENSORIMOTOR
@@ -212,12 +211,6 @@ class DoorPassLearned(RefinedSkill):
         if self.localisation is not None:
             self.origin = self.localisation.corrected_origin(self.origin, odometry, ranges)
         return passage_situation(self.track, map_pose(self.origin, odometry), ranges.ranges, bumper.pressed)
-
-    def command(self, action: FloatArray) -> Message:
-        return BaseVelocityCommand(v=float(action[0]), omega=float(action[1]))
-
-    def limit(self, action: FloatArray) -> FloatArray:
-        return bounded(action, ACTION_BOUNDS)
 
 
 # ---- the teacher (it sees the real pose) -------------------------------------------------------

@@ -42,7 +42,7 @@ from pydantic import Field, model_validator
 from ad_arch import Level, SkillKind, from_sensor, register
 from ad_arch.geometry import compose, wrap_angle
 from ad_arch.refinement.arrays import FloatArray
-from ad_arch.refinement.skill import ModelledParams, ModelledSkill, bounded
+from ad_arch.refinement.skill import ModelledParams, ModelledSkill
 from ad_arch.refinement.skill_model import (
     AttributeRequirement,
     ContextRequirements,
@@ -52,16 +52,15 @@ from ad_arch.refinement.skill_model import (
     SkillIdentity,
     SkillModel,
 )
-from schemas import Message
 from schemas.base import Message as BaseMessage
 from schemas.robot import BaseVelocityCommand, BumperState, Odometry, Pose2D, RangeScan
 from schemas.robot_description import load_robot_description
 
+from .base_drive import DrivesBase
 from .localisation import MatchSettings, SonarRing, map_walls, match_pose, origin_for
 
 ROBOT = load_robot_description()
 CONTROL_HZ = 10.0
-ACTION_BOUNDS = np.array([ROBOT.max_linear_speed, ROBOT.max_angular_speed])
 # Sonar i points i * 15 deg counter-clockwise from forward: 6 is left, 18 right, 0 ahead.
 LEFT_SONARS = (3, 4, 5, 6, 7)
 RIGHT_SONARS = (17, 18, 19, 20, 21)
@@ -362,7 +361,7 @@ def map_pose(origin: Pose2D, odometry: Odometry) -> tuple[float, float, float]:
     return compose(origin, odometry)
 
 
-class PassageSkill(ModelledSkill):
+class PassageSkill(DrivesBase, ModelledSkill):
     """The class of both passage skills; a subclass sets ``default_gains`` and ``use_sonar``."""
 
     level = Level.AUTOMATIC
@@ -415,12 +414,6 @@ class PassageSkill(ModelledSkill):
         nearest = min(FLANK_SONARS, key=lambda i: readings[i])
         return np.array([x, y, theta, lateral_room(readings, LEFT_SONARS), lateral_room(readings, RIGHT_SONARS),
                          readings[nearest], math.cos(math.radians(15.0 * nearest)), 1.0 if bumper.pressed else 0.0])
-
-    def command(self, action: FloatArray) -> Message:
-        return BaseVelocityCommand(v=float(action[0]), omega=float(action[1]))
-
-    def limit(self, action: FloatArray) -> FloatArray:
-        return bounded(action, ACTION_BOUNDS)
 
 
 @register
