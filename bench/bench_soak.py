@@ -186,8 +186,8 @@ def main() -> int:
                 first = snapshot(system)
         wait_idle(system, 60.0)
         last = snapshot(system)
-        lost = {s.skill: {i.name: i.lost for i in s.inputs} for s in system.client.list_skills(timeout=2.0)
-                if s.skill in SKILLS}
+        lost = {s.skill: {i.name: i.lost for i in [*s.inputs, *s.child_commands]}
+                for s in system.client.list_skills(timeout=2.0) if s.skill in SKILLS}
     clean = [r for r in runs if r.fault is None]
     faulted = [r for r in runs if r.fault is not None]
     print(f"\nruns {len(runs)}: not faulted {sum(r.ok for r in clean)}/{len(clean)} succeeded; "

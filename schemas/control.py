@@ -152,6 +152,9 @@ class SkillStatus(Message):
     events: list[IOInfo] = Field(default_factory=list)
     listeners: list[str] = Field(default_factory=list)
     children: list[str] = Field(default_factory=list)
+    # A complex skill's children's command streams (``child/actuator``) it has combined since its
+    # server started, with the samples missing from their numbered sequences.
+    child_commands: list[InputInfo] = Field(default_factory=list)
     last_report: SkillReport | None = None
     pid: int
     host: str
@@ -211,8 +214,9 @@ class InputRejected(Message):
 
 
 class SamplesLost(Message):
-    """Samples missing from the numbered sequence of one of a skill's inputs: the step used the
-    last value that arrived. Told at most once a second per input; ``count`` is what was lost
+    """Samples missing from the numbered sequence of one of a skill's inputs, or of a child's
+    command stream a complex skill combines (``input`` is then ``child/actuator``): the step or the
+    combination used the last value that arrived. Told at most once a second per input; ``count`` is what was lost
     since the last such event, ``total`` since the skill's server started."""
 
     input: str

@@ -3,9 +3,10 @@
 The long test sends 10,000 samples at 200 Hz through a real skill process on loopback while
 another process keeps a core busy, and counts every sample on the two control-path kinds of
 stream the skill publishes (a data object and a command), both by value and by zenoh's
-sequence numbers, and by the skill's own count of what its input missed. The short one makes
-gaps on purpose and checks that the skill counts them in its status and tells them as
-``samples_lost`` events, rate-limited, and that a restarted publisher is no loss.
+sequence numbers, and by the skill's own count of what its input missed. The short ones make
+gaps on purpose and check that the skill counts them in its status and tells them as
+``samples_lost`` events, rate-limited, that a restarted publisher is no loss, and that a complex
+skill counts the gaps in its children's command streams as it counts its inputs'.
 
 This file is also the forwarding skill's program: ``python -m tests.test_delivery`` serves it.
 """
@@ -17,6 +18,7 @@ import re
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -25,12 +27,23 @@ import zenoh.ext
 
 from ad_arch import Level, Skill, SkillKind, from_skill
 from ad_arch.delivery import DELIVERY, Stream, declare_publisher
+from ad_arch.errors import DemoFailed
 from ad_arch.processes import ManagedProcess
 from ad_arch.server.losses import EVENT_INTERVAL_S
 from ad_arch.testing import System
 from ad_arch.wire import decode_sample_as
 from ad_arch.zenoh_config import ZenohOptions, open_session
+from experiments.composition_demo import (
+    FUSION_CRATE,
+    FUSION_GOAL,
+    FUSION_ROBOT,
+    Recorder,
+    odometry_point,
+    set_scene,
+    start_robot,
+)
 from schemas import Message, encode
+from schemas.composition import FusionDecision
 from schemas.control import Event, SamplesLost
 from schemas.demo import Count
 from schemas.robot import BaseVelocityCommand
@@ -199,6 +212,68 @@ def test_gaps_are_counted_and_told_once_a_second_and_a_restart_is_no_gap(system:
     assert all(t.input == "value" and t.key == keys.data("source", "value") for t in told)
     assert told[0].sources == [str(source.id)]
     assert [(i.name, i.lost) for i in status.inputs] == [("value", 4)]
+
+
+def test_a_complex_skill_counts_the_gaps_in_its_children_s_commands(system: System) -> None:
+    """navigate combines goto_goal's commands (on each one): samples missing from a numbered
+    sequence on goto_goal's ``base`` stream count in navigate's status and tell ``samples_lost``."""
+    sim = start_robot(system, ("goto_goal", "avoid_obstacles", "navigate"))
+    set_scene(sim, FUSION_ROBOT, FUSION_CRATE)
+    session, keys = system.client.session, system.keys
+    told: list[SamplesLost] = []
+    changed = threading.Condition()
+
+    def on_event(event: Event) -> None:
+        if isinstance(event.payload, SamplesLost):
+            with changed:
+                told.append(event.payload)
+                changed.notify_all()
+
+    events = system.client.events("navigate", on_event, event="samples_lost")
+    decisions = Recorder(session, keys.data("navigate", "fusion_base"), FusionDecision)
+    key = keys.data("goto_goal", "base")
+    # Commands beside goto_goal's own, from a publisher numbering them by hand (a still command: the
+    # robot waits for goto_goal's next one).
+    source = zenoh.ext.declare_advanced_publisher(session, key, sample_miss_detection=zenoh.ext.MissDetectionConfig(
+        heartbeat=None, sporadic_heartbeat=None))
+    plain = session.declare_publisher(key)
+
+    def combined(v: float) -> Callable[[FusionDecision], bool]:
+        return lambda d: any(i.child == "goto_goal" and any(c.channel == "v" and c.value == v for c in i.command)
+                             for i in d.inputs)
+
+    goal = odometry_point(FUSION_ROBOT, FUSION_GOAL)
+    handle = system.client.activate("navigate", {"x": goal[0], "y": goal[1]})
+    try:
+        # sequence numbers from 0 on, until one is in a decision: navigate's subscription is in place
+        marker, sn = 0.0125, -1
+        for _ in range(200):
+            source.put(encode(BaseVelocityCommand(v=marker, omega=0.0, sender="goto_goal")))
+            sn += 1
+            try:
+                decisions.wait_for(combined(marker), timeout=0.05, what="the marked command combined")
+                break
+            except DemoFailed:
+                continue
+        else:
+            raise AssertionError("navigate never combined the marked command")
+        for skip in (0, 3, 0):  # one gap of 3
+            sn += 1 + skip
+            plain.put(encode(BaseVelocityCommand(v=marker, omega=0.0, sender="goto_goal")),
+                      source_info=zenoh.SourceInfo(source.id, sn))
+        with changed:
+            assert changed.wait_for(lambda: sum(t.count for t in told) >= 3, timeout=5 + EVENT_INTERVAL_S), told
+        status = system.client.status("navigate")
+    finally:
+        handle.deactivate()
+        decisions.close()
+        events.close()
+    assert [(t.input, t.key, t.count, t.total) for t in told] == [("goto_goal/base", key, 3, 3)]
+    assert told[0].sources == [str(source.id)]
+    streams = {c.name: c for c in status.child_commands}
+    assert set(streams) == {"goto_goal/base", "avoid_obstacles/base"}, streams
+    assert (streams["goto_goal/base"].lost, streams["avoid_obstacles/base"].lost) == (3, 0)
+    assert streams["goto_goal/base"].key == key
 
 
 def test_every_publisher_is_declared_through_the_delivery_table() -> None:

@@ -27,7 +27,7 @@ import zenoh
 from schemas import Message
 from schemas.codec import DecodeError
 from schemas.composition import ChannelValue, ChildLossCause, FusionDecision, RequiredChildLost
-from schemas.control import InputRejected, SkillReport, SkillState
+from schemas.control import InputInfo, InputRejected, SkillReport, SkillState
 from schemas.provenance import Provenance
 
 from ..actuation import zero_command
@@ -42,6 +42,7 @@ from .events import EventManager
 from .heartbeat import HeartbeatSender
 from .inputs import Inputs
 from .local_bus import LocalBus, subscribe_data
+from .losses import LostSamples
 from .outputs import DataObjects
 
 log = logging.getLogger("ad.server")
@@ -74,6 +75,10 @@ class Children:
         self._handles: dict[str, ActivationHandle] = {}
         self._combiners: dict[str, Combiner] = {}
         self._command_subs: dict[str, list[Undeclarable]] = {}
+        # The children's command streams it has combined (``child/actuator``: key, schema), and
+        # the samples missing from their numbered sequences, as a skill's inputs count theirs.
+        self._command_streams: dict[str, tuple[str, str]] = {}
+        self.losses = LostSamples(events)
         # Combining and sending the actuator commands (steps and child commands).
         self._send_lock = threading.Lock()
         # Why the complex skill only sends stop commands now (a required child is lost), or None.
@@ -135,6 +140,12 @@ class Children:
             for sub in subs:
                 sub.undeclare()
         self._command_subs = {}
+        self.losses.flush()
+
+    def command_streams(self) -> list[InputInfo]:
+        """Every child command stream combined since the server started, with its samples lost."""
+        return [InputInfo(name=stream, key=key, schema_ref=schema, lost=self.losses.total(stream))
+                for stream, (key, schema) in sorted(self._command_streams.items())]
 
     def deactivate_all(self) -> None:
         handles, self._handles = self._handles, {}
@@ -237,8 +248,11 @@ class Children:
             def on_bad_command(sample_key: str, exc: DecodeError) -> None:
                 if self._handles.get(child) is handle:
                     self._events.emit("input_rejected", InputRejected(input=child, key=sample_key, reason=str(exc)))
+            stream = f"{child}/{use.actuator}"
+            self._command_streams[stream] = (use.data_key, combiner.schema.schema_name)
             subs.append(subscribe_data(self._session, self._bus, use.data_key, combiner.schema, on_command,
-                                       node=self._skill, on_error=on_bad_command))
+                                       node=self._skill, on_error=on_bad_command,
+                                       on_miss=self.losses.counter(stream, use.data_key)))
         for sub in self._command_subs.pop(child, []):  # from an earlier activation of this child
             sub.undeclare()
         self._command_subs[child] = subs

@@ -388,7 +388,8 @@ class SkillServer:
             detached=activation.detached, activation_id=activation.id, params_schema=cls.params.schema_name,
             params=params,
             inputs=inputs, outputs=outputs, actuators=actuators, events=events, listeners=self._events.listeners(),
-            children=self._children.names(), last_report=self._reports.last, pid=os.getpid(),
+            children=self._children.names(), child_commands=self._children.command_streams(),
+            last_report=self._reports.last, pid=os.getpid(),
             host=socket.gethostname(), steps=self._active.steps)
 
 

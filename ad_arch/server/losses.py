@@ -1,6 +1,7 @@
-"""Samples lost on a skill's inputs: counted per input (its status), logged, and told as the
-``samples_lost`` event, at most once per ``EVENT_INTERVAL_S`` per input so a lossy stream cannot
-flood the event stream (what is lost in between is added up into the next event)."""
+"""Samples lost on a skill's inputs, and on the child commands a complex skill combines: counted
+per stream (its status), logged, and told as the ``samples_lost`` event, at most once per
+``EVENT_INTERVAL_S`` per stream so a lossy stream cannot flood the event stream (what is lost in
+between is added up into the next event)."""
 
 from __future__ import annotations
 
@@ -29,10 +30,11 @@ class _Untold:
 class LostSamples:
     """The lost-sample count of every input, and the events that tell of them."""
 
-    def __init__(self, events: EventManager, inputs: Iterable[str], interval: float = EVENT_INTERVAL_S) -> None:
+    def __init__(self, events: EventManager, inputs: Iterable[str] = (), interval: float = EVENT_INTERVAL_S) -> None:
         self._events = events
         self._interval = interval
         self._lock = threading.Lock()
+        # Streams known in advance (a skill's inputs) count from 0; others from their first gap.
         self._totals = dict.fromkeys(inputs, 0)
         self._untold: dict[str, _Untold] = {}
         self._told_at: dict[str, float] = {}
@@ -46,8 +48,8 @@ class LostSamples:
 
     def record(self, name: str, key: str, count: int, source: str) -> None:
         with self._lock:
-            first = self._totals[name] == 0
-            self._totals[name] += count
+            first = self._totals.get(name, 0) == 0
+            self._totals[name] = self._totals.get(name, 0) + count
             untold = self._untold.setdefault(name, _Untold(key))
             untold.count += count
             untold.sources.add(source)
@@ -76,7 +78,7 @@ class LostSamples:
 
     def total(self, name: str) -> int:
         with self._lock:
-            return self._totals[name]
+            return self._totals.get(name, 0)
 
     def flush(self) -> None:
         """Tell now what is still untold (the inputs are released: no later event would tell it)."""
