@@ -109,6 +109,28 @@ class Counted:
         self._sub.undeclare()
 
 
+class LostEvents:
+    """Every ``samples_lost`` event of one skill, in arrival order; waits for a total count."""
+
+    def __init__(self, system: System, skill: str) -> None:
+        self.told: list[SamplesLost] = []
+        self._changed = threading.Condition()
+        self._events = system.client.events(skill, self._on_event, event="samples_lost")
+
+    def _on_event(self, event: Event) -> None:
+        if isinstance(event.payload, SamplesLost):
+            with self._changed:
+                self.told.append(event.payload)
+                self._changed.notify_all()
+
+    def wait_count(self, count: int, timeout: float) -> None:
+        with self._changed:
+            assert self._changed.wait_for(lambda: sum(t.count for t in self.told) >= count, timeout), self.told
+
+    def close(self) -> None:
+        self._events.close()
+
+
 def start_forward(system: System) -> ManagedProcess:
     env = {"PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     process = system.start("forward", [sys.executable, "-m", "tests.test_delivery"], env=env)
@@ -169,16 +191,7 @@ def test_ten_thousand_samples_at_200_hz_through_a_skill_with_a_core_busy(system:
 def test_gaps_are_counted_and_told_once_a_second_and_a_restart_is_no_gap(system: System) -> None:
     start_forward(system)
     session, keys = system.client.session, system.keys
-    told: list[SamplesLost] = []
-    changed = threading.Condition()
-
-    def on_event(event: Event) -> None:
-        if isinstance(event.payload, SamplesLost):
-            with changed:
-                told.append(event.payload)
-                changed.notify_all()
-
-    events = system.client.events("forward", on_event, event="samples_lost")
+    lost = LostEvents(system, "forward")
     out = Counted(session, keys.data("forward", "value"), lambda s: decode_sample_as(s, Count).value, 0)
     # A publisher numbering its samples by hand, so that some numbers can be left out.
     source = zenoh.ext.declare_advanced_publisher(session, keys.data("source", "value"),
@@ -194,8 +207,7 @@ def test_gaps_are_counted_and_told_once_a_second_and_a_restart_is_no_gap(system:
         for skip in (0, 0, 2, 0, 2, 0):
             sn += 1 + skip
             plain.put(encode(Count(value=sn, stamp=0.0)), source_info=zenoh.SourceInfo(source.id, sn))
-        with changed:
-            assert changed.wait_for(lambda: sum(t.count for t in told) >= 4, timeout=5 + EVENT_INTERVAL_S), told
+        lost.wait_count(4, timeout=5 + EVENT_INTERVAL_S)
         # A publisher of another process (another session) starts from 0 again: no gap.
         again = declare_publisher(restarted, keys.data("source", "value"), Count, Stream.DATA_OBJECT)
         for n in range(3):
@@ -206,11 +218,11 @@ def test_gaps_are_counted_and_told_once_a_second_and_a_restart_is_no_gap(system:
     finally:
         out.close()
         restarted.close()
-        events.close()
-    assert [t.count for t in told] == [2, 2]
-    assert [t.total for t in told] == [2, 4]
-    assert all(t.input == "value" and t.key == keys.data("source", "value") for t in told)
-    assert told[0].sources == [str(source.id)]
+        lost.close()
+    assert [t.count for t in lost.told] == [2, 2]
+    assert [t.total for t in lost.told] == [2, 4]
+    assert all(t.input == "value" and t.key == keys.data("source", "value") for t in lost.told)
+    assert lost.told[0].sources == [str(source.id)]
     assert [(i.name, i.lost) for i in status.inputs] == [("value", 4)]
 
 
@@ -220,16 +232,7 @@ def test_a_complex_skill_counts_the_gaps_in_its_children_s_commands(system: Syst
     sim = start_robot(system, ("goto_goal", "avoid_obstacles", "navigate"))
     set_scene(sim, FUSION_ROBOT, FUSION_CRATE)
     session, keys = system.client.session, system.keys
-    told: list[SamplesLost] = []
-    changed = threading.Condition()
-
-    def on_event(event: Event) -> None:
-        if isinstance(event.payload, SamplesLost):
-            with changed:
-                told.append(event.payload)
-                changed.notify_all()
-
-    events = system.client.events("navigate", on_event, event="samples_lost")
+    lost = LostEvents(system, "navigate")
     decisions = Recorder(session, keys.data("navigate", "fusion_base"), FusionDecision)
     key = keys.data("goto_goal", "base")
     # Commands beside goto_goal's own, from a publisher numbering them by hand (a still command: the
@@ -261,15 +264,14 @@ def test_a_complex_skill_counts_the_gaps_in_its_children_s_commands(system: Syst
             sn += 1 + skip
             plain.put(encode(BaseVelocityCommand(v=marker, omega=0.0, sender="goto_goal")),
                       source_info=zenoh.SourceInfo(source.id, sn))
-        with changed:
-            assert changed.wait_for(lambda: sum(t.count for t in told) >= 3, timeout=5 + EVENT_INTERVAL_S), told
+        lost.wait_count(3, timeout=5 + EVENT_INTERVAL_S)
         status = system.client.status("navigate")
     finally:
         handle.deactivate()
         decisions.close()
-        events.close()
-    assert [(t.input, t.key, t.count, t.total) for t in told] == [("goto_goal/base", key, 3, 3)]
-    assert told[0].sources == [str(source.id)]
+        lost.close()
+    assert [(t.input, t.key, t.count, t.total) for t in lost.told] == [("goto_goal/base", key, 3, 3)]
+    assert lost.told[0].sources == [str(source.id)]
     streams = {c.name: c for c in status.child_commands}
     assert set(streams) == {"goto_goal/base", "avoid_obstacles/base"}, streams
     assert (streams["goto_goal/base"].lost, streams["avoid_obstacles/base"].lost) == (3, 0)
