@@ -1,6 +1,6 @@
 """Camera-to-actuator latency: from a frame's render completing to the command it causes taking effect.
 
-    python bench/bench_e2e.py [--seconds 12] [--frames 300] [--hosted]
+    python bench/bench_e2e.py [--seconds 12] [--frames 300] [--hosted] [--peer]
 
 Processes: compose.yaml's approach system on the local launcher (``ad_arch.testing.ComposeSystem``:
 router, memory, the simulator in real time with the camera at 30 Hz, object_center, watch,
@@ -17,6 +17,9 @@ the harness's output sinks.
 
 ``--hosted`` runs the same system a second time with compose.hosted.yaml layered over it (the
 four approach skills in one skill host, docs/hosts.md) and prints its figures and targets too.
+``--peer`` runs each layout again with the simulator and the skills as zenoh peers that exchange
+data directly, not through the router (compose.peer.yaml, or compose.hosted.peer.yaml over the
+hosted layout).
 
 Targets: median under 10 ms end to end excluding rendering, and at most 1.5x the in-process
 baseline. Wall time, so a loaded machine shows in both.
@@ -25,6 +28,7 @@ baseline. Wall time, so a loaded machine shows in both.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -60,8 +64,15 @@ def ms(seconds: float) -> str:
 
 
 # ------------------------------------------------------------------ processes
-def processes(seconds: float, hosted: bool = False) -> LatencyReport:
+def compose_files(hosted: bool, peer: bool) -> list[Path]:
     files = [ROOT / "compose.yaml"] + ([ROOT / "compose.hosted.yaml"] if hosted else [])
+    if peer:
+        files.append(ROOT / ("compose.hosted.peer.yaml" if hosted else "compose.peer.yaml"))
+    return files
+
+
+def processes(seconds: float, hosted: bool = False, peer: bool = False) -> LatencyReport:
+    files = compose_files(hosted, peer)
     with tempfile.TemporaryDirectory(prefix="ad-bench-e2e-") as state, \
             ComposeSystem(files, HOSTED_SERVICES if hosted else SERVICES, state_dir=Path(state),
                           env={"AD_SIM_MODE": "realtime"}) as system:
@@ -145,12 +156,19 @@ def main() -> int:
     parser.add_argument("--frames", type=int, default=300, help="frames through the in-process harness")
     parser.add_argument("--hosted", action="store_true",
                         help="also run the approach skills in one host (compose.hosted.yaml)")
+    parser.add_argument("--peer", action="store_true",
+                        help="also run each layout with the simulator and the skills as zenoh peers "
+                             "(compose.peer.yaml, compose.hosted.peer.yaml)")
     args = parser.parse_args()
 
     baseline = in_process(args.frames)
-    runs = [("compose.yaml", processes(args.seconds))]
-    if args.hosted:
-        runs.append(("compose.yaml + compose.hosted.yaml", processes(args.seconds, hosted=True)))
+    runs: list[tuple[str, LatencyReport]] = []
+    loads = [os.getloadavg()[0]]  # after the baseline, then after each run
+    for hosted in (False, True) if args.hosted else (False,):
+        for peer in (False, True) if args.peer else (False,):
+            label = " + ".join(f.name for f in compose_files(hosted, peer))
+            runs.append((label, processes(args.seconds, hosted=hosted, peer=peer)))
+            loads.append(os.getloadavg()[0])
     if len(baseline) == 0:
         print("\nthe in-process harness timed no frame: no baseline", file=sys.stderr)
         return 1
@@ -165,6 +183,7 @@ def main() -> int:
     base = float(np.median(baseline[:, -1]))
 
     status = 0
+    summary: list[str] = []
     for label, report in runs:
         print(f"\nprocesses ({label}, realtime, camera 30 Hz), from sim/latency:")
         for path in report.paths:
@@ -181,6 +200,11 @@ def main() -> int:
         print(f"  target median < {TARGET_MS:g} ms excluding rendering: "
               f"{'met' if median * 1e3 < TARGET_MS else 'not met'}")
         print(f"  target <= {TARGET_RATIO}x the in-process baseline: {'met' if ratio <= TARGET_RATIO else 'not met'}")
+        summary.append(f"  {label:<62} {median * 1e3:8.2f} {turret.total.p99 * 1e3:8.2f} {ratio:6.2f}x")
+    print(f"\nturret, render end -> applied (in one process {base * 1e3:.2f} ms; load average "
+          f"{', '.join(f'{load:.1f}' for load in loads)} after the baseline and each run):")
+    print(f"  {'files':<62} {'median':>8} {'p99':>8} {'ratio':>7}")
+    print("\n".join(summary))
     return status
 
 if __name__ == "__main__":
