@@ -1,6 +1,6 @@
 """The latency a complex skill adds to a movement command, against the direct path, in one run.
 
-    python bench/bench_proxy.py [--n 400]
+    python bench/bench_proxy.py [--n 400] [--hosted] [--peer]
 
 A complex skill (Fig. 8 of the AD paper) holds the actuator and passes its children's commands
 on: a child's command goes child -> router -> complex skill -> router -> simulator instead of
@@ -23,6 +23,13 @@ The complex skill sends at its rate (50 Hz), so a command waits for the next tic
 half a period; with ``timing=child_command`` it also combines and sends on each child command,
 on the delivery thread. The difference between the two is the tick-phase component.
 
+``--hosted`` serves ``bench_child`` and ``bench_proxy`` in one skill host (docs/hosts.md): the
+child's commands reach the complex skill in process, so the stimulus path through it has the same
+two zenoh hops as the direct one (stimulus -> child, command -> ``cmd``); the command measurement
+still comes over zenoh from this process. ``--peer`` makes every session (the simulator, the
+skill processes, the relay and this process's two) a zenoh peer that connects to the others
+directly: the direct command becomes one hop, so any extra hop weighs more in the ratio.
+
 The paths are measured in rounds (each round every path, ``--rounds``), and the samples of each
 path pooled, so that a machine whose load changes during the run affects them all alike.
 """
@@ -30,6 +37,7 @@ path pooled, so that a machine whose load changes during the run affects them al
 from __future__ import annotations
 
 import argparse
+import os
 import random
 import statistics
 import sys
@@ -42,9 +50,9 @@ from pathlib import Path
 import zenoh
 
 from ad_arch.client import Client
-from ad_arch.testing import System
+from ad_arch.testing import System, wait_for
 from ad_arch.wire import decode_sample_as, encoding_of
-from proxy_skills import PROXY_RATE_HZ, SEQ_TO_V, Stimulus, relay_key, relay_token
+from proxy_skills import PEER_LISTEN, PROXY_RATE_HZ, SEQ_TO_V, Stimulus, options_for, relay_key, relay_token
 from schemas import encode
 from schemas.composition import FusionTiming
 from schemas.robot import BaseVelocityCommand
@@ -52,6 +60,7 @@ from simulator.remote import SimRemote
 
 HERE = Path(__file__).resolve().parent
 TARGET_RATIO = 1.5
+READY_SEQ = 7999  # the commands that wait for a path to be up; measured ones are 1-7000
 
 
 class CommandProbe:
@@ -80,6 +89,20 @@ class CommandProbe:
             raise TimeoutError(f"command {seq} never reached the cmd key")
         return self._at - sent
 
+    def wait_path(self, send: Callable[[int], None], timeout: float = 10.0) -> None:
+        """Send READY_SEQ until one arrives: the path is up end to end. A peer learns of a new
+        subscription over its own link to the subscriber, not through the router that carried
+        the activation's reply, so a command sent right after an activation can find nobody."""
+        deadline = time.monotonic() + timeout
+        self._expected = READY_SEQ * SEQ_TO_V
+        self._arrived.clear()
+        while True:
+            send(READY_SEQ)
+            if self._arrived.wait(0.1):
+                return
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no command reached the cmd key within {timeout:g} s")
+
     def close(self) -> None:
         self._sub.undeclare()
 
@@ -98,6 +121,7 @@ class Figures:
 
 def measure(probe: CommandProbe, send: Callable[[int], None], n: int, rng: random.Random,
             warmup: int = 20) -> list[float]:
+    probe.wait_path(send)
     samples = []
     for i in range(warmup + n):
         latency = probe.latency(send, 1 + (i % 7000))
@@ -112,7 +136,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--n", type=int, default=400, help="commands timed per path")
     parser.add_argument("--rounds", type=int, default=4, help="rounds over every path (n / rounds each)")
+    parser.add_argument("--hosted", action="store_true",
+                        help="bench_child and bench_proxy in one skill host (child commands handed over in process)")
+    parser.add_argument("--peer", action="store_true",
+                        help="every session a zenoh peer, connected to the others directly (not through the router)")
     args = parser.parse_args()
+    load_before = os.getloadavg()[0]
     per_round = max(1, args.n // args.rounds)
     rng = random.Random(0)
     samples: dict[tuple[str, str], list[float]] = {}
@@ -121,10 +150,14 @@ def main() -> int:
         samples.setdefault((measurement, path), []).extend(latencies)
     with System() as system:
         keys = system.keys
-        sim = system.start("sim", [sys.executable, "-m", "simulator", "--mode", "lockstep"])
+        mode = "peer" if args.peer else "client"
+        peer_flags = ["--zenoh-mode", "peer", "--listen", PEER_LISTEN] if args.peer else []
+        sim = system.start("sim", [sys.executable, "-m", "simulator", "--mode", "lockstep", *peer_flags])
         skills = [sys.executable, str(HERE / "proxy_skills.py")]
-        common = ["--connect", system.endpoint, "--robot", system.robot]
-        processes = {name: system.start(name, [*skills, name, *common]) for name in ("bench_child", "bench_proxy")}
+        common = ["--connect", system.endpoint, "--robot", system.robot, "--zenoh-mode", mode]
+        groups = [["bench_child", "bench_proxy"]] if args.hosted else [["bench_child"], ["bench_proxy"]]
+        processes = {name: process for group in groups
+                     for process in [system.start("+".join(group), [*skills, *group, *common])] for name in group}
         relay = system.start("relay", [*skills, "relay", *common])
         system.wait_alive(keys.alive_sim(), sim)
         for name, process in processes.items():
@@ -132,17 +165,24 @@ def main() -> int:
         system.wait_alive(relay_token(system.robot), relay)
         client = system.client
         owner = SimRemote.for_client(client)
-        with Client.connect(system.options) as receiver:
+        options = options_for(mode, system.endpoint, system.robot)
+        with Client.connect(options) as receiver, Client.connect(options) as sender:
+            if args.peer:
+                # The sim, the relay, the skill processes and the other session of this process.
+                others = 3 + len(groups)
+                for session in (receiver.session, sender.session):
+                    wait_for(lambda session=session: len(list(session.info.peers_zid())) >= others,
+                             f"{others} peers connected directly")
             probe = CommandProbe(receiver.session, keys.actuator("base", "cmd"))
             # As ActuatorLink puts on the cmd key and a data object on its key.
-            cmd_pub = client.session.declare_publisher(
+            cmd_pub = sender.session.declare_publisher(
                 keys.actuator("base", "cmd"), encoding=encoding_of(BaseVelocityCommand),
                 congestion_control=zenoh.CongestionControl.DROP, express=True)
-            child_pub = client.session.declare_publisher(keys.data("bench_child", "base"),
+            child_pub = sender.session.declare_publisher(keys.data("bench_child", "base"),
                                                          encoding=encoding_of(BaseVelocityCommand))
-            relay_pub = client.session.declare_publisher(relay_key(system.robot),
+            relay_pub = sender.session.declare_publisher(relay_key(system.robot),
                                                          encoding=encoding_of(BaseVelocityCommand))
-            stimulus_pub = client.session.declare_publisher(keys.data("bench", "stimulus"),
+            stimulus_pub = sender.session.declare_publisher(keys.data("bench", "stimulus"),
                                                             encoding=encoding_of(Stimulus))
 
             def command(publisher: zenoh.Publisher, sender: str) -> Callable[[int], None]:
@@ -193,11 +233,15 @@ def main() -> int:
     proxy_hop = results[("command", FusionTiming.CHILD_COMMAND.value)].median - results[("command", "direct")].median
     relay_hop = results[("command", "relay")].median - results[("command", "direct")].median
     print(f"extra hop (command, medians): complex skill +{proxy_hop * 1e6:.0f} us, raw relay +{relay_hop * 1e6:.0f} us")
+    layout = (f"{'child and complex skill in one host' if args.hosted else 'each skill its own process'}, "
+              f"{'peers' if args.peer else 'clients of the router'}")
     for measurement in ("command", "stimulus"):
         ratio = (results[(measurement, FusionTiming.CHILD_COMMAND.value)].median
                  / results[(measurement, "direct")].median)
         verdict = "meets" if ratio < TARGET_RATIO else "misses"
-        print(f"target < {TARGET_RATIO}x direct ({measurement}, on child command): {ratio:.2f}x, {verdict} it")
+        print(f"target < {TARGET_RATIO}x direct ({measurement}, on child command; {layout}): "
+              f"{ratio:.2f}x, {verdict} it")
+    print(f"load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after")
     return 0
 
 
