@@ -25,7 +25,8 @@ through four doors and then refines after each use. First each candidate skill d
 (``--probe-loops``), which gives its mean evaluation per door; the best of them is s_opt. Then the
 coordination skill drives the tours, choosing by its Q values, and the bench prints, per door, the
 number of route executions after which P(s_opt | door) first exceeded 0.9 and whether it still
-did at the end, the 6-step decisions, and the Q values; and whether the target is met: per door,
+did at the end (where the 6-step procedure cloned s_opt for a door, the clone replaced it there and
+is s_opt's candidate in that door), the 6-step decisions, and the Q values; and whether the target is met: per door,
 settled within the 64 route executions and still settled at the end in 2 of 3 seeds.
 """
 
@@ -113,7 +114,8 @@ def settle(loops: int, seed: int, best: dict[str, str], learned: bool = True,
         for context, kind in coordination._kinds.items():
             if context not in best or context in first or context not in coordination.q:
                 continue
-            if coordination.probabilities(context, kind).get(best[context], 0.0) > 0.9:
+            if coordination.probabilities(context, kind).get(coordination.standing_for(context, best[context]),
+                                                             0.0) > 0.9:
                 first[context] = executions
 
     _, executions = _tours(coordination, loops, seed, check)
@@ -121,7 +123,8 @@ def settle(loops: int, seed: int, best: dict[str, str], learned: bool = True,
     for context, kind in sorted(coordination._kinds.items()):
         if context not in best:
             continue
-        probability = coordination.probabilities(context, kind).get(best[context], 0.0)
+        probability = coordination.probabilities(context, kind).get(
+            coordination.standing_for(context, best[context]), 0.0)
         rows.append(Settling(context, best[context], first.get(context), probability > 0.9, probability))
     return rows, coordination, executions
 

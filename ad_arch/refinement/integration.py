@@ -3,7 +3,8 @@ selection, and the 6-step procedure that keeps, clones-and-adapts or adapts the 
 
 A *variant* is a candidate elementary skill for a context: a skill (a process) with a set of
 adaptable gains. Every context of a kind (door passing, turn, docking) starts with the base
-variants of that kind; a clone made for a context (step 3) joins that context's candidates only.
+variants of that kind; a clone made for a context (step 3) takes its original's place among that
+context's candidates, and only there (step 6 assigns the clone, not the original, to C).
 
 One application in context C goes:
 
@@ -17,13 +18,18 @@ One application in context C goes:
 4. :meth:`RouteCoordination.integrate` runs the 6-step procedure for C once the coordination has
    settled there (P(s_best | C) > 0.9, the convergence criterion of Fig. 11) and has not yet
    decided for C: r_{C,s} is the mean of s's last evaluations in C, r_{D,s} the same in other
-   contexts. KEEP assigns s to C. CLONE_AND_ADAPT adds a clone of s for C, with s's gains and
-   Q(C, s), and adapts it; ADAPT adapts s itself (every context sees the change). Once an
+   contexts. KEEP assigns s to C. CLONE_AND_ADAPT makes a clone of s for C, with s's gains, which
+   replaces s in C and takes over Q(C, s), and adapts it; ADAPT adapts s itself (every context
+   sees the change). Once an
    adapted variant has had ``adaptation_budget`` applications its adaptation ends, and C may be
    decided again.
 
 Readings: evaluations are means over the last ``evaluation_window`` applications (the paper's
 r_{C,s} is one number per skill and context); "sufficiently high" is one threshold for C and D.
+A clone is the skill of C from step 3 on (steps 5 and 6 go on "using the clone" and assign it to
+C), so in C it replaces its original: one candidate, not two with the same Q, which would halve
+the probability of the skill the coordination had settled on. Where s_opt has a clone for C, the
+clone is s_opt's candidate there (:meth:`RouteCoordination.standing_for`).
 """
 
 from __future__ import annotations
@@ -158,7 +164,17 @@ class RouteCoordination:
         if kind not in self.base_variants:
             raise ValueError(f"kind: no candidate skills for {kind!r}; kinds: {sorted(self.base_variants)}")
         self._kinds.setdefault(context, kind)
-        return [*self.base_variants[kind], *(c for c in self.clones.values() if c.context == context)]
+        clones = [c for c in self.clones.values() if c.context == context]
+        replaced = {c.cloned_from for c in clones}
+        return [*(v for v in self.base_variants[kind] if v.name not in replaced), *clones]
+
+    def standing_for(self, context: str, name: str) -> str:
+        """The candidate that stands for variant ``name`` in the context: its clone for the context
+        if step 3 made one (which replaced it there), else the variant itself."""
+        for clone in self.clones.values():
+            if clone.context == context and clone.cloned_from == name:
+                return clone.name
+        return name
 
     def ensure_context(self, context: str, kind: str, rng: np.random.Generator) -> dict[str, float]:
         """Q values for the context, new ones uniform in [0, 1] (the paper's random initialisation),
@@ -282,7 +298,9 @@ class RouteCoordination:
             self.assignments[context] = decision.skill
         elif decision.action is IntegrationAction.CLONE_AND_ADAPT:
             clone = self._clone(self.variant(decision.skill), context)
-            self.q[context][clone.name] = self.q[context].get(decision.skill, 0.5)
+            # The clone replaces its original in C (steps 5 and 6 go on with the clone) and
+            # starts where the original stood there.
+            self.q[context][clone.name] = self.q[context].pop(decision.skill, 0.5)
             record = record.model_copy(update={"new_variant": clone.name, "detail": self._adaptation_note(clone)})
         else:
             variant = self.variant(decision.skill)
