@@ -91,7 +91,7 @@ class WorldRoutes:
                 origin = self._origin()
             outcome = LegOutcome()
             selection: Selection | None = self.coordination.select(leg.context, leg.kind, rng)
-            for _ in range(2):
+            for attempt in range(2):
                 assert selection is not None
                 self.runs += 1
                 name, params, budget = activation_for(leg, selection, origin, seed=self.runs)
@@ -106,7 +106,8 @@ class WorldRoutes:
                 succeeded = result.outcome.state is SkillState.SUCCEEDED
                 if isinstance(skill, PassageSkill | DoorPassLearned) and skill.origin is not None:
                     origin = skill.origin  # corrected at the door: the next leg starts from it
-                evaluation = evaluation_for(leg, selection, succeeded, result.duration, result.outcome.detail)
+                evaluation = evaluation_for(leg, selection, succeeded, result.duration, result.outcome.detail,
+                                            fallback=attempt > 0)
                 conclude(self.coordination, leg, selection, evaluation, following, outcome)
                 if succeeded:
                     break

@@ -256,6 +256,8 @@ class EdgeEvaluation(Message):
     succeeded: bool
     duration: float = Field(ge=0.0)
     detail: str = ""
+    fallback: bool = Field(default=False, description="a retry that finished the leg after another variant failed, "
+                                                      "from where that one stopped; it does not update Q(C, s)")
 
 
 class IntegrationStep(str, enum.Enum):

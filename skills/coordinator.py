@@ -10,7 +10,8 @@ with the leg. When the skill ends, the evaluation r (1.5 - t / t_ref within [0.1
 0 on failure; t_ref is the leg's length at 0.3 m/s) updates Q(C, s) (simple rule, or Watkins' with the next
 leg's context), the 6-step procedure runs for C, and the state goes back to memory. A failed
 attempt is evaluated and then retried once with the best other candidate, from where the robot
-stopped; the coordinator fails if that fails too.
+stopped; the coordinator fails if that fails too. The retry's evaluation is kept but does not
+update Q: it started where another skill stopped, not where the leg starts.
 
 Candidates per kind of edge: door passing and turns: ``door_pass_odometry`` and
 ``door_pass_sonar``, and with ``learned`` ``door_pass_learned`` (its clones get their own model in
@@ -91,10 +92,11 @@ def activation_for(leg: Leg, selection: Selection, origin: Pose2D, seed: int = 0
     return skill, leg.passage_params(origin, selection.gains, int(budget * 10)), budget
 
 
-def evaluation_for(leg: Leg, selection: Selection, succeeded: bool, duration: float, detail: str) -> EdgeEvaluation:
+def evaluation_for(leg: Leg, selection: Selection, succeeded: bool, duration: float, detail: str,
+                   fallback: bool = False) -> EdgeEvaluation:
     return EdgeEvaluation(context=leg.context, variant=selection.variant.name, skill=selection.variant.skill,
                           evaluation=edge_evaluation(succeeded, duration, leg.reference_duration),
-                          succeeded=succeeded, duration=duration, detail=detail)
+                          succeeded=succeeded, duration=duration, detail=detail, fallback=fallback)
 
 
 def fallback_for(coordination: RouteCoordination, leg: Leg, failed: str) -> Selection | None:
@@ -119,9 +121,12 @@ class LegOutcome:
 
 def conclude(coordination: RouteCoordination, leg: Leg, selection: Selection, evaluation: EdgeEvaluation,
              next_context: str | None, outcome: LegOutcome) -> None:
-    """Record an attempt (Q update, adaptation) and run the 6-step procedure for its context."""
+    """Record an attempt (Q update, adaptation) and run the 6-step procedure for its context; a
+    fallback is recorded only (``RouteCoordination.record``)."""
     coordination.record(leg.context, selection, evaluation, next_context)
     outcome.attempts.append(evaluation)
+    if evaluation.fallback:
+        return
     decision = coordination.integrate(leg.context, leg.kind)
     if decision is not None:
         outcome.decisions.append(decision)
@@ -201,7 +206,8 @@ class Coordinator(Skill):
             return None
         self.handle = None
         duration = self.now() - self.started
-        evaluation = evaluation_for(leg, selection, final.state is SkillState.SUCCEEDED, duration, final.detail)
+        evaluation = evaluation_for(leg, selection, final.state is SkillState.SUCCEEDED, duration, final.detail,
+                                    fallback=self.retried)
         conclude(coordination, leg, selection, evaluation, self.config.next_context, self.outcome)
         state = coordination.to_state()
         try:

@@ -230,11 +230,19 @@ class RouteCoordination:
 
     def record(self, context: str, selection: Selection, evaluation: EdgeEvaluation,
                next_context: str | None = None) -> float:
-        """Update Q(C, s) (and an adapted variant's gains) with the evaluation; return the new Q."""
+        """Update Q(C, s) (and an adapted variant's gains) with the evaluation; return the new Q.
+
+        A fallback's evaluation (``evaluation.fallback``) is kept with the others but updates
+        neither Q(C, s) nor r_{C,s}: it was not drawn from P(s | C), and it started where another
+        skill stopped (often against the door frame), not where the leg starts.
+        """
         if not 0.0 <= evaluation.evaluation <= 1.0:
             raise ValueError(f"evaluation: r must lie in [0, 1], got {evaluation.evaluation}")
         name = selection.variant.name
         row = self.q[context]
+        if evaluation.fallback:
+            self.evaluations.append(evaluation)
+            return row[name]
         if self.rule == "watkins":
             best_next = max(self.q.get(next_context, {}).values(), default=0.0) if next_context else 0.0
             row[name] = watkins_q_update(row[name], evaluation.evaluation, best_next, self.learning_rate,
@@ -377,6 +385,8 @@ class RouteCoordination:
             self.q.setdefault(entry.context, {})[entry.variant] = entry.q
             self.applications.setdefault(entry.context, {})[entry.variant] = entry.applications
         for evaluation in state.evaluations:
+            if evaluation.fallback:
+                continue
             self.history.setdefault((evaluation.context, evaluation.variant), []).append(evaluation.evaluation)
         self.evaluations = list(state.evaluations)
         self.assignments = dict(state.assignments)
