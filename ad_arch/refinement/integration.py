@@ -179,16 +179,19 @@ class RouteCoordination:
     def ensure_context(self, context: str, kind: str, rng: np.random.Generator) -> dict[str, float]:
         """Q values for the context, new ones uniform in [0, 1] (the paper's random initialisation),
         or ``initial_q`` when it is set; with ``transfer``, a skill already evaluated in other
-        contexts starts at its mean evaluation there (r_{D,s})."""
+        contexts starts at its mean evaluation there (r_{D,s}), and until it has been evaluated in
+        this context its Q here follows that mean (so a random start drawn before the skill had
+        been used anywhere does not lock it out once it has done well elsewhere)."""
         row = self.q.setdefault(context, {})
         for variant in self.candidates(context, kind):
-            if variant.name in row:
+            untried = not self.history.get((context, variant.name))
+            if variant.name in row and not (self.transfer and untried):
                 continue
             elsewhere = [v for (ctx, name), values in self.history.items()
                          if name == variant.name and ctx != context for v in values] if self.transfer else []
             if elsewhere:
                 row[variant.name] = float(np.mean(elsewhere))
-            else:
+            elif variant.name not in row:
                 row[variant.name] = float(rng.uniform(0.0, 1.0)) if self.initial_q is None else self.initial_q
         return row
 
