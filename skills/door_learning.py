@@ -186,7 +186,7 @@ class DoorPassLearned(DrivesBase, RefinedSkill):
         self.origin = params.odometry_origin
         points = tuple((w.x, w.y) for w in params.waypoints)
         self.track = PassageTrack(points, params.opening)
-        anchor = (params.opening.x, params.opening.y) if params.opening is not None else points[0]
+        anchor = (params.opening.x, params.opening.y) if params.opening is not None else None
         g = TRACKING
         self.localisation = DoorLocalisation(anchor, g.localise_radius, g.localise_step, g.localise_turn,
                                              map_walls(params.site_map))

@@ -292,10 +292,12 @@ RING = SonarRing.evenly_spaced(ROBOT.sonar_count, ROBOT.base_radius, ROBOT.sonar
 
 @dataclass
 class DoorLocalisation:
-    """The pose correction near a door: within ``radius`` of ``anchor`` (the door's centre, or a
-    corner's), the map pose is matched to the walls the sonars see (``skills.localisation``) and
-    the odometry origin moved to the match, by at most ``step`` metres and ``turn`` radians per
-    situation, so that one bad match cannot throw the robot off its path.
+    """The pose correction near a door: within ``radius`` of ``anchor`` (the door's centre), or
+    everywhere when ``anchor`` is None (a turn: a corner has no door, and its corridors' walls are
+    what fix the pose on the way to it), the map pose is matched to the walls the sonars see
+    (``skills.localisation``) and the odometry origin moved to the match, by at most ``step``
+    metres and ``turn`` radians per situation, so that one bad match cannot throw the robot off
+    its path.
 
     The match's prior is the odometry pose with the uncertainty this filter keeps: ``prior_xy`` and
     ``prior_theta`` where the passage starts, the match's posterior (at least ``floor_xy`` and
@@ -304,7 +306,7 @@ class DoorLocalisation:
     pose to what the walls say, and later ones only refine it instead of following each scan's noise.
     """
 
-    anchor: tuple[float, float]
+    anchor: tuple[float, float] | None
     radius: float
     step: float
     turn: float
@@ -330,7 +332,9 @@ class DoorLocalisation:
             self.sigma = (min(self.prior_xy, self.sigma[0] + self.drift_xy * driven),
                           min(self.prior_theta, self.sigma[1] + self.drift_theta * driven))
         self.last = (odometry.x, odometry.y)
-        if self.radius <= 0.0 or math.hypot(pose[0] - self.anchor[0], pose[1] - self.anchor[1]) > self.radius:
+        if self.radius <= 0.0:
+            return origin
+        if self.anchor is not None and math.hypot(pose[0] - self.anchor[0], pose[1] - self.anchor[1]) > self.radius:
             return origin
         settings = MatchSettings(prior_xy=self.sigma[0], prior_theta=self.sigma[1])
         match = match_pose(pose, np.asarray(ranges.ranges), RING, self.walls, settings)
@@ -386,7 +390,7 @@ class PassageSkill(DrivesBase, ModelledSkill):
         gains = self.default_gains.updated(params.gains)
         self.origin = params.odometry_origin
         points = tuple((w.x, w.y) for w in params.waypoints)
-        anchor = (params.opening.x, params.opening.y) if params.opening is not None else points[0]
+        anchor = (params.opening.x, params.opening.y) if params.opening is not None else None
         self.localisation = DoorLocalisation(anchor, gains.localise_radius, gains.localise_step, gains.localise_turn,
                                              map_walls(params.site_map))
         effects = (Fact("robot", "place", params.destination),) if params.destination else ()
