@@ -82,7 +82,7 @@ class WorldRoutes:
         plan = plan_route(self.graph, start, goal)
         origin = self._origin()
         here = self.world.truth().robot
-        legs = with_reference_durations(route_legs(self.graph, plan.places), (here.x, here.y))
+        legs = with_reference_durations(route_legs(self.graph, plan.places), (here.x, here.y), here.theta)
         done: list[tuple[Leg, LegOutcome]] = []
         rescued = 0
         for index, leg in enumerate(legs):

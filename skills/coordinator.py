@@ -7,8 +7,9 @@ Deliberative; activated by the deliberative sequencer with one leg of a route (s
 6-step decisions), draws a variant for the leg's context from the Boltzmann distribution of its
 Q values (:class:`~ad_arch.refinement.integration.RouteCoordination`) and activates that skill
 with the leg. When the skill ends, the evaluation r (1.5 - t / t_ref within [0.1, 1] on success,
-0 on failure; t_ref is the leg's length at 0.3 m/s) updates Q(C, s) (simple rule, or Watkins' with the next
-leg's context), the 6-step procedure runs for C, and the state goes back to memory. A failed
+0 on failure; t_ref is the leg's length at 0.3 m/s and its turns at 1 rad/s) updates Q(C, s)
+(simple rule, or Watkins' with the next leg's context), the 6-step procedure runs for C, and the
+state goes back to memory. A failed
 attempt is evaluated and then retried once with the best other candidate, from where the robot
 stopped; the coordinator fails if that fails too. The retry's evaluation is kept but does not
 update Q: it started where another skill stopped, not where the leg starts.

@@ -26,6 +26,7 @@ from pydantic import Field
 from ad_arch import Level, Params, Skill, SkillKind, register
 from ad_arch.client import ActivationHandle
 from ad_arch.errors import CompositionError
+from ad_arch.geometry import wrap_angle
 from ad_arch.sequencing import SequenceParams
 from schemas.composition import SequenceStep, SkillActivation
 from schemas.control import SkillState
@@ -150,17 +151,35 @@ def route_legs(graph: ConnectivityGraph, places: tuple[str, ...] | list[str]) ->
     return legs
 
 
-def with_reference_durations(legs: list[Leg], start: tuple[float, float], speed: float = 0.3) -> list[Leg]:
-    """Each leg's reference duration: its path length from the previous leg's end at ``speed``."""
+REFERENCE_SPEED = 0.3  # m/s: door_pass_sonar's speed, which scores about 0.5
+REFERENCE_TURN_RATE = 1.0  # rad/s: door_pass_sonar's fastest turn on the spot
+
+
+def with_reference_durations(legs: list[Leg], start: tuple[float, float], heading: float | None = None,
+                             speed: float = REFERENCE_SPEED, turn_rate: float = REFERENCE_TURN_RATE) -> list[Leg]:
+    """Each leg's reference duration: its path from the previous leg's end at ``speed``, and its
+    turns (from ``heading`` at the start, if known, and at each waypoint) at ``turn_rate``.
+
+    Without the turns a leg that starts by turning round (the corner from corridor_east, 3 m with
+    1.5 pi of turning) scored 0.3 lower than a long one (the corner from corridor_south, 10 m and
+    pi) for the same skill driving the same way, so Q(C, s) at alpha = 1 jumped with the direction.
+    """
     out: list[Leg] = []
     position = start
     for leg in legs:
         length = 0.0
+        turning = 0.0
         for point in leg.waypoints:
-            length += math.hypot(point[0] - position[0], point[1] - position[1])
+            step = math.hypot(point[0] - position[0], point[1] - position[1])
+            if step > 1e-9:
+                direction = math.atan2(point[1] - position[1], point[0] - position[0])
+                if heading is not None:
+                    turning += abs(wrap_angle(direction - heading))
+                heading = direction
+            length += step
             position = point
         out.append(Leg(leg.context, leg.kind, leg.origin, leg.destination, leg.waypoints, leg.opening, leg.dock,
-                       max(5.0, length / speed)))
+                       max(5.0, length / speed + turning / turn_rate)))
     return out
 
 
@@ -191,7 +210,8 @@ class RoutePlanner(Skill):
         except ValueError as exc:
             raise CompositionError(f"route_planner: {exc}") from exc
         legs = with_reference_durations(route_legs(graph, self.plan.places),
-                                         (params.odometry_origin.x, params.odometry_origin.y))
+                                         (params.odometry_origin.x, params.odometry_origin.y),
+                                         params.odometry_origin.theta)
         steps = []
         for index, leg in enumerate(legs):
             following = legs[index + 1].context if index + 1 < len(legs) else None

@@ -63,9 +63,10 @@ def edge_evaluation(succeeded: bool, duration: float, reference_duration: float)
     """r for one traversal: 1.5 - duration / reference within [0.1, 1] when the skill reached its
     goal, 0 when it failed; faster is better, and any success beats a failure.
 
-    The reference is the leg's length at 0.3 m/s, so a skill that keeps 0.6 m/s scores about 1 and
-    one that keeps 0.3 m/s about 0.5: a gap the Boltzmann selection at T = 0.1 can settle on
-    (P(s_opt) > 0.9 between two skills needs Q values T ln 9 = 0.22 apart).
+    The reference is the leg's length at 0.3 m/s and its turns at 1 rad/s, so a skill that keeps
+    0.6 m/s (and turns faster) scores about 1 and one that keeps 0.3 m/s about 0.5, whichever way
+    round the leg goes: a gap the Boltzmann selection at T = 0.1 can settle on (P(s_opt) > 0.9
+    between two skills needs Q values T ln 9 = 0.22 apart).
     """
     if reference_duration <= 0.0 or not math.isfinite(reference_duration):
         raise ValueError(f"reference_duration: must be a positive number of seconds, got {reference_duration}")
