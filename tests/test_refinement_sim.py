@@ -33,8 +33,9 @@ from ad_arch.refinement.srv import (
 )
 from ad_arch.refinement.tdrbf import TimeDelayRBFNetwork
 from ad_arch.testing import InProcessMemory, System, ad_command
+from experiments.door_teaching import PassageFeedback, teach_passage
 from experiments.refinement_figures import DockingTargets, run_table1, write_table1
-from experiments.routes import WorldRoutes
+from experiments.routes import TOUR, WorldRoutes
 from experiments.teaching import (
     InteractiveTeacher,
     TeachingSession,
@@ -395,6 +396,68 @@ def test_a_passage_that_starts_against_the_door_frame_moves_clear_and_completes(
             passage = PASSAGE_SKILLS[name]()
             result = runner.run(passage, passage.params.model_validate(params), max_duration=budget)
             assert result.outcome.state is SkillState.SUCCEEDED, (dx, dy, dtheta, result.outcome.detail)
+
+
+def test_a_clone_replaces_its_original_in_its_context_and_keeps_the_coordination_settled() -> None:
+    """Step 3 clones s for C and steps 5-6 go on with the clone: in C the clone stands for s (one
+    candidate with s's Q, not two that halve P(s)); elsewhere s is unchanged."""
+    c = coordination(learning_rate=1.0)
+    rng = np.random.default_rng(0)
+    fast = c.variant("fast")
+    c.ensure_context("wide", "door_passing", rng)
+    c.record("wide", Selection(fast, dict(fast.gains), 1.0), EdgeEvaluation(
+        context="wide", variant="fast", skill=fast.skill, evaluation=0.95, succeeded=True, duration=1.0))
+    c.ensure_context("narrow", "door_passing", rng)
+    c.q["narrow"]["careful"] = 0.3
+    # fast failed once in "narrow" and then passed: settled on it, but r_{C,fast} = 0.47 is too low.
+    for value in (0.0, 0.95):
+        c.record("narrow", Selection(fast, dict(fast.gains), 1.0), EdgeEvaluation(
+            context="narrow", variant="fast", skill=fast.skill, evaluation=value, succeeded=value > 0,
+            duration=1.0))
+    decision = c.integrate("narrow", "door_passing")
+    assert decision is not None and decision.step.value == "clone_and_adapt" and decision.new_variant == "fast@narrow"
+    assert [v.name for v in c.candidates("narrow", "door_passing")] == ["careful", "fast@narrow"]
+    assert c.standing_for("narrow", "fast") == "fast@narrow" and c.standing_for("wide", "fast") == "fast"
+    assert c.probabilities("narrow", "door_passing")["fast@narrow"] > 0.9
+    assert "fast" in c.probabilities("wide", "door_passing")
+
+
+def test_the_route_coordination_settles_on_the_best_skill_in_the_narrowest_door() -> None:
+    """The bench's routes in process (``experiments.routes``, the coordination's seed 0), cut down to
+    one door: the tour's first three routes, then its fourth, through the 0.7 m door (door_r3_r4),
+    eight times, the robot carried back to where the third ended before each, with the three
+    passage skills (the learned one taught first). On the first visit the learned skill fails in the
+    opening and door_pass_odometry, the fallback, fails from where it stopped. Before, that
+    failure counted: it made the 6-step procedure clone door_pass_odometry for the door (r_{C,s} = 0
+    there, 0.97 elsewhere) at Q = 0 beside the original, and in the bench's seed 0 the clone, once it
+    had passed, took half of P(s_opt). Now the fallback's evaluation does not update Q, the skill is
+    kept, and the coordination settles on it. door_pass_odometry is s_opt there (alone, over five
+    tours: r = 0.96, door_pass_sonar 0.40, door_pass_learned 0.27)."""
+    door, best = "door_r3_r4", "door_pass_odometry"
+    c = make_coordination(learned=True)
+    rng = np.random.default_rng(0)
+    probabilities: list[float] = []
+    first: list[EdgeEvaluation] = []
+    with SimWorld(SimConfig(world="rooms", seed=0, start="corridor")) as world:
+        backend, _, _ = teach_passage(world, seed=0)
+        world.reset(0, "corridor")
+        routes = WorldRoutes(world, c, model_store=backend.store, feedback=PassageFeedback(backend.store))
+        for start, goal in TOUR[:3]:
+            routes.run(start, goal, rng)
+        there = world.truth().robot
+        for visit in range(8):
+            if visit:
+                world.set_base_velocity(0.0, 0.0)
+                world.place_robot(there.x, there.y, there.theta)
+            run = routes.run(*TOUR[3], rng)
+            if visit == 0:
+                first = run.legs[0][1].attempts
+            probabilities.append(c.probabilities(door, "door_passing").get(c.standing_for(door, best), 0.0))
+    assert [(a.variant, a.succeeded, a.fallback) for a in first] == [
+        ("door_pass_learned", False, False), (best, False, True)], first
+    decisions = [(d.step.value, d.variant, d.new_variant) for d in c.decisions if d.context == door]
+    assert c.standing_for(door, best) == best and ("keep", best, None) in decisions, decisions
+    assert max(probabilities) > 0.9 and probabilities[-1] > 0.9, probabilities
 
 
 def test_a_route_in_process_completes_and_learns_q_values() -> None:
