@@ -1,6 +1,6 @@
 """Camera-to-actuator latency: from a frame's render completing to the command it causes taking effect.
 
-    python bench/bench_e2e.py [--seconds 12] [--frames 300] [--hosted] [--peer]
+    python bench/bench_e2e.py [--seconds 12] [--frames 300] [--hosted] [--peer] [--repeat 1]
 
 Processes: compose.yaml's approach system on the local launcher (``ad_arch.testing.ComposeSystem``:
 router, memory, the simulator in real time with the camera at 30 Hz, object_center, watch,
@@ -19,7 +19,8 @@ the harness's output sinks.
 four approach skills in one skill host, docs/hosts.md) and prints its figures and targets too.
 ``--peer`` runs each layout again with the simulator and the skills as zenoh peers that exchange
 data directly, not through the router (compose.peer.yaml, or compose.hosted.peer.yaml over the
-hosted layout).
+hosted layout). ``--repeat N`` runs the baseline and every layout N times in turn, each ratio
+against its own round's baseline, so that the load's swings fall on every layout alike.
 
 Targets: median under 10 ms end to end excluding rendering, and at most 1.5x the in-process
 baseline. Wall time, so a loaded machine shows in both.
@@ -150,6 +151,17 @@ def show_path(path: PathLatency) -> None:
         print(f"  {hop.hop:<48} {ms(hop.median):>9} {ms(hop.p99):>8}")
 
 
+def show_baseline(baseline: np.ndarray) -> float:
+    names = ["render", "render end -> object_center output", "-> watch output", "-> approach output (applied)",
+             "render end -> applied"]
+    print(f"in one process (WorldSkillRunner, {len(baseline)} frames):")
+    print(f"  {'hop':<48} {'median ms':>9} {'p99 ms':>8}")
+    for i, name in enumerate(names):
+        column = baseline[:, i]
+        print(f"  {name:<48} {ms(float(np.median(column))):>9} {ms(float(np.percentile(column, 99))):>8}")
+    return float(np.median(baseline[:, -1]))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=12.0, help="how long approach runs through processes")
@@ -159,53 +171,63 @@ def main() -> int:
     parser.add_argument("--peer", action="store_true",
                         help="also run each layout with the simulator and the skills as zenoh peers "
                              "(compose.peer.yaml, compose.hosted.peer.yaml)")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="rounds of the baseline and every layout, in turn; the summary gives each "
+                             "layout's median over the rounds")
     args = parser.parse_args()
 
-    baseline = in_process(args.frames)
-    runs: list[tuple[str, LatencyReport]] = []
-    loads = [os.getloadavg()[0]]  # after the baseline, then after each run
-    for hosted in (False, True) if args.hosted else (False,):
-        for peer in (False, True) if args.peer else (False,):
+    layouts = [(hosted, peer) for hosted in ((False, True) if args.hosted else (False,))
+               for peer in ((False, True) if args.peer else (False,))]
+    status = 0
+    summary: list[str] = []
+    # per layout: (median, p99, ratio) of each round
+    figures: dict[str, list[tuple[float, float, float]]] = {}
+    for round_ in range(max(1, args.repeat)):
+        print(f"\n=== round {round_ + 1}/{max(1, args.repeat)}")
+        baseline = in_process(args.frames)
+        loads = [os.getloadavg()[0]]  # after the baseline, then after each run
+        runs: list[tuple[str, LatencyReport]] = []
+        for hosted, peer in layouts:
             label = " + ".join(f.name for f in compose_files(hosted, peer))
             runs.append((label, processes(args.seconds, hosted=hosted, peer=peer)))
             loads.append(os.getloadavg()[0])
-    if len(baseline) == 0:
-        print("\nthe in-process harness timed no frame: no baseline", file=sys.stderr)
-        return 1
-
-    names = ["render", "render end -> object_center output", "-> watch output", "-> approach output (applied)",
-             "render end -> applied"]
-    print(f"in one process (WorldSkillRunner, {len(baseline)} frames):")
-    print(f"  {'hop':<48} {'median ms':>9} {'p99 ms':>8}")
-    for i, name in enumerate(names):
-        column = baseline[:, i]
-        print(f"  {name:<48} {ms(float(np.median(column))):>9} {ms(float(np.percentile(column, 99))):>8}")
-    base = float(np.median(baseline[:, -1]))
-
-    status = 0
-    summary: list[str] = []
-    for label, report in runs:
-        print(f"\nprocesses ({label}, realtime, camera 30 Hz), from sim/latency:")
-        for path in report.paths:
-            show_path(path)
-        turret = next((p for p in report.paths if p.actuator == "turret" and p.path == TURRET_PATH), None)
-        if turret is None:
-            print(f"\n{label}: no turret command descending from a frame took effect: no figures", file=sys.stderr)
-            status = 1
-            continue
-        median = turret.total.median
-        ratio = median / base if base > 0 else float("inf")
-        print(f"\n{label}: turret, render end -> applied: median {median * 1e3:.2f} ms, "
-              f"p99 {turret.total.p99 * 1e3:.2f} ms; in one process {base * 1e3:.2f} ms ({ratio:.2f}x)")
-        print(f"  target median < {TARGET_MS:g} ms excluding rendering: "
-              f"{'met' if median * 1e3 < TARGET_MS else 'not met'}")
-        print(f"  target <= {TARGET_RATIO}x the in-process baseline: {'met' if ratio <= TARGET_RATIO else 'not met'}")
-        summary.append(f"  {label:<62} {median * 1e3:8.2f} {turret.total.p99 * 1e3:8.2f} {ratio:6.2f}x")
-    print(f"\nturret, render end -> applied (in one process {base * 1e3:.2f} ms; load average "
-          f"{', '.join(f'{load:.1f}' for load in loads)} after the baseline and each run):")
-    print(f"  {'files':<62} {'median':>8} {'p99':>8} {'ratio':>7}")
+        if len(baseline) == 0:
+            print("\nthe in-process harness timed no frame: no baseline", file=sys.stderr)
+            return 1
+        base = show_baseline(baseline)
+        for label, report in runs:
+            print(f"\nprocesses ({label}, realtime, camera 30 Hz), from sim/latency:")
+            for path in report.paths:
+                show_path(path)
+            turret = next((p for p in report.paths if p.actuator == "turret" and p.path == TURRET_PATH), None)
+            if turret is None:
+                print(f"\n{label}: no turret command descending from a frame took effect: no figures",
+                      file=sys.stderr)
+                status = 1
+                continue
+            median = turret.total.median
+            ratio = median / base if base > 0 else float("inf")
+            print(f"\n{label}: turret, render end -> applied: median {median * 1e3:.2f} ms, "
+                  f"p99 {turret.total.p99 * 1e3:.2f} ms; in one process {base * 1e3:.2f} ms ({ratio:.2f}x)")
+            print(f"  target median < {TARGET_MS:g} ms excluding rendering: "
+                  f"{'met' if median * 1e3 < TARGET_MS else 'not met'}")
+            print(f"  target <= {TARGET_RATIO}x the in-process baseline: "
+                  f"{'met' if ratio <= TARGET_RATIO else 'not met'}")
+            figures.setdefault(label, []).append((median, turret.total.p99, ratio))
+        summary.append(f"round {round_ + 1}: in one process {base * 1e3:.2f} ms; load average "
+                       f"{', '.join(f'{load:.1f}' for load in loads)} after the baseline and each run")
+        summary.extend(f"  {label:<62} {figures[label][-1][0] * 1e3:8.2f} {figures[label][-1][1] * 1e3:8.2f} "
+                       f"{figures[label][-1][2]:6.2f}x" for label, _ in runs if label in figures)
+    print(f"\nturret, render end -> applied, ms ({'files':<54} {'median':>8} {'p99':>8} {'ratio':>7}):")
     print("\n".join(summary))
+    if args.repeat > 1:
+        print("over the rounds, median (min-max) of each round's median and ratio:")
+        for label, rows in figures.items():
+            medians, ratios = [r[0] * 1e3 for r in rows], [r[2] for r in rows]
+            print(f"  {label:<62} {float(np.median(medians)):6.2f} ({min(medians):.2f}-{max(medians):.2f}) ms  "
+                  f"{float(np.median(ratios)):5.2f}x ({min(ratios):.2f}-{max(ratios):.2f})")
     return status
+
 
 if __name__ == "__main__":
     sys.exit(main())
