@@ -31,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Generic, Protocol, TypeGuard, TypeVar
@@ -59,6 +60,9 @@ class Undeclarable(Protocol):
     def undeclare(self) -> None: ...
 
 MAPPED_RINGS = 4  # rings a reader keeps mapped: a stream's frames may come from a relay's sources
+# Frames a reader remembers having delivered, so that a copy coming the other way is not delivered
+# again: while a reader switches, an inline copy may arrive after newer frames read in place.
+RECENT_FRAMES = 16
 
 
 def ring_key(key: str) -> str:
@@ -212,7 +216,8 @@ class FrameSubscriber(Generic[F]):
         self._readers: dict[int, RingReader] = {}
         self._mode = threading.Condition()
         self._delivered = threading.Lock()
-        self._last: tuple[int, float] = (0, 0.0)  # the frame delivered last, not to deliver it twice
+        self._last: tuple[int, float] = (0, 0.0)  # the frame delivered last
+        self._recent: deque[tuple[int, float]] = deque(maxlen=RECENT_FRAMES)  # not to deliver one twice
         self.overruns = 0
         self._ring_failed = not shared_memory
         self._ring_publisher = False  # a FramePublisher's liveliness token is on <key>/@shm
@@ -244,6 +249,8 @@ class FrameSubscriber(Generic[F]):
         self._ring_publisher = sample.kind == zenoh.SampleKind.PUT
         if not self._ring_publisher:
             self._ring_read = False  # the next publisher's ring must be read before inline is let go
+            with self._delivered:
+                self._recent.clear()  # a restarted publisher numbers its frames from 1 again
         self._update()
 
     def _update(self, reason: RingUnavailable | None = None) -> None:
@@ -273,14 +280,16 @@ class FrameSubscriber(Generic[F]):
             threading.Thread(target=_undeclare, args=(sub,), name="frames-switch", daemon=True).start()
 
     def _deliver(self, key: str, frame: F, provenance: Provenance | None, *, counted: bool = False) -> None:
-        # While it switches, a frame may come both ways: the second is dropped (a numbered one: frame 0
+        # While it switches, a frame may come both ways, and the inline copy may come after newer
+        # frames read in place: a copy of one delivered lately is dropped (a numbered one: frame 0
         # is "not numbered", and every such frame is delivered).
         with self._delivered:
             last, _ = self._last
             seen = (frame.frame, frame.stamp)
-            if frame.frame and seen == self._last:
+            if frame.frame and seen in self._recent:
                 return
             self._last = seen
+            self._recent.append(seen)
         if counted and self._on_miss is not None and last and frame.frame > last + 1:
             self._on_miss(frame.frame - last - 1, key)  # frames numbered past the last one read: lost
         self._callback(self.key, frame, provenance)

@@ -270,3 +270,20 @@ def test_access_control_grants_the_slot_headers_beside_the_frames():
     assert allows(writer, "ingress", "liveliness_token", "ad/r1/skills/relay/data/frames/@shm")
     assert not allows(reader, "ingress", "liveliness_token", "ad/r1/skills/relay/data/frames/@shm")
     assert allows(reader, "ingress", "declare_liveliness_subscriber", "ad/r1/sensors/camera/@shm")
+
+
+def test_an_inline_copy_that_comes_after_newer_frames_is_not_delivered_again(system):
+    # While a reader switches from inline to in place, a frame's inline copy may arrive after newer
+    # frames read from the ring (seen in the relay test above under load); zenoh gives no way to
+    # force that order, so the reader's delivery is driven directly here.
+    key = system.keys.data("frames", "late_copy")
+    session = open_session(system.options)
+    got = Received()
+    sub = subscribe_frames(session, key, CameraImage, got.frame)
+    try:
+        for n in (1, 2, 3, 1, 2, 4):
+            sub._deliver(key, frame(n), None)
+        assert [f.frame for f in got.frames] == [1, 2, 3, 4]
+    finally:
+        sub.undeclare()
+        session.close()
