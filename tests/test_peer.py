@@ -10,9 +10,7 @@ TCP connection of their own to each other.
 from __future__ import annotations
 
 import functools
-import json
 import os
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -20,11 +18,8 @@ import yaml
 
 from ad_arch.launcher.compose import load_compose, select_services
 from ad_arch.launcher.validation import validate_compose_document
-from ad_arch.learning.messages import NetworkSource
-from ad_arch.testing import ComposeSystem, ad_command, wait_for
-from schemas.control import SkillState
-from schemas.sim import LatencyReport
-from skills.approach import ApproachParams
+from ad_arch.testing import ComposeSystem, wait_for
+from tests.approach_checks import approach_succeeds_and_is_seen
 
 ROOT = Path(__file__).resolve().parent.parent
 PEER_FLAGS = ["--zenoh-mode", "peer", "--listen", "tcp/127.0.0.1:0"]
@@ -89,22 +84,7 @@ def test_the_approach_succeeds_with_the_simulator_and_the_skills_as_peers(layout
     base, override, peers = LAYOUTS[layout]
     services = ["router", "memory", *peers]
     with ComposeSystem([ROOT / f for f in base + override], services, state_dir=tmp_path) as system:
-        handle = system.client.activate("approach", ApproachParams(network=NetworkSource.SHIPPED))
-        final = handle.wait(timeout=60)
-        assert final.state is SkillState.SUCCEEDED, final
-
-        def ad(*args: str) -> subprocess.CompletedProcess[str]:
-            return subprocess.run(ad_command(*args, "--json", "--timeout", "5"), env=system.client_env(),
-                                  capture_output=True, text=True, timeout=60)
-
-        statuses = {s["skill"]: s for s in json.loads(ad("list").stdout)}
-        assert set(statuses) == {"object_center", "watch", "orientation", "approach"}
-        got = ad("get", "object_center/center")
-        assert got.returncode == 0 and "frame" in json.loads(got.stdout), got.stderr
-        latency = system.client.get("sim/latency", timeout=5.0)
-        assert isinstance(latency, LatencyReport)
-        turret = [p.path for p in latency.paths if p.actuator == "turret"]
-        assert ["sim", "object_center", "watch", "approach", "sim"] in turret, turret
+        approach_succeeds_and_is_seen(system)
         # Past the router: the simulator holds a connection of its own with every skill process.
         sim = system.pid("sim")
         for name in peers[1:]:

@@ -8,7 +8,6 @@ scenario at the end.
 
 from __future__ import annotations
 
-import json
 import os
 import queue
 import subprocess
@@ -22,18 +21,16 @@ import yaml
 from ad_arch import Level, Skill, SkillKind, from_skill
 from ad_arch.launcher.compose import load_compose, select_services
 from ad_arch.launcher.validation import validate_compose_document
-from ad_arch.learning.messages import NetworkSource
 from ad_arch.server import SkillHostProcess
 from ad_arch.testing import ComposeSystem, System, ad_command
 from ad_arch.wire import encoding_of
 from schemas import encode
 from schemas.control import SkillState
 from schemas.demo import Count
-from schemas.sim import LatencyReport
-from skills.approach import ApproachParams
 from skills.object_center import ObjectCenterSkill
 from skills.tally import Tally
 from skills.ticker import Ticker
+from tests.approach_checks import approach_succeeds_and_is_seen
 
 ROOT = Path(__file__).resolve().parent.parent
 CYCLE_LENGTH = 1000  # hops of a data cycle: far deeper than the interpreter's recursion limit
@@ -192,21 +189,6 @@ def test_the_approach_succeeds_with_its_skills_in_one_host(tmp_path: Path) -> No
     services = ["router", "memory", "sim", "skills"]
     with ComposeSystem([ROOT / "compose.yaml", ROOT / "compose.hosted.yaml"], services,
                        state_dir=tmp_path) as system:
-        handle = system.client.activate("approach", ApproachParams(network=NetworkSource.SHIPPED))
-        final = handle.wait(timeout=60)
-        assert final.state is SkillState.SUCCEEDED, final
-
-        def ad(*args: str) -> subprocess.CompletedProcess[str]:
-            return subprocess.run(ad_command(*args, "--json", "--timeout", "5"), env=system.client_env(),
-                                  capture_output=True, text=True, timeout=60)
-
-        statuses = {s["skill"]: s for s in json.loads(ad("list").stdout)}
-        assert set(statuses) == {"object_center", "watch", "orientation", "approach"}
-        assert {s["pid"] for s in statuses.values()} == {system.pid("skills")}
-        got = ad("get", "object_center/center")
-        assert got.returncode == 0 and "frame" in json.loads(got.stdout), got.stderr
         # The frames' provenance came through the in-host hand-overs to the turret's commands.
-        latency = system.client.get("sim/latency", timeout=5.0)
-        assert isinstance(latency, LatencyReport)
-        turret = [p.path for p in latency.paths if p.actuator == "turret"]
-        assert ["sim", "object_center", "watch", "approach", "sim"] in turret, turret
+        statuses = approach_succeeds_and_is_seen(system)
+        assert {s["pid"] for s in statuses.values()} == {system.pid("skills")}
