@@ -29,6 +29,7 @@ baseline. Wall time, so a loaded machine shows in both.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import tempfile
@@ -40,8 +41,10 @@ import numpy as np
 
 from ad_arch.errors import RequestTimeout
 from ad_arch.learning.messages import NetworkSource
-from ad_arch.testing import ComposeSystem
+from ad_arch.testing import ComposeSystem, System
 from ad_arch.wire import decode_sample_as
+from ad_arch.zenoh_config import ZenohOptions
+from bench_hop import PingPong, peer_session
 from schemas import Message
 from schemas.sim import LatencyReport, PathLatency
 from simulator.inprocess import WorldSkillRunner
@@ -115,7 +118,9 @@ class InProcessTimes:
         return on_output
 
 
-def in_process(frames: int) -> np.ndarray:
+def in_process(frames: int, *, paced: bool = False) -> np.ndarray:
+    """The turret's hops in one process; ``paced``: a frame every camera period of wall time, idle
+    in between as in real time, rather than back to back."""
     config = SimConfig(world="visual_target", start="approach")
     world = SimWorld(config)
     times = InProcessTimes()
@@ -133,7 +138,11 @@ def in_process(frames: int) -> np.ndarray:
         runner.activate("approach", PARAMS)
         for name in ("object_center", "watch", "approach"):
             runner.harness(name).on_output(times.sink(name))
+        next_frame = time.perf_counter()
         for _ in range(frames):
+            if paced:
+                next_frame += period
+                time.sleep(max(0.0, next_frame - time.perf_counter()))  # pacing, as the real-time simulator does
             runner.step()
             if "approach" not in runner.active():
                 break
@@ -141,6 +150,30 @@ def in_process(frames: int) -> np.ndarray:
         runner.close()
         world.close()
     return np.asarray(times.rows)
+
+
+# ------------------------------------------------------------------ the floor
+def paced_raw_hop(mode: str, n: int) -> float:
+    """Median one-way s of a raw zenoh hop (bench_hop.py's raw echo) paced at the camera's rate:
+    what each hop between the simulator and the skills costs before any of ad_arch's work."""
+    with System() as system, contextlib.ExitStack() as stack:
+        proc = system.start("echo-raw", [sys.executable, str(ROOT / "bench" / "hop_echo.py"), "raw", "--connect",
+                                         system.endpoint, "--robot", system.robot, "--mode", mode])
+        system.wait_alive(f"bench/{system.robot}/alive/raw", proc)
+        session = system.client.session if mode == "client" else stack.enter_context(
+            peer_session(ZenohOptions(mode="peer", connect=(system.endpoint,), robot=system.robot), peers=1))
+        ping = PingPong(session, f"bench/{system.robot}/raw/ping", f"bench/{system.robot}/raw/pong")
+        payload = bytes(200)  # a command's size; a frame header is smaller
+        try:
+            for _ in range(20):
+                ping.once(lambda: payload)
+            samples = []
+            for _ in range(n):
+                time.sleep(1.0 / CAMERA_HZ)  # pacing: idle between hops, as between frames
+                samples.append(ping.once(lambda: payload) / 2)
+        finally:
+            ping.close()
+    return float(np.median(samples))
 
 
 # ------------------------------------------------------------------ report
@@ -151,10 +184,10 @@ def show_path(path: PathLatency) -> None:
         print(f"  {hop.hop:<48} {ms(hop.median):>9} {ms(hop.p99):>8}")
 
 
-def show_baseline(baseline: np.ndarray) -> float:
+def show_baseline(baseline: np.ndarray, how: str) -> float:
     names = ["render", "render end -> object_center output", "-> watch output", "-> approach output (applied)",
              "render end -> applied"]
-    print(f"in one process (WorldSkillRunner, {len(baseline)} frames):")
+    print(f"in one process (WorldSkillRunner, {len(baseline)} frames, {how}):")
     print(f"  {'hop':<48} {'median ms':>9} {'p99 ms':>8}")
     for i, name in enumerate(names):
         column = baseline[:, i]
@@ -171,6 +204,8 @@ def main() -> int:
     parser.add_argument("--peer", action="store_true",
                         help="also run each layout with the simulator and the skills as zenoh peers "
                              "(compose.peer.yaml, compose.hosted.peer.yaml)")
+    parser.add_argument("--floor-hops", type=int, default=150,
+                        help="paced raw zenoh round trips (client, then peer) timing the floor of two hops; 0 skips")
     parser.add_argument("--repeat", type=int, default=1,
                         help="rounds of the baseline and every layout, in turn; the summary gives each "
                              "layout's median over the rounds")
@@ -180,21 +215,29 @@ def main() -> int:
                for peer in ((False, True) if args.peer else (False,))]
     status = 0
     summary: list[str] = []
-    # per layout: (median, p99, ratio) of each round
-    figures: dict[str, list[tuple[float, float, float]]] = {}
+    # per layout: (median, p99, ratio back to back, ratio paced) of each round
+    figures: dict[str, list[tuple[float, float, float, float]]] = {}
     for round_ in range(max(1, args.repeat)):
         print(f"\n=== round {round_ + 1}/{max(1, args.repeat)}")
         baseline = in_process(args.frames)
+        paced = in_process(args.frames, paced=True)
+        hops = {mode: paced_raw_hop(mode, args.floor_hops) for mode in ("client", "peer")} if args.floor_hops else {}
         loads = [os.getloadavg()[0]]  # after the baseline, then after each run
         runs: list[tuple[str, LatencyReport]] = []
         for hosted, peer in layouts:
             label = " + ".join(f.name for f in compose_files(hosted, peer))
             runs.append((label, processes(args.seconds, hosted=hosted, peer=peer)))
             loads.append(os.getloadavg()[0])
-        if len(baseline) == 0:
+        if len(baseline) == 0 or len(paced) == 0:
             print("\nthe in-process harness timed no frame: no baseline", file=sys.stderr)
             return 1
-        base = show_baseline(baseline)
+        base = show_baseline(baseline, "frames back to back")
+        base_paced = show_baseline(paced, f"paced at {CAMERA_HZ:g} Hz of wall time")
+        for mode, hop in hops.items():
+            floor = base_paced + 2 * hop
+            print(f"floor with the simulator in its own process ({mode}s): in one process paced + 2 raw zenoh hops "
+                  f"paced at {CAMERA_HZ:g} Hz ({hop * 1e3:.2f} ms each) = {floor * 1e3:.2f} ms, "
+                  f"{floor / base:.2f}x the back-to-back baseline")
         for label, report in runs:
             print(f"\nprocesses ({label}, realtime, camera 30 Hz), from sim/latency:")
             for path in report.paths:
@@ -207,25 +250,33 @@ def main() -> int:
                 continue
             median = turret.total.median
             ratio = median / base if base > 0 else float("inf")
+            ratio_paced = median / base_paced if base_paced > 0 else float("inf")
             print(f"\n{label}: turret, render end -> applied: median {median * 1e3:.2f} ms, "
-                  f"p99 {turret.total.p99 * 1e3:.2f} ms; in one process {base * 1e3:.2f} ms ({ratio:.2f}x)")
+                  f"p99 {turret.total.p99 * 1e3:.2f} ms; in one process {base * 1e3:.2f} ms back to back "
+                  f"({ratio:.2f}x), {base_paced * 1e3:.2f} ms paced ({ratio_paced:.2f}x)")
             print(f"  target median < {TARGET_MS:g} ms excluding rendering: "
                   f"{'met' if median * 1e3 < TARGET_MS else 'not met'}")
-            print(f"  target <= {TARGET_RATIO}x the in-process baseline: "
-                  f"{'met' if ratio <= TARGET_RATIO else 'not met'}")
-            figures.setdefault(label, []).append((median, turret.total.p99, ratio))
-        summary.append(f"round {round_ + 1}: in one process {base * 1e3:.2f} ms; load average "
+            print(f"  target <= {TARGET_RATIO}x the in-process baseline: back to back "
+                  f"{'met' if ratio <= TARGET_RATIO else 'not met'}, "
+                  f"paced {'met' if ratio_paced <= TARGET_RATIO else 'not met'}")
+            figures.setdefault(label, []).append((median, turret.total.p99, ratio, ratio_paced))
+        floors = "".join(f"raw hop paced ({mode}) {hop * 1e3:.2f} ms; " for mode, hop in hops.items())
+        summary.append(f"round {round_ + 1}: in one process {base * 1e3:.2f} ms back to back, "
+                       f"{base_paced * 1e3:.2f} ms paced; {floors}load average "
                        f"{', '.join(f'{load:.1f}' for load in loads)} after the baseline and each run")
         summary.extend(f"  {label:<62} {figures[label][-1][0] * 1e3:8.2f} {figures[label][-1][1] * 1e3:8.2f} "
-                       f"{figures[label][-1][2]:6.2f}x" for label, _ in runs if label in figures)
-    print(f"\nturret, render end -> applied, ms ({'files':<54} {'median':>8} {'p99':>8} {'ratio':>7}):")
+                       f"{figures[label][-1][2]:6.2f}x {figures[label][-1][3]:6.2f}x"
+                       for label, _ in runs if label in figures)
+    print(f"\nturret, render end -> applied, ms ({'files':<54} {'median':>8} {'p99':>8} {'ratio':>7} "
+          f"{'paced':>7}):")
     print("\n".join(summary))
     if args.repeat > 1:
-        print("over the rounds, median (min-max) of each round's median and ratio:")
+        print("over the rounds, median (min-max) of each round's median, ratio and ratio to the paced baseline:")
         for label, rows in figures.items():
-            medians, ratios = [r[0] * 1e3 for r in rows], [r[2] for r in rows]
+            medians, ratios, paced_ratios = [r[0] * 1e3 for r in rows], [r[2] for r in rows], [r[3] for r in rows]
             print(f"  {label:<62} {float(np.median(medians)):6.2f} ({min(medians):.2f}-{max(medians):.2f}) ms  "
-                  f"{float(np.median(ratios)):5.2f}x ({min(ratios):.2f}-{max(ratios):.2f})")
+                  f"{float(np.median(ratios)):5.2f}x ({min(ratios):.2f}-{max(ratios):.2f})  "
+                  f"{float(np.median(paced_ratios)):5.2f}x ({min(paced_ratios):.2f}-{max(paced_ratios):.2f})")
     return status
 
 

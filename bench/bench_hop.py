@@ -17,7 +17,9 @@ trip on each in turn, so that they share the machine's ups and downs:
   pixels are in each publisher's shared-memory ring and zenoh carries the 68-byte header;
 - dora (optional, `pip install -e '.[bench]'`): two dora Python nodes doing the same.
 
-Sizes: a ~200 B message, a 320x240 RGB image and a 1920x1080 RGB one (hd). Then: activation round trip (activate, then
+Sizes: a ~200 B message, a 320x240 RGB image and a 1920x1080 RGB one (hd). With ``--paced 30``,
+the small hop once more with the machine idle for a camera period before each round trip, as on
+the camera-to-actuator path (docs/latency.md: waking an idle machine). Then: activation round trip (activate, then
 the first report), and the crash report: a skill killed with SIGKILL while active, until its
 activator holds the failed final report.
 """
@@ -111,15 +113,18 @@ def stats(samples: list[float]) -> tuple[float, float]:
 
 
 def measure_interleaved(paths: dict[str, tuple[PingPong, object]], n: int,
-                        warmup: int = 200) -> dict[str, tuple[float, float]]:
+                        warmup: int = 200, pause: float = 0.0) -> dict[str, tuple[float, float]]:
     """Round trips on every path in turn (the order rotating), so that a machine that slows down
-    or speeds up during the run weighs on all paths alike and the ratios stay comparable."""
+    or speeds up during the run weighs on all paths alike and the ratios stay comparable.
+    ``pause`` s of idleness before each round trip paces them, as a camera paces its frames."""
     names = list(paths)
     samples: dict[str, list[float]] = {name: [] for name in names}
     for i in range(warmup + n):
         for k in range(len(names)):
             name = names[(i + k) % len(names)]
             pp, factory = paths[name]
+            if pause and i >= warmup:
+                time.sleep(pause)  # pacing, not synchronisation: the machine is to go idle between hops
             try:
                 rtt = pp.once(factory)
             except TimeoutError:
@@ -137,7 +142,12 @@ def main() -> int:
                         help="zenoh mode of every process but the router: client (the default deployment, "
                              "each hop through the router) or peer (direct links between processes, found "
                              "through the router)")
+    parser.add_argument("--paced", type=float, default=0.0, metavar="HZ",
+                        help="also time the small hop paced at HZ round trips a second (30: the camera's "
+                             "rate), the machine idle in between, as the camera-to-actuator path sees it")
     args = parser.parse_args()
+    if args.paced < 0:
+        parser.error(f"--paced must be a rate in Hz (30 for the camera's), or 0 to skip; got {args.paced:g}")
     rng = np.random.default_rng(0)
     images = {kind: rng.integers(0, 255, shape, dtype=np.uint8) for kind, shape in IMAGE_SHAPES.items()}
     small = SmallSample(seq=1, stamp=time.time(), values=[float(v) for v in rng.normal(size=20)])
@@ -196,6 +206,10 @@ def main() -> int:
             n, warmup = rounds[size]
             results.update({(path, size): value
                             for path, value in measure_interleaved(by_path, n, warmup).items()})
+        if args.paced:
+            paced = f"small@{args.paced:g}Hz"
+            results.update({(path, paced): value for path, value in measure_interleaved(
+                paths["small"], max(50, args.n // 8), warmup=20, pause=1.0 / args.paced).items()})
         for pp in (raw_pp, bytes_pp, *codec_pp.values(), *typed_pp.values()):
             pp.close()
 
@@ -229,10 +243,10 @@ def main() -> int:
         results.update(dora)
 
     print(f"\nzenoh mode: {args.mode}")
-    print(f"{'path':<10} {'size':<6} {'median us':>10} {'p99 us':>9} {'x raw':>7} {'x raw bytes':>12}")
+    print(f"{'path':<10} {'size':<11} {'median us':>10} {'p99 us':>9} {'x raw':>7} {'x raw bytes':>12}")
     for (path, size), (median, p99) in sorted(results.items(), key=lambda kv: (kv[0][1], kv[0][0])):
         base, base_bytes = results[("raw", size)][0], results[("raw bytes", size)][0]
-        print(f"{path:<10} {size:<6} {median * 1e6:>10.1f} {p99 * 1e6:>9.1f} {median / base:>7.2f} "
+        print(f"{path:<10} {size:<11} {median * 1e6:>10.1f} {p99 * 1e6:>9.1f} {median / base:>7.2f} "
               f"{median / base_bytes:>12.2f}")
     print()
     for line in target_lines(results):
