@@ -35,9 +35,9 @@ the frame it descends from by them.
 from __future__ import annotations
 
 import enum
-import math
 import struct
 from collections.abc import Mapping
+from math import isfinite
 from typing import Any, ClassVar, NamedTuple, Protocol, Self, TypeVar
 
 import numpy as np
@@ -63,6 +63,7 @@ class PixelEncoding(str, enum.Enum):
 
 
 PIXEL_ENCODINGS: tuple[PixelEncoding, ...] = tuple(PixelEncoding)  # the header's encoding codes, in order
+_CHANNELS: tuple[int, ...] = tuple(encoding.channels for encoding in PIXEL_ENCODINGS)  # by code
 
 
 class FrameHeader(Message):
@@ -152,17 +153,11 @@ def unpack_frame(payload: bytes) -> UnpackedFrame:
                          "(publish frames with ad_arch's codec: `encode(CameraImage(...))`)")
     (magic, flags, code, _, width, height, step, frame, stamp, render_stamp, token, pid, slot,
      seq) = FRAME_HEADER.unpack_from(payload)
-    if magic != MAGIC:
-        raise ValueError(f"not a frame payload (it starts {magic!r}, a frame starts {MAGIC!r})")
-    if code >= len(PIXEL_ENCODINGS):
-        raise ValueError(f"unknown pixel encoding code {code}; known: "
-                         + ", ".join(f"{i}={e.value}" for i, e in enumerate(PIXEL_ENCODINGS)))
+    # One test for a good header (every frame of a stream), the reason found only for a bad one.
+    if (magic != MAGIC or code >= len(_CHANNELS) or not width or not height or step < width * _CHANNELS[code]
+            or not (isfinite(stamp) and isfinite(render_stamp))):
+        raise ValueError(_bad_header(magic, code, width, height, step, stamp, render_stamp))
     encoding = PIXEL_ENCODINGS[code]
-    if width == 0 or height == 0 or step < width * encoding.channels:
-        raise ValueError(f"bad frame size {width}x{height} step {step} ({encoding.value}); width and height "
-                         f"must be > 0 and step >= width * {encoding.channels}")
-    if not (math.isfinite(stamp) and math.isfinite(render_stamp)):
-        raise ValueError(f"frame stamps must be finite (got stamp {stamp}, render_stamp {render_stamp})")
     fields: dict[str, object] = {"frame": frame, "stamp": stamp, "render_stamp": render_stamp, "width": width,
                                  "height": height, "encoding": encoding, "step": step}
     view = memoryview(payload)[HEADER_SIZE:]
@@ -174,6 +169,21 @@ def unpack_frame(payload: bytes) -> UnpackedFrame:
         raise ValueError(f"frame {frame} has {len(view)} pixel bytes but {width}x{height} {encoding.value} with "
                          f"step {step} needs {step * height}")
     return UnpackedFrame(fields, None, view, step * height)
+
+
+def _bad_header(magic: bytes, code: int, width: int, height: int, step: int, stamp: float,
+                render_stamp: float) -> str:
+    """What is wrong with a frame header that ``unpack_frame`` refused."""
+    if magic != MAGIC:
+        return f"not a frame payload (it starts {magic!r}, a frame starts {MAGIC!r})"
+    if code >= len(PIXEL_ENCODINGS):
+        return (f"unknown pixel encoding code {code}; known: "
+                + ", ".join(f"{i}={e.value}" for i, e in enumerate(PIXEL_ENCODINGS)))
+    encoding = PIXEL_ENCODINGS[code]
+    if width == 0 or height == 0 or step < width * encoding.channels:
+        return (f"bad frame size {width}x{height} step {step} ({encoding.value}); width and height "
+                f"must be > 0 and step >= width * {encoding.channels}")
+    return f"frame stamps must be finite (got stamp {stamp}, render_stamp {render_stamp})"
 
 
 class CameraImage(FrameHeader):
@@ -223,7 +233,7 @@ class CameraImage(FrameHeader):
         """
         if pixels.dtype != np.uint8 or pixels.ndim not in (2, 3) or (pixels.ndim == 3 and pixels.shape[2] != 3):
             raise ValueError(f"expected a uint8 HxW or HxWx3 array, got {pixels.dtype} {pixels.shape}")
-        if frame < 0 or not (math.isfinite(stamp) and math.isfinite(render_stamp)):
+        if frame < 0 or not (isfinite(stamp) and isfinite(render_stamp)):
             raise ValueError(f"a frame needs frame >= 0 and finite stamps (got frame {frame}, stamp {stamp}, "
                              f"render_stamp {render_stamp})")
         encoding = PixelEncoding.MONO8 if pixels.ndim == 2 else PixelEncoding.RGB8

@@ -61,6 +61,7 @@ def test_rows_with_padding_are_read_by_their_step():
 @pytest.mark.parametrize(("damage", "match"), [
     ("short", "starts with a 68-byte header"), ("magic", "not a frame payload"), ("pixels", "needs 230400"),
     ("encoding", "unknown pixel encoding code 7"), ("size", "bad frame size 0x240"), ("stamp", "finite"),
+    ("step", r"step 959 \(rgb8\); .* step >= width \* 3"), ("render_stamp", "finite"),
 ])
 def test_a_damaged_frame_says_what_is_wrong(damage, match):
     wire = bytearray(encode(CameraImage.from_array(frame(), stamp=0.0)))
@@ -72,7 +73,8 @@ def test_a_damaged_frame_says_what_is_wrong(damage, match):
     elif damage == "pixels":
         wire = wire[:-1]
     else:
-        index, value = {"encoding": (2, 7), "size": (4, 0), "stamp": (8, float("nan"))}[damage]
+        index, value = {"encoding": (2, 7), "size": (4, 0), "stamp": (8, float("nan")), "step": (6, 959),
+                        "render_stamp": (9, float("inf"))}[damage]
         fields[index] = value
         wire[:HEADER_SIZE] = FRAME_HEADER.pack(*fields)
     with pytest.raises(DecodeError, match=match):
