@@ -28,8 +28,8 @@ import mmap
 import os
 import secrets
 import struct
-from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 log = logging.getLogger("ad.frames")
 
@@ -140,9 +140,9 @@ class FrameRing:
         os.close(self._fd)
 
 
-@dataclass(frozen=True)
-class SlotView:
-    """A frame's pixels read in place, and whether its slot still holds them."""
+class SlotView(NamedTuple):
+    """A frame's pixels read in place, and whether its slot still holds them (a tuple: one is made
+    for every frame read, and a frozen dataclass takes twice as long to make)."""
 
     ring: RingReader
     slot: int

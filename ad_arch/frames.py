@@ -218,6 +218,7 @@ class FrameSubscriber(Generic[F]):
         self._delivered = threading.Lock()
         self._last: tuple[int, float] = (0, 0.0)  # the frame delivered last
         self._recent: deque[tuple[int, float]] = deque(maxlen=RECENT_FRAMES)  # not to deliver one twice
+        self._recent_set: set[tuple[int, float]] = set()  # the same, to look a frame up without a scan
         self.overruns = 0
         self._ring_failed = not shared_memory
         self._ring_publisher = False  # a FramePublisher's liveliness token is on <key>/@shm
@@ -251,6 +252,7 @@ class FrameSubscriber(Generic[F]):
             self._ring_read = False  # the next publisher's ring must be read before inline is let go
             with self._delivered:
                 self._recent.clear()  # a restarted publisher numbers its frames from 1 again
+                self._recent_set.clear()
         self._update()
 
     def _update(self, reason: RingUnavailable | None = None) -> None:
@@ -283,18 +285,26 @@ class FrameSubscriber(Generic[F]):
         # While it switches, a frame may come both ways, and the inline copy may come after newer
         # frames read in place: a copy of one delivered lately is dropped (a numbered one: frame 0
         # is "not numbered", and every such frame is delivered).
+        number = frame.frame
+        seen = (number, frame.stamp)
         with self._delivered:
-            last, _ = self._last
-            seen = (frame.frame, frame.stamp)
-            if frame.frame and seen in self._recent:
-                return
+            last = self._last[0]
+            if number:  # only numbered frames are remembered: an unnumbered one is never a copy
+                recent = self._recent
+                if seen in self._recent_set:
+                    return
+                if len(recent) == RECENT_FRAMES:
+                    self._recent_set.discard(recent[0])  # the one the append below drops
+                recent.append(seen)
+                self._recent_set.add(seen)
             self._last = seen
-            self._recent.append(seen)
-        if counted and self._on_miss is not None and last and frame.frame > last + 1:
-            self._on_miss(frame.frame - last - 1, key)  # frames numbered past the last one read: lost
+        if counted and self._on_miss is not None and last and number > last + 1:
+            self._on_miss(number - last - 1, key)  # frames numbered past the last one read: lost
         self._callback(self.key, frame, provenance)
 
     def _provenance(self, sample: zenoh.Sample) -> Provenance | None:
+        if sample.attachment is None:  # most frames here: no calls to find there is nothing to read
+            return None
         return received(sample, self.key, self._node) if self._node else provenance_of(sample, self.key)
 
     def _on_slotted(self, sample: zenoh.Sample) -> None:
@@ -309,7 +319,8 @@ class FrameSubscriber(Generic[F]):
         if ring is None:  # a publisher without a ring sends its frames inline here too
             self._deliver(self.key, self._schema.of_payload(fields, payload, pixels), self._provenance(sample),
                           counted=True)
-            self._read_here()
+            if not self._ring_read:
+                self._read_here()
             return
         reader = self._readers.get(ring.token)
         if reader is None:
@@ -336,7 +347,8 @@ class FrameSubscriber(Generic[F]):
             return
         self._deliver(self.key, self._schema.of_ring_slot(fields, view, SlotView(reader, ring.slot, ring.seq)),
                       self._provenance(sample), counted=True)
-        self._read_here()
+        if not self._ring_read:
+            self._read_here()
 
     def _read_here(self) -> None:
         """A frame publisher's frame came on <key>/@shm: <key> is no longer needed."""

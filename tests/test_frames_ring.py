@@ -12,7 +12,7 @@ import zenoh
 
 from ad_arch.errors import FrameOverrun
 from ad_arch.frame_ring import RING_DIR, RING_PREFIX, rings_supported
-from ad_arch.frames import FramePublisher, subscribe_frames
+from ad_arch.frames import RECENT_FRAMES, FramePublisher, subscribe_frames
 from ad_arch.testing import System
 from ad_arch.zenoh_config import open_session
 from schemas import encode
@@ -284,6 +284,22 @@ def test_an_inline_copy_that_comes_after_newer_frames_is_not_delivered_again(sys
         for n in (1, 2, 3, 1, 2, 4):
             sub._deliver(key, frame(n), None)
         assert [f.frame for f in got.frames] == [1, 2, 3, 4]
+    finally:
+        sub.undeclare()
+        session.close()
+
+
+def test_a_reader_remembers_its_last_numbered_frames_and_forgets_older_ones(system):
+    key = system.keys.data("frames", "recent")
+    session = open_session(system.options)
+    got = Received()
+    sub = subscribe_frames(session, key, CameraImage, got.frame)
+    try:
+        newest = RECENT_FRAMES + 1
+        for n in [*range(1, newest + 1), 2, 1, newest, 0, 0]:
+            sub._deliver(key, frame(n), None)
+        # 2 and the newest are remembered; 1 was forgotten, so its copy is delivered; unnumbered frames always are.
+        assert [f.frame for f in got.frames] == [*range(1, newest + 1), 1, 0, 0]
     finally:
         sub.undeclare()
         session.close()
