@@ -39,8 +39,10 @@ _rejected = SampleRejections("provenance attachment")
 def provenance_of(sample: zenoh.Sample, key: str) -> Provenance | None:
     """The provenance a sample carries, or None (no attachment, or one that is not a provenance)."""
     attachment = sample.attachment
-    if attachment is None:
-        return None
+    return None if attachment is None else _read(attachment, key)
+
+
+def _read(attachment: zenoh.ZBytes, key: str) -> Provenance | None:
     try:
         return decode_as(attachment.to_bytes(), Provenance)
     except DecodeError as exc:
@@ -50,7 +52,11 @@ def provenance_of(sample: zenoh.Sample, key: str) -> Provenance | None:
 
 def received(sample: zenoh.Sample, key: str, node: str) -> Provenance | None:
     """The sample's provenance with the hop ``<node> received`` stamped now (call it once decoded)."""
-    return with_received(provenance_of(sample, key), node)
+    attachment = sample.attachment
+    if attachment is None:
+        return None
+    provenance = _read(attachment, key)
+    return None if provenance is None else provenance.with_hop(node, HopEvent.RECEIVED, time.time())
 
 
 def with_sent(provenance: Provenance | None, node: str) -> Provenance | None:
@@ -115,7 +121,9 @@ def subscribe_traced(session: zenoh.Session, key: str, schema: type[M],
         except DecodeError as exc:
             on_error(concrete, exc)
             return
-        callback(concrete, message, received(sample, concrete, node))
+        # Inline for a sample without an attachment (most data descends from no frame): no calls.
+        attachment = sample.attachment
+        callback(concrete, message, None if attachment is None else received(sample, concrete, node))
     if on_miss is None:
         if allowed_origin is None:
             return session.declare_subscriber(key, on_sample)

@@ -172,14 +172,15 @@ class ActiveObject:
         if (activation.generation != generation or activation.state is not SkillState.ACTIVE
                 or not activation.ready or activation.pending_finish):
             return
-        beat = self._heartbeat
-        if beat.expired():  # resumed after its activator gave up on it: nothing stale goes out
+        beat, inputs = self._heartbeat, self._inputs
+        started = time.monotonic()  # one reading for the checks below: this runs on every sample
+        if beat.expired(started):  # resumed after its activator gave up on it: nothing stale goes out
             return
-        resumed = time.monotonic() - self._last_step > STARVED_S
-        self._last_step = time.monotonic()
+        resumed = started - self._last_step > STARVED_S
+        self._last_step = started
         # After a gap of its own (this process stopped or starved) the samples that waited for it
         # may not be delivered yet: the inputs are judged at the next step, not on that gap.
-        stale = None if resumed else self._inputs.stale(self._clock.now())
+        stale = None if resumed or not inputs.can_go_stale else inputs.stale(self._clock.now())
         if stale is not None:  # no step on an input whose source went quiet: it would command on old data
             self._events.emit("input_stale", InputStale(input=stale.input, source=stale.source,
                                                          silent_for=stale.silent_for, stale_after=stale.stale_after))
@@ -187,8 +188,8 @@ class ActiveObject:
                 f"input {stale.input} from {stale.source} is stale: no sample for {stale.silent_for:.2f} s (more "
                 f"than its stale_after of {stale.stale_after:g} s); is its source running and reachable?"))
             return
-        values = self._inputs.take()
-        beat.busy_since = time.monotonic()
+        values = inputs.take()
+        beat.busy_since = started
         try:
             result = self._skill.step(**values)
             outputs = self._outputs.validate(result)
@@ -201,7 +202,7 @@ class ActiveObject:
             beat.busy_since = None
         if beat.expired():  # the step itself outlasted the activator's patience
             return
-        provenance = self._inputs.taken_provenance
+        provenance = inputs.taken_provenance
         if self._combining is None:
             self._outputs.send(outputs, provenance)
             return

@@ -83,10 +83,11 @@ class HeartbeatSender:
         with self._lock:
             self._armed.set()
 
-    def expired(self) -> bool:
+    def expired(self, now: float | None = None) -> bool:
         """Whether the current activation went unheard for longer than its activator waits (the
-        process was stopped): then nothing more may be sent for it. On the hot path: cheap."""
-        if time.monotonic() - self.last <= self._expiry:
+        process was stopped): then nothing more may be sent for it. On the hot path: cheap
+        (``now``: a ``time.monotonic()`` reading just taken, if the caller has one)."""
+        if (time.monotonic() if now is None else now) - self.last <= self._expiry:
             return False
         return self._expire()
 

@@ -20,7 +20,6 @@ from schemas.provenance import Provenance
 from ..clock import Clock
 from ..frames import is_frame_schema, subscribe_frames
 from ..keys import KeyLayout
-from ..provenance import newest
 from ..skill import Input, Skill
 from ..wire import decode_sample_as
 from .activation import Undeclarable, WakeUp
@@ -75,6 +74,11 @@ class Inputs:
         self._wake = wake
         self._events = events
         self.latest: dict[str, Latest] = {name: Latest() for name in skill_cls.inputs}
+        self._latest_items = tuple(self.latest.items())  # take() runs on every step: no view to build
+        self._trigger_latest = self.latest.get(self._trigger or "")
+        # The inputs that can go stale, checked on every step (most skills declare none).
+        self._stale_specs = tuple((name, spec, self.latest[name]) for name, spec in self._specs.items()
+                                  if spec.stale_after is not None)
         # The trigger's sample count at the last step: a step is due when the count is past it.
         self.stepped_count = 0
         # The newest provenance among the values the last take() returned: the step's outputs descend from it.
@@ -152,20 +156,31 @@ class Inputs:
     def take(self) -> dict[str, Message | None]:
         """The latest value of every input, for a step (which consumes the trigger's samples so far);
         their newest provenance is left in ``taken_provenance``."""
+        values: dict[str, Message | None] = {}
+        best: Provenance | None = None
         with self._wake.lock:
-            values = {name: latest.value for name, latest in self.latest.items()}
-            self.taken_provenance = newest(latest.provenance for latest in self.latest.values())
-            if self._trigger is not None:
-                self.stepped_count = self.latest[self._trigger].count
+            for name, latest in self._latest_items:
+                values[name] = latest.value
+                provenance = latest.provenance
+                if provenance is not None and (best is None or provenance.rendered > best.rendered):
+                    best = provenance  # what newest() picks, without a generator on every step
+            self.taken_provenance = best
+            if self._trigger_latest is not None:
+                self.stepped_count = self._trigger_latest.count
         return values
 
     def stale(self, now: float) -> Stale | None:
         """The first input that declares ``stale_after`` and has been silent for longer, or None."""
-        for name, spec in self._specs.items():
+        for name, spec, latest in self._stale_specs:
             limit = spec.stale_after
-            if limit is not None and (silent := now - self.latest[name].arrived) > limit:
+            if limit is not None and (silent := now - latest.arrived) > limit:
                 return Stale(name, spec.source, silent, limit)
         return None
+
+    @property
+    def can_go_stale(self) -> bool:
+        """Whether any input declares ``stale_after`` (else ``stale`` needs no clock reading)."""
+        return bool(self._stale_specs)
 
     def trigger_due(self) -> bool:
         """Whether a trigger sample arrived since the last step (read under the wake-up lock)."""

@@ -90,7 +90,7 @@ class DataObjects:
         a ``provenance`` (what they descend from), each carries it, stamped as sent now. In a skill
         host, the siblings subscribed to an output get it next, in process (.local_bus)."""
         bus = self._bus
-        stamped = with_sent(provenance, self._skill)
+        stamped = None if provenance is None else with_sent(provenance, self._skill)
         attachment = None if stamped is None else encode(stamped)
         for out, message in outputs.items():
             frames = self._frame_publishers.get(out)
