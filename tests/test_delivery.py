@@ -148,6 +148,31 @@ def first_through(publisher: Any, counted: Counted) -> None:
     raise AssertionError("nothing came out of the forward skill")
 
 
+def test_an_always_active_skill_is_alive_once_its_inputs_listen(system: System) -> None:
+    """The skill's liveliness token is the sign a publisher waits for: a sample sent the moment the
+    token appears reaches the always-active skill, with no retries (and no first_through)."""
+    session, keys = system.client.session, system.keys
+    out = Counted(session, keys.data("forward", "value"), lambda s: decode_sample_as(s, Count).value, 1)
+    source = declare_publisher(session, keys.data("source", "value"), Count, Stream.DATA_OBJECT)
+    sent = threading.Event()
+
+    def on_token(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT and not sent.is_set():
+            source.put(encode(Count(value=1, stamp=0.0)))
+            sent.set()
+
+    token = session.liveliness().declare_subscriber(keys.alive_skill("forward"), on_token)
+    try:
+        start_forward(system)
+        assert sent.wait(10), "the forward skill's liveliness token never appeared"
+        out.wait_last(timeout=10)
+    finally:
+        token.undeclare()
+        out.close()
+        source.undeclare()
+    assert out.values == [1]
+
+
 def test_ten_thousand_samples_at_200_hz_through_a_skill_with_a_core_busy(system: System) -> None:
     process = start_forward(system)
     system.start("busy", [sys.executable, "-c", "while True: pass"])

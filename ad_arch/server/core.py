@@ -139,6 +139,7 @@ class SkillServer:
             error = self.begin(self.requester, f"{self.name}-always", self.skill_cls.params(), chain=[])
             if error:
                 raise SkillContractError(f"always-active skill {self.name!r} could not start: {error}")
+            self._declare_alive(self.session)
         log.info("skill %s serving on %s", self.name, self.keys.skill(self.name))
 
     def _refuse_duplicate(self, session: zenoh.Session) -> None:
@@ -174,7 +175,13 @@ class SkillServer:
                                          reports=self._reports, declared=self._declared,
                                          heartbeat_timeout=self._heartbeat.timeout)
         self._declared.append(session.liveliness().declare_subscriber(keys.alive_any(), self._on_liveliness))
-        self._declared.append(session.liveliness().declare_token(keys.alive_skill(name)))
+        if not cls.always_active:
+            self._declare_alive(session)
+
+    def _declare_alive(self, session: zenoh.Session) -> None:
+        # The token is what a client waits for before it activates us or sends us data, so an
+        # always-active skill declares it only once its activation has subscribed to its inputs.
+        self._declared.append(session.liveliness().declare_token(self.keys.alive_skill(self.name)))
 
     def stop(self) -> None:
         """Deactivate (with a final report), undeclare everything and close the session."""
