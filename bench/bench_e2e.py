@@ -152,10 +152,10 @@ def in_process(frames: int, *, paced: bool = False) -> np.ndarray:
     return np.asarray(times.rows)
 
 
-# ------------------------------------------------------------------ the floor
+# ------------------------------------------------------------------ a raw hop at the camera's pace
 def paced_raw_hop(mode: str, n: int) -> float:
     """Median one-way s of a raw zenoh hop (bench_hop.py's raw echo) paced at the camera's rate:
-    what each hop between the simulator and the skills costs before any of ad_arch's work."""
+    what a hop between processes costs at that pace before any of ad_arch's work."""
     with System() as system, contextlib.ExitStack() as stack:
         proc = system.start("echo-raw", [sys.executable, str(ROOT / "bench" / "hop_echo.py"), "raw", "--connect",
                                          system.endpoint, "--robot", system.robot, "--mode", mode])
@@ -204,8 +204,9 @@ def main() -> int:
     parser.add_argument("--peer", action="store_true",
                         help="also run each layout with the simulator and the skills as zenoh peers "
                              "(compose.peer.yaml, compose.hosted.peer.yaml)")
-    parser.add_argument("--floor-hops", type=int, default=150,
-                        help="paced raw zenoh round trips (client, then peer) timing the floor of two hops; 0 skips")
+    parser.add_argument("--paced-hops", type=int, default=150,
+                        help="raw zenoh round trips (client, then peer) paced at the camera's rate, timing a hop "
+                             "at that pace; 0 skips")
     parser.add_argument("--repeat", type=int, default=1,
                         help="rounds of the baseline and every layout, in turn; the summary gives each "
                              "layout's median over the rounds")
@@ -221,7 +222,7 @@ def main() -> int:
         print(f"\n=== round {round_ + 1}/{max(1, args.repeat)}")
         baseline = in_process(args.frames)
         paced = in_process(args.frames, paced=True)
-        hops = {mode: paced_raw_hop(mode, args.floor_hops) for mode in ("client", "peer")} if args.floor_hops else {}
+        hops = {mode: paced_raw_hop(mode, args.paced_hops) for mode in ("client", "peer")} if args.paced_hops else {}
         loads = [os.getloadavg()[0]]  # after the baseline, then after each run
         runs: list[tuple[str, LatencyReport]] = []
         for hosted, peer in layouts:
@@ -234,10 +235,7 @@ def main() -> int:
         base = show_baseline(baseline, "frames back to back")
         base_paced = show_baseline(paced, f"paced at {CAMERA_HZ:g} Hz of wall time")
         for mode, hop in hops.items():
-            floor = base_paced + 2 * hop
-            print(f"floor with the simulator in its own process ({mode}s): in one process paced + 2 raw zenoh hops "
-                  f"paced at {CAMERA_HZ:g} Hz ({hop * 1e3:.2f} ms each) = {floor * 1e3:.2f} ms, "
-                  f"{floor / base:.2f}x the back-to-back baseline")
+            print(f"a raw zenoh hop ({mode}s) paced at {CAMERA_HZ:g} Hz: {hop * 1e3:.2f} ms one way")
         for label, report in runs:
             print(f"\nprocesses ({label}, realtime, camera 30 Hz), from sim/latency:")
             for path in report.paths:
@@ -260,9 +258,9 @@ def main() -> int:
                   f"{'met' if ratio <= TARGET_RATIO else 'not met'}, "
                   f"paced {'met' if ratio_paced <= TARGET_RATIO else 'not met'}")
             figures.setdefault(label, []).append((median, turret.total.p99, ratio, ratio_paced))
-        floors = "".join(f"raw hop paced ({mode}) {hop * 1e3:.2f} ms; " for mode, hop in hops.items())
+        paced_hops = "".join(f"raw hop paced ({mode}) {hop * 1e3:.2f} ms; " for mode, hop in hops.items())
         summary.append(f"round {round_ + 1}: in one process {base * 1e3:.2f} ms back to back, "
-                       f"{base_paced * 1e3:.2f} ms paced; {floors}load average "
+                       f"{base_paced * 1e3:.2f} ms paced; {paced_hops}load average "
                        f"{', '.join(f'{load:.1f}' for load in loads)} after the baseline and each run")
         summary.extend(f"  {label:<62} {figures[label][-1][0] * 1e3:8.2f} {figures[label][-1][1] * 1e3:8.2f} "
                        f"{figures[label][-1][2]:6.2f}x {figures[label][-1][3]:6.2f}x"
