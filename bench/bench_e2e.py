@@ -1,6 +1,6 @@
 """Camera-to-actuator latency: from a frame's render completing to the command it causes taking effect.
 
-    python bench/bench_e2e.py [--seconds 12] [--frames 300] [--hosted] [--peer] [--repeat 1]
+    python bench/bench_e2e.py [--seconds 12] [--frames 300] [--hosted] [--peer] [--repeat 1] [--paced-hops 150]
 
 Processes: compose.yaml's approach system on the local launcher (``ad_arch.testing.ComposeSystem``:
 router, memory, the simulator in real time with the camera at 30 Hz, object_center, watch,
@@ -13,7 +13,11 @@ object_center's ``center`` -> watch's command -> approach's combination -> the s
 Baseline: the same skill classes in one process through the public in-process harness
 (``simulator.inprocess.WorldSkillRunner``, each skill in an ``ad_arch.testing.SkillHarness``), a
 frame rendered by the simulator's own sensor table, ``--frames`` frames: the same hops, timed in
-the harness's output sinks.
+the harness's output sinks. It runs twice: frames back to back (the baseline the 1.5x target is
+judged against), and paced at the camera's 30 Hz of wall time, idle in between as the system in
+real time is, so that its Python runs as cold as the processes' (the like-for-like ratio, printed
+beside the other). A raw zenoh hop paced the same way (``--paced-hops``, through the router and
+between peers) shows what each process boundary costs at that pace before any of ad_arch's work.
 
 ``--hosted`` runs the same system a second time with compose.hosted.yaml layered over it (the
 four approach skills in one skill host, docs/hosts.md) and prints its figures and targets too.
