@@ -1,10 +1,12 @@
 """Frames in a shared-memory ring: read in place on the publisher's host, inline elsewhere (ad_arch.frames)."""
 
+import contextlib
 import signal
 import subprocess
 import sys
 import textwrap
 import threading
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
@@ -272,34 +274,34 @@ def test_access_control_grants_the_slot_headers_beside_the_frames():
     assert allows(reader, "ingress", "declare_liveliness_subscriber", "ad/r1/sensors/camera/@shm")
 
 
+@contextlib.contextmanager
+def frame_reader(system: System, name: str) -> Iterator[tuple[Callable[[CameraImage], None], Received]]:
+    """A frame reader on its own session, and a way to drive its delivery directly."""
+    key = system.keys.data("frames", name)
+    session = open_session(system.options)
+    got = Received()
+    sub = subscribe_frames(session, key, CameraImage, got.frame)
+    try:
+        yield (lambda image: sub._deliver(key, image, None)), got
+    finally:
+        sub.undeclare()
+        session.close()
+
+
 def test_an_inline_copy_that_comes_after_newer_frames_is_not_delivered_again(system):
     # While a reader switches from inline to in place, a frame's inline copy may arrive after newer
     # frames read from the ring (seen in the relay test above under load); zenoh gives no way to
     # force that order, so the reader's delivery is driven directly here.
-    key = system.keys.data("frames", "late_copy")
-    session = open_session(system.options)
-    got = Received()
-    sub = subscribe_frames(session, key, CameraImage, got.frame)
-    try:
+    with frame_reader(system, "late_copy") as (deliver, got):
         for n in (1, 2, 3, 1, 2, 4):
-            sub._deliver(key, frame(n), None)
-        assert [f.frame for f in got.frames] == [1, 2, 3, 4]
-    finally:
-        sub.undeclare()
-        session.close()
+            deliver(frame(n))
+    assert [f.frame for f in got.frames] == [1, 2, 3, 4]
 
 
 def test_a_reader_remembers_its_last_numbered_frames_and_forgets_older_ones(system):
-    key = system.keys.data("frames", "recent")
-    session = open_session(system.options)
-    got = Received()
-    sub = subscribe_frames(session, key, CameraImage, got.frame)
-    try:
-        newest = RECENT_FRAMES + 1
+    newest = RECENT_FRAMES + 1
+    with frame_reader(system, "recent") as (deliver, got):
         for n in [*range(1, newest + 1), 2, 1, newest, 0, 0]:
-            sub._deliver(key, frame(n), None)
-        # 2 and the newest are remembered; 1 was forgotten, so its copy is delivered; unnumbered frames always are.
-        assert [f.frame for f in got.frames] == [*range(1, newest + 1), 1, 0, 0]
-    finally:
-        sub.undeclare()
-        session.close()
+            deliver(frame(n))
+    # 2 and the newest are remembered; 1 was forgotten, so its copy is delivered; unnumbered frames always are.
+    assert [f.frame for f in got.frames] == [*range(1, newest + 1), 1, 0, 0]
