@@ -20,6 +20,7 @@ from schemas.provenance import Provenance
 from ..clock import Clock
 from ..frames import is_frame_schema, subscribe_frames
 from ..keys import KeyLayout
+from ..provenance import newest
 from ..skill import Input, Skill
 from ..wire import decode_sample_as
 from .activation import Undeclarable, WakeUp
@@ -156,15 +157,9 @@ class Inputs:
     def take(self) -> dict[str, Message | None]:
         """The latest value of every input, for a step (which consumes the trigger's samples so far);
         their newest provenance is left in ``taken_provenance``."""
-        values: dict[str, Message | None] = {}
-        best: Provenance | None = None
         with self._wake.lock:
-            for name, latest in self._latest_items:
-                values[name] = latest.value
-                provenance = latest.provenance
-                if provenance is not None and (best is None or provenance.rendered > best.rendered):
-                    best = provenance  # what newest() picks, without a generator on every step
-            self.taken_provenance = best
+            values = {name: latest.value for name, latest in self._latest_items}
+            self.taken_provenance = newest([latest.provenance for _, latest in self._latest_items])
             if self._trigger_latest is not None:
                 self.stepped_count = self._trigger_latest.count
         return values
