@@ -50,26 +50,18 @@ def pack(value: object) -> bytes:
 def encode(message: Message) -> bytes:
     if type(message).wire_mime == FRAME_MIME:
         return encode_frame(message)  # type: ignore[arg-type]  # only frames have the frame wire form
-    # The serializer directly: what model_dump(mode="python") calls, one frame less on every hop;
-    # and pack()'s body, one call less.
-    value = type(message).__pydantic_serializer__.to_python(message)
-    try:
-        packer: _Packer = _packers.packer
-    except AttributeError:
-        packer = _packers.packer = msgpack.Packer(use_bin_type=True)
-    return packer.pack(value)
+    # The serializer directly: what model_dump(mode="python") calls, one frame less on every hop.
+    return pack(type(message).__pydantic_serializer__.to_python(message))
 
 
 def decode_map(payload: bytes) -> object:
     try:
         return msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except (msgpack.UnpackException, ValueError, TypeError) as exc:
-        raise _not_msgpack(exc) from exc
-
-
-def _not_msgpack(exc: Exception) -> DecodeError:
-    return DecodeError(f"payload is not valid msgpack ({type(exc).__name__}: {exc}); "
-                       "encode messages with msgpack (see `ad schemas export` for their fields)")
+        raise DecodeError(
+            f"payload is not valid msgpack ({type(exc).__name__}: {exc}); "
+            "encode messages with msgpack (see `ad schemas export` for their fields)"
+        ) from exc
 
 
 def decode_as(payload: bytes, cls: type[M]) -> M:
@@ -80,10 +72,7 @@ def decode_as(payload: bytes, cls: type[M]) -> M:
         except ValueError as exc:
             raise DecodeError(f"invalid {cls.schema_name}: {exc}") from exc
         return frame
-    try:  # decode_map's body, one call less on every sample
-        data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
-    except (msgpack.UnpackException, ValueError, TypeError) as exc:
-        raise _not_msgpack(exc) from exc
+    data = decode_map(payload)
     if type(data) is not dict:
         raise DecodeError(
             f"{cls.schema_name} payload must be a msgpack map, got {type(data).__name__}"
