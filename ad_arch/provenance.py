@@ -53,10 +53,7 @@ def _read(attachment: zenoh.ZBytes, key: str) -> Provenance | None:
 def received(sample: zenoh.Sample, key: str, node: str) -> Provenance | None:
     """The sample's provenance with the hop ``<node> received`` stamped now (call it once decoded)."""
     attachment = sample.attachment
-    if attachment is None:
-        return None
-    provenance = _read(attachment, key)
-    return None if provenance is None else provenance.with_hop(node, HopEvent.RECEIVED, time.time())
+    return None if attachment is None else with_received(_read(attachment, key), node)
 
 
 def with_sent(provenance: Provenance | None, node: str) -> Provenance | None:
