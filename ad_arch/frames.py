@@ -31,7 +31,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
-from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Generic, Protocol, TypeGuard, TypeVar
@@ -217,8 +216,9 @@ class FrameSubscriber(Generic[F]):
         self._mode = threading.Condition()
         self._delivered = threading.Lock()
         self._last: tuple[int, float] = (0, 0.0)  # the frame delivered last
-        self._recent: deque[tuple[int, float]] = deque(maxlen=RECENT_FRAMES)  # not to deliver one twice
-        self._recent_set: set[tuple[int, float]] = set()  # the same, to look a frame up without a scan
+        # Not to deliver one twice: the last RECENT_FRAMES delivered, oldest first (a dict keeps
+        # the order and looks a frame up without a scan).
+        self._recent: dict[tuple[int, float], None] = {}
         self.overruns = 0
         self._ring_failed = not shared_memory
         self._ring_publisher = False  # a FramePublisher's liveliness token is on <key>/@shm
@@ -252,7 +252,6 @@ class FrameSubscriber(Generic[F]):
             self._ring_read = False  # the next publisher's ring must be read before inline is let go
             with self._delivered:
                 self._recent.clear()  # a restarted publisher numbers its frames from 1 again
-                self._recent_set.clear()
         self._update()
 
     def _update(self, reason: RingUnavailable | None = None) -> None:
@@ -291,12 +290,11 @@ class FrameSubscriber(Generic[F]):
             last = self._last[0]
             if number:  # only numbered frames are remembered: an unnumbered one is never a copy
                 recent = self._recent
-                if seen in self._recent_set:
+                if seen in recent:
                     return
                 if len(recent) == RECENT_FRAMES:
-                    self._recent_set.discard(recent[0])  # the one the append below drops
-                recent.append(seen)
-                self._recent_set.add(seen)
+                    del recent[next(iter(recent))]  # forget the oldest
+                recent[seen] = None
             self._last = seen
         if counted and self._on_miss is not None and last and number > last + 1:
             self._on_miss(number - last - 1, key)  # frames numbered past the last one read: lost
