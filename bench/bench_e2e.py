@@ -48,7 +48,7 @@ from ad_arch.learning.messages import NetworkSource
 from ad_arch.testing import ComposeSystem, System
 from ad_arch.wire import decode_sample_as
 from ad_arch.zenoh_config import ZenohOptions
-from bench_hop import PingPong, peer_session
+from bench_hop import PingPong, measure_interleaved, peer_session
 from schemas import Message
 from schemas.sim import LatencyReport, PathLatency
 from simulator.inprocess import WorldSkillRunner
@@ -169,15 +169,11 @@ def paced_raw_hop(mode: str, n: int) -> float:
         ping = PingPong(session, f"bench/{system.robot}/raw/ping", f"bench/{system.robot}/raw/pong")
         payload = bytes(200)  # a command's size; a frame header is smaller
         try:
-            for _ in range(20):
-                ping.once(lambda: payload)
-            samples = []
-            for _ in range(n):
-                time.sleep(1.0 / CAMERA_HZ)  # pacing: idle between hops, as between frames
-                samples.append(ping.once(lambda: payload) / 2)
+            (median, _), = measure_interleaved({"raw": (ping, lambda: payload)}, n, warmup=20,
+                                                pause=1.0 / CAMERA_HZ).values()
         finally:
             ping.close()
-    return float(np.median(samples))
+    return median
 
 
 # ------------------------------------------------------------------ report
