@@ -50,8 +50,9 @@ class SimPublishing:
     """
 
     def __init__(self, keys: KeyLayout, timeline: Timeline, clock: Callable[[float], SimClock],
-                 actuator_state: Callable[[str], ActuatorState]) -> None:
+                 actuator_state: Callable[[str], ActuatorState], latency: Callable[[], LatencyReport]) -> None:
         self._keys = keys
+        self._latency = latency
         self._timeline = timeline
         self._actuator_state = actuator_state
         self._sensors = SensorSampler()
@@ -145,7 +146,6 @@ class SimPublishing:
     def publish_latency(self, report: LatencyReport) -> None:
         payload = encode(report)
         self._publishers["latency"].put(payload)
-        self._latest["latency"] = payload
 
     def publish_all(self, world: SimWorld) -> None:
         self.publish(self.sample(world, [*self.outputs, ACTUATOR_STATE]))
@@ -183,13 +183,14 @@ class SimPublishing:
             if payload_bytes(query.payload):
                 reply_error(query, "bad_request", f"{key} takes no payload; send an empty query (`ad get`)")
                 return
-            latest = self._latest.get("latency")
-            if latest is None:
+            # The figures as they stand now, not the last publication (up to a second old, and the
+            # last one of a run may come before its last commands).
+            report = self._latency()
+            if not report.paths:
                 reply_error(query, "no_value", f"{key} has no figures yet: no command descending from a camera "
                             "frame has taken effect (activate a skill that reads the camera)")
                 return
-            payload = latest if isinstance(latest, bytes) else encode(latest)
-            query.reply(key, payload, encoding=encoding_of(LatencyReport))
+            query.reply(key, encode(report), encoding=encoding_of(LatencyReport))
         return on_query
 
     def _state_replier(self, actuator: str) -> Callable[[zenoh.Query], None]:

@@ -98,12 +98,12 @@ class SimServer:
         self._inbox = Inbox()
         claims = ClaimBook(ACTUATORS)
         self._claims = ClaimDesk(claims, self.keys, self._inbox.put)
+        self.latency = LatencyMeter()
         self.publishing = SimPublishing(self.keys, self.timeline, self.clock_message,
-                                        lambda actuator: self.actuators.state(actuator))
+                                        lambda actuator: self.actuators.state(actuator), self.latency.report)
         self.actuators = ActuatorControl(settings, self.keys, claims, self.timeline,
                                          self.publishing.emit, self.publishing.publish_states)
         self._services = SimServices(self, self._inbox.put)
-        self.latency = LatencyMeter()
         self._latency_due = 0.0
         self._latency_new = False
         self._session: zenoh.Session | None = None

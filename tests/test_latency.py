@@ -12,10 +12,11 @@ import zenoh
 from ad_arch.frames import RING_CHUNK
 from ad_arch.provenance import newest
 from ad_arch.testing import System, wait_for
+from ad_arch.wire import decode_sample_as
 from schemas.frames import unpack_frame
 from schemas.provenance import HopEvent, Provenance
 from schemas.robot import BaseVelocityCommand
-from schemas.sim import SensorRates, SimMode
+from schemas.sim import LatencyReport, SensorRates, SimMode
 from simulator.actuators import OwnerCommand
 from simulator.claims import ClaimChanged
 from simulator.inbox import Inbox
@@ -96,4 +97,25 @@ def test_in_real_time_a_frame_goes_out_once_rendered_not_when_the_wall_clock_rea
         assert sent_before_the_wait == [True]
     finally:
         subscriber.undeclare()
+        server.close()
+
+
+def test_sim_latency_answers_the_figures_as_they_stand_not_the_last_publication(system: System) -> None:
+    # A run's last commands may take effect within a second of the last publication (and none may
+    # follow to publish them): a query right after the run must still see their path.
+    server = SimServer(SimSettings(world=SimConfig(world="visual_target", start="approach")), system.options)
+    server.start()
+    try:
+        server.latency.record("turret", travelled(1, 10.0, ("sim", HopEvent.SENT, 10.001),
+                                                  ("approach", HopEvent.RECEIVED, 10.002),
+                                                  ("sim", HopEvent.APPLIED, 10.003)))
+        server.publishing.publish_latency(server.latency.report())
+        server.latency.record("turret", travelled(2, 11.0, ("sim", HopEvent.SENT, 11.001),
+                                                  ("watch", HopEvent.RECEIVED, 11.002),
+                                                  ("sim", HopEvent.APPLIED, 11.003)))
+        replies = [r.ok for r in system.client.session.get(system.keys.sim_latency(), timeout=5.0) if r.ok is not None]
+        assert replies, "sim/latency did not answer"
+        paths = [p.path for p in decode_sample_as(replies[0], LatencyReport).paths]
+        assert paths == [["sim", "approach", "sim"], ["sim", "watch", "sim"]]
+    finally:
         server.close()
